@@ -1,0 +1,11 @@
+# Generated episodes (vista-synthetic): tests and the offline demo only, never a benchmark.
+name: synthetic                 # dataset name (used in run names and reports)
+path: ${paths.data_root}/synthetic   # episode store folder
+action_dim: 7                   # declared action dimension; must match the store
+camera: image                   # which camera of the store the policy sees
+action_norm_mask: [true, true, true, true, true, true, false]   # BOUNDS_Q99 per dimension; the gripper (last) is not normalized
+val_fraction: 0.1               # share of episodes (not frames) held out for validation
+batch_size: 8                   # samples per training step (per device)
+val_batch_size: 8               # samples per validation step
+num_workers: 2                  # DataLoader worker processes
+augment: false                  # OpenVLA's image augmentation (random crop 0.9 area, colour jitter)

@@ -1,0 +1,5 @@
+# OpenVLA's discrete head: actions as the last n_bins tokens of the vocabulary, decoded autoregressively.
+name: discrete                  # head type
+n_bins: 256                     # action bins over [-1, 1] (OpenVLA: 256)
+decode_support: full            # full = argmax over the whole vocabulary (OpenVLA); action_bins = only the bin ids
+temperature: 0.0                # 0 = greedy decoding; > 0 samples with this temperature

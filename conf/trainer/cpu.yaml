@@ -1,0 +1,11 @@
+# Lightning Trainer on the CPU.
+accelerator: cpu                # device type
+devices: 1                      # number of devices
+precision: 32-true              # numeric precision
+max_steps: 300                  # optimizer steps
+val_check_interval: 100         # validate every this many training steps
+limit_val_batches: 4            # validation batches per check (int) or fraction (float)
+log_every_n_steps: 10           # how often metrics are logged
+gradient_clip_val: 1.0          # clip the gradient norm to this (null = off)
+progress_bar: rich              # rich = Lightning's rich progress bar; none = no bar
+enable_checkpointing: false     # Lightning checkpoints for resuming (the policy is always saved at the end)

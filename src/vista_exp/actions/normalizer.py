@@ -1,0 +1,110 @@
+"""Per-dimension action statistics and OpenVLA's BOUNDS_Q99 normalization."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vista_exp.errors import VistaError
+from vista_exp.fileio import read_json, write_json
+
+_EPS = 1e-8
+
+
+@dataclass
+class ActionStats:
+    """Statistics of one dataset's actions, each a list of D floats."""
+
+    q01: list[float]
+    q99: list[float]
+    min: list[float]
+    max: list[float]
+    mean: list[float]
+    std: list[float]
+    num_transitions: int
+    num_episodes: int
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.q01)
+
+    @classmethod
+    def from_actions(cls, actions: np.ndarray, num_episodes: int) -> "ActionStats":
+        """actions [N, D] (all transitions of the dataset)."""
+        a = np.asarray(actions, dtype=np.float64)
+        if a.ndim != 2 or a.shape[0] == 0:
+            raise VistaError(f"cannot compute action statistics from an array of shape {a.shape}",
+                             "the dataset needs at least one transition with actions [T, D]")
+        return cls(
+            q01=np.quantile(a, 0.01, axis=0).tolist(),
+            q99=np.quantile(a, 0.99, axis=0).tolist(),
+            min=a.min(0).tolist(), max=a.max(0).tolist(),
+            mean=a.mean(0).tolist(), std=a.std(0).tolist(),
+            num_transitions=int(a.shape[0]), num_episodes=int(num_episodes),
+        )
+
+    def save(self, path: str | Path) -> None:
+        write_json(path, asdict(self))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "ActionStats":
+        return cls(**read_json(path))
+
+
+class Normalizer:
+    """BOUNDS_Q99: a -> clip(2 (a - q01) / (q99 - q01 + 1e-8) - 1, -1, 1) on the masked dimensions.
+
+    Unmasked dimensions (by convention the gripper) pass through unchanged; masked dimensions
+    whose min equals max map to 0. `unnormalize` is OpenVLA's inverse: 0.5 (a + 1)(q99 - q01) + q01.
+    Works on numpy arrays and torch tensors of shape [..., D].
+    """
+
+    def __init__(self, stats: ActionStats, mask: list[bool] | None = None):
+        d = stats.action_dim
+        mask = [True] * (d - 1) + [False] if mask is None else list(mask)
+        if len(mask) != d:
+            raise VistaError(f"the normalization mask has {len(mask)} entries but actions have {d} dimensions",
+                             f"set data.action_norm_mask to a list of {d} booleans")
+        self.stats = stats
+        self.mask = np.asarray(mask, dtype=bool)
+        self.low = np.asarray(stats.q01, dtype=np.float64)
+        self.high = np.asarray(stats.q99, dtype=np.float64)
+        self.constant = np.asarray(stats.min) == np.asarray(stats.max)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.mask)
+
+    def _arrays(self, like):
+        if isinstance(like, torch.Tensor):
+            as_t = lambda x: torch.as_tensor(x, device=like.device)
+            return as_t(self.mask), as_t(self.low).to(like.dtype), as_t(self.high).to(like.dtype), as_t(self.constant)
+        return self.mask, self.low, self.high, self.constant
+
+    def normalize(self, actions):
+        mask, low, high, constant = self._arrays(actions)
+        scaled = 2 * (actions - low) / (high - low + _EPS) - 1
+        if isinstance(actions, torch.Tensor):
+            scaled = scaled.clamp(-1, 1)
+            out = torch.where(mask, scaled, actions)
+            return torch.where(mask & constant, torch.zeros_like(out), out)
+        scaled = np.clip(scaled, -1, 1)
+        out = np.where(mask, scaled, actions)
+        return np.where(mask & constant, 0.0, out)
+
+    def unnormalize(self, actions):
+        mask, low, high, _ = self._arrays(actions)
+        raw = 0.5 * (actions + 1) * (high - low) + low
+        if isinstance(actions, torch.Tensor):
+            return torch.where(mask, raw, actions)
+        return np.where(mask, raw, actions)
+
+    def to_dict(self) -> dict:
+        return {"stats": asdict(self.stats), "mask": self.mask.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Normalizer":
+        return cls(ActionStats(**d["stats"]), d["mask"])

@@ -1,0 +1,1 @@
+"""Episodes on disk, action chunks, prompts, samples and DataModules."""

@@ -1,0 +1,73 @@
+"""LightningDataModules over an episode store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+from omegaconf import DictConfig
+from torch.utils.data import DataLoader, Dataset
+
+from vista_exp.data.prompts import PromptTemplate
+from vista_exp.data.samples import Collator, FrameDataset, SampleBuilder, split_episodes
+from vista_exp.data.store import EpisodeStore
+from vista_exp.errors import VistaError
+
+
+def open_store(data_cfg: DictConfig) -> EpisodeStore:
+    """Open data.path and check it against the data config's declared action dimension."""
+    path = Path(str(data_cfg.path))
+    if not path.exists():
+        raise VistaError(f"dataset path '{path}' does not exist",
+                         f"set data.path to an episode store, or create one (e.g. `vista-synthetic {path}`)")
+    store = EpisodeStore(path)
+    if len(store) == 0:
+        raise VistaError(f"the store at '{path}' has no episodes", "write demonstrations into it first")
+    if store.action_dim != int(data_cfg.action_dim):
+        raise VistaError(f"the store at '{path}' holds {store.action_dim}-dimensional actions but data.action_dim={data_cfg.action_dim}",
+                         f"set data.action_dim={store.action_dim} or point data.path at a {data_cfg.action_dim}-DoF dataset")
+    for e in range(len(store)):
+        if not np.isfinite(store.actions(e)).all():
+            raise VistaError(f"episode {e} of '{path}' has NaN or inf actions",
+                             "regenerate or repair that episode; training on non-finite actions corrupts the statistics")
+    return store
+
+
+def prompt_from_cfg(cfg: DictConfig) -> PromptTemplate:
+    return PromptTemplate(template=str(cfg.template), wrapper=str(cfg.wrapper))
+
+
+class InstructionDataModule(L.LightningDataModule):
+    """Instruction-following samples (plain frame + instruction prompt), split by episode."""
+
+    def __init__(self, store: EpisodeStore, builder: SampleBuilder, prompt: PromptTemplate, camera: str | None,
+                 batch_size: int, num_workers: int = 0, val_fraction: float = 0.1, seed: int = 0,
+                 val_batch_size: int | None = None):
+        super().__init__()
+        self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
+        self.batch_size, self.num_workers = int(batch_size), int(num_workers)
+        self.val_batch_size = int(val_batch_size or batch_size)
+        self.train_episodes, self.val_episodes = split_episodes(len(store), val_fraction, seed)
+        self.collate = Collator(builder.tokenizer.pad_id)
+
+    def make_dataset(self, episodes: list[int]) -> Dataset:
+        return FrameDataset(self.store, episodes, self.builder, self.prompt, self.camera)
+
+    def setup(self, stage: str | None = None) -> None:
+        self.train_set = self.make_dataset(self.train_episodes)
+        self.val_set = self.make_dataset(self.val_episodes) if self.val_episodes else None
+
+    def _loader(self, dataset: Dataset, batch_size: int, train: bool) -> DataLoader:
+        return DataLoader(dataset, batch_size=batch_size, shuffle=train, drop_last=train,
+                          num_workers=self.num_workers, collate_fn=self.collate,
+                          persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        if len(self.train_set) < self.batch_size:
+            raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
+                             "lower data.batch_size or add episodes")
+        return self._loader(self.train_set, self.batch_size, train=True)
+
+    def val_dataloader(self):
+        return [] if self.val_set is None else self._loader(self.val_set, self.val_batch_size, train=False)

@@ -1,0 +1,41 @@
+"""Prompt templates: the paper's instruction (and, later, track) prompt inside OpenVLA's wrapper."""
+
+from __future__ import annotations
+
+import string
+from dataclasses import dataclass
+
+from vista_exp.errors import VistaError
+
+INSTRUCTION = "What {H} step actions should the robot take to {task}?"
+TRACK = "The visual trajectory depicts a way to {task}. What {H} step actions should the robot take to follow it?"
+WRAPPER = "In: {prompt}\nOut: "
+
+
+def _fields(text: str) -> set[str]:
+    return {name for _, name, _, _ in string.Formatter().parse(text) if name is not None}
+
+
+@dataclass(frozen=True)
+class PromptTemplate:
+    """template: the question with {task} (required) and {H} (optional); wrapper: with {prompt}."""
+
+    template: str = INSTRUCTION
+    wrapper: str = WRAPPER
+
+    def __post_init__(self):
+        fields = _fields(self.template)
+        if "task" not in fields:
+            raise VistaError(f"the prompt template {self.template!r} has no {{task}} placeholder",
+                             "put {task} where the instruction goes, e.g. 'What {H} step actions should the robot take to {task}?'")
+        if fields - {"task", "H"}:
+            raise VistaError(f"the prompt template {self.template!r} uses unknown placeholders {sorted(fields - {'task', 'H'})}",
+                             "use only {task} and {H}")
+        if _fields(self.wrapper) != {"prompt"}:
+            raise VistaError(f"the prompt wrapper {self.wrapper!r} must contain exactly one {{prompt}} placeholder",
+                             "use OpenVLA's wrapper 'In: {prompt}\\nOut: '")
+
+    def render(self, task: str, horizon: int) -> str:
+        # OpenVLA lower-cases the instruction and the paper's prompt has no trailing period
+        task = task.strip().rstrip(".").lower()
+        return self.wrapper.format(prompt=self.template.format(task=task, H=horizon))

@@ -1,0 +1,248 @@
+"""The episode store: HDF5 shards in the LIBERO/robomimic layout plus JSON metadata.
+
+A store is a folder:
+
+    <root>/meta.json          format, declared action_dim, cameras
+    <root>/stats.json         per-dimension action statistics (q01/q99, min/max, mean/std)
+    <root>/<shard>.hdf5       data/demo_<i>/obs/<camera> [T,H,W,3] uint8, data/demo_<i>/actions [T,D] float32,
+                              demo attributes: language, task, success, source, seed (-1: none)
+
+Shards are written whole to a temporary file and renamed, so a crashed writer leaves no shard
+behind and parallel writers (one shard each, e.g. one per task or worker) never share a file.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import h5py
+import numpy as np
+
+from vista_exp.actions.normalizer import ActionStats
+from vista_exp.errors import VistaError
+from vista_exp.fileio import atomic_path, read_json, write_json
+
+FORMAT = "vista-episodes"
+VERSION = 1
+SHARD_SUFFIX = ".hdf5"
+
+
+@dataclass
+class Episode:
+    """One demonstration. images: camera -> [T,H,W,3] uint8; actions [T,D] float32."""
+
+    images: dict[str, np.ndarray]
+    actions: np.ndarray
+    language: str
+    task: str
+    success: bool = True
+    source: str = "scripted"
+    seed: int = -1
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  # per-step arrays [T, ...] (states, proprio)
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def validate_episode(ep: Episode, action_dim: int, cameras: list[str]) -> None:
+    """Reject episodes that would silently corrupt training."""
+    a = np.asarray(ep.actions)
+    if a.ndim != 2 or a.shape[1] != action_dim:
+        raise VistaError(f"episode '{ep.task}' has actions of shape {a.shape}, but the store declares action_dim={action_dim}",
+                         f"write actions as [T, {action_dim}] or create the store with action_dim={a.shape[-1] if a.ndim else '?'}")
+    if a.shape[0] == 0:
+        raise VistaError(f"episode '{ep.task}' has no steps", "drop empty episodes before writing")
+    if not np.isfinite(a).all():
+        bad = int((~np.isfinite(a)).any(1).sum())
+        raise VistaError(f"episode '{ep.task}' has NaN or inf in the actions of {bad} step(s)",
+                         "drop or repair those steps before writing; the store only keeps finite actions")
+    for cam in cameras:
+        img = ep.images.get(cam)
+        if img is None:
+            raise VistaError(f"episode '{ep.task}' has no images for camera '{cam}'",
+                             f"pass images for every declared camera: {cameras}")
+        if img.dtype != np.uint8 or img.ndim != 4 or img.shape[-1] != 3 or img.shape[0] != a.shape[0]:
+            raise VistaError(f"camera '{cam}' of episode '{ep.task}' has images {img.dtype}{list(img.shape)}, expected uint8 [{a.shape[0]},H,W,3]",
+                             "give one RGB uint8 frame per action")
+
+
+class EpisodeStore:
+    """Read access to a store: random access by (episode, frame); h5py files open lazily per process."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        meta_path = self.root / "meta.json"
+        if not meta_path.exists():
+            raise VistaError(f"no episode store at '{self.root}' (missing {meta_path.name})",
+                             "set data.path to a folder written by vista-demos / vista-synthetic / an importer, or generate it first")
+        self.meta = read_json(meta_path)
+        if self.meta.get("format") != FORMAT:
+            raise VistaError(f"'{meta_path}' is not a {FORMAT} store", "point data.path at an episode store folder")
+        self.action_dim: int = int(self.meta["action_dim"])
+        self.cameras: list[str] = list(self.meta["cameras"])
+        self._index: list[tuple[str, str]] = []  # episode -> (shard file name, demo key)
+        self._lengths: list[int] = []
+        self._attrs: list[dict] = []
+        self._actions: list[np.ndarray] = []
+        for shard in self.shards():
+            with h5py.File(shard, "r") as f:
+                for key in sorted(f["data"].keys(), key=lambda k: int(k.split("_")[-1])):
+                    demo = f["data"][key]
+                    actions = demo["actions"][()].astype(np.float32)
+                    self._index.append((shard.name, key))
+                    self._lengths.append(actions.shape[0])
+                    self._actions.append(actions)
+                    self._attrs.append({k: _py(v) for k, v in demo.attrs.items()})
+        self._handles: dict[str, h5py.File] = {}
+        self._pid = os.getpid()
+
+    def shards(self) -> list[Path]:
+        return sorted(p for p in self.root.glob(f"*{SHARD_SUFFIX}") if not p.name.startswith("."))
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    @property
+    def lengths(self) -> list[int]:
+        return list(self._lengths)
+
+    @property
+    def num_frames(self) -> int:
+        return int(sum(self._lengths))
+
+    def attrs(self, episode: int) -> dict:
+        """language, task, success, source, seed of one episode."""
+        return self._attrs[episode]
+
+    def actions(self, episode: int) -> np.ndarray:
+        """[T, D] float32 (kept in memory: actions are small)."""
+        return self._actions[episode]
+
+    def _file(self, shard: str) -> h5py.File:
+        # h5py handles must not cross fork(): DataLoader workers reopen their own
+        if os.getpid() != self._pid:
+            self._handles, self._pid = {}, os.getpid()
+        if shard not in self._handles:
+            self._handles[shard] = h5py.File(self.root / shard, "r")
+        return self._handles[shard]
+
+    def frame(self, episode: int, t: int, camera: str | None = None) -> np.ndarray:
+        """One image [H, W, 3] uint8."""
+        camera = camera or self.cameras[0]
+        if camera not in self.cameras:
+            raise VistaError(f"camera '{camera}' is not in the store at '{self.root}'",
+                             f"set data.camera to one of {self.cameras}")
+        shard, key = self._index[episode]
+        return self._file(shard)["data"][key]["obs"][camera][t]
+
+    def frames(self, episode: int, camera: str | None = None) -> np.ndarray:
+        """All images of one episode [T, H, W, 3] uint8."""
+        camera = camera or self.cameras[0]
+        shard, key = self._index[episode]
+        return self._file(shard)["data"][key]["obs"][camera][()]
+
+    def episode(self, episode: int) -> Episode:
+        a = self.attrs(episode)
+        shard, key = self._index[episode]
+        demo = self._file(shard)["data"][key]
+        extra = {k: demo["extra"][k][()] for k in demo.get("extra", {}).keys()} if "extra" in demo else {}
+        return Episode(images={c: demo["obs"][c][()] for c in self.cameras}, actions=self.actions(episode),
+                       language=a["language"], task=a["task"], success=bool(a["success"]),
+                       source=a["source"], seed=int(a["seed"]), extra=extra)
+
+    def instructions(self) -> list[str]:
+        return sorted({a["language"] for a in self._attrs})
+
+    def compute_stats(self) -> ActionStats:
+        if not self._actions:
+            raise VistaError(f"the store at '{self.root}' has no episodes", "write episodes before training on it")
+        return ActionStats.from_actions(np.concatenate(self._actions), len(self._actions))
+
+    def stats(self) -> ActionStats:
+        """The saved statistics (computed and saved now if missing)."""
+        path = self.root / "stats.json"
+        if not path.exists():
+            self.compute_stats().save(path)
+        return ActionStats.load(path)
+
+    def close(self) -> None:
+        for f in self._handles.values():
+            f.close()
+        self._handles = {}
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_handles"] = {}
+        return state
+
+
+def _py(v):
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def create_store(root: str | os.PathLike, action_dim: int, cameras: list[str], **meta) -> Path:
+    """Create (or re-open) a store folder; refuses to change the declared action_dim or cameras."""
+    root = Path(root)
+    meta_path = root / "meta.json"
+    want = {"format": FORMAT, "version": VERSION, "action_dim": int(action_dim), "cameras": list(cameras), **meta}
+    if meta_path.exists():
+        have = read_json(meta_path)
+        if have.get("action_dim") != want["action_dim"] or have.get("cameras") != want["cameras"]:
+            raise VistaError(f"the store at '{root}' declares action_dim={have.get('action_dim')} cameras={have.get('cameras')}, "
+                             f"not action_dim={action_dim} cameras={list(cameras)}",
+                             "write into a new folder, or match the existing declaration")
+        return root
+    root.mkdir(parents=True, exist_ok=True)
+    write_json(meta_path, want)
+    return root
+
+
+def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode] | list[Episode],
+                compression: str | None = "lzf") -> Path:
+    """Write episodes into <root>/<shard>.hdf5 atomically; return its path.
+
+    Every episode is validated against the store's declaration before anything becomes visible.
+    Images are chunked one frame per chunk so random access reads one frame.
+    """
+    root = Path(root)
+    meta = read_json(root / "meta.json")
+    action_dim, cameras = int(meta["action_dim"]), list(meta["cameras"])
+    final = root / f"{shard}{SHARD_SUFFIX}"
+    with atomic_path(final) as tmp:
+        with h5py.File(tmp, "w") as f:
+            data = f.create_group("data")
+            data.attrs["action_dim"] = action_dim
+            n = 0
+            for i, ep in enumerate(episodes):
+                validate_episode(ep, action_dim, cameras)
+                g = data.create_group(f"demo_{i}")
+                g.create_dataset("actions", data=np.asarray(ep.actions, dtype=np.float32))
+                obs = g.create_group("obs")
+                for cam in cameras:
+                    img = ep.images[cam]
+                    obs.create_dataset(cam, data=img, chunks=(1, *img.shape[1:]), compression=compression)
+                if ep.extra:
+                    ex = g.create_group("extra")
+                    for k, v in ep.extra.items():
+                        ex.create_dataset(k, data=np.asarray(v))
+                g.attrs.update(language=ep.language, task=ep.task, success=bool(ep.success),
+                               source=ep.source, seed=int(ep.seed), num_samples=len(ep))
+                n += 1
+            data.attrs["total"] = n
+    return final
+
+
+def finalize_store(root: str | os.PathLike) -> ActionStats:
+    """Recompute and save stats.json after shards were added."""
+    store = EpisodeStore(root)
+    stats = store.compute_stats()
+    stats.save(Path(root) / "stats.json")
+    store.close()
+    return stats

@@ -1,0 +1,35 @@
+"""User-facing errors: one message that names the problem and the fix."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import Callable, TypeVar
+
+F = TypeVar("F", bound=Callable)
+
+
+class VistaError(Exception):
+    """A problem with the user's input (data, config, paths), not a bug.
+
+    The message must say what is wrong and how to fix it.
+    """
+
+    def __init__(self, problem: str, fix: str):
+        self.problem = problem
+        self.fix = fix
+        super().__init__(f"{problem}\n  fix: {fix}")
+
+
+def exit_on_user_error(fn: F) -> F:
+    """Turn a VistaError raised by a command into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except VistaError as err:
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(2)
+
+    return wrapper  # type: ignore[return-value]
