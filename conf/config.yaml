@@ -1,6 +1,6 @@
 # vista-train: one training stage of VISTA, composed from the groups below.
 # Override any group or key on the command line, e.g. `vista-train profile=smoke stage.lr=1e-4`.
-defaults:
+defaults:                       # groups composed into this config, in order
   - data: synthetic             # which episode store and how samples are cut from it
   - model: tiny                 # backbone (and whether it trains fully or through LoRA)
   - head: discrete              # action head
@@ -16,19 +16,19 @@ horizon: 8                      # H: actions per predicted chunk (the paper: 8)
 threads: null                   # torch CPU threads; null = torch's default
 output_dir: ${hydra:runtime.output_dir}   # where this job writes its policy, logs and summary
 
-prompt:
+prompt:                         # prompt templates (the paper's appendix)
   instruction: "What {H} step actions should the robot take to {task}?"   # the paper's instruction prompt; {task} required, {H} = horizon
   track: "The visual trajectory depicts a way to {task}. What {H} step actions should the robot take to follow it?"   # the paper's track-following prompt
   wrapper: "In: {prompt}\nOut: "  # OpenVLA's chat wrapper around either prompt
 
-paths:
+paths:                          # filesystem roots
   data_root: ${oc.env:VISTA_DATA,data}   # root of the episode stores (env VISTA_DATA overrides)
 
-hydra:
-  run:
+hydra:                          # Hydra's own settings
+  run:                          # single-run output
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}   # a single run's job folder
-  sweep:
+  sweep:                        # multirun output
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}  # a multirun's folder
     subdir: ${hydra.job.num}                        # one job folder per sweep point
-  job:
+  job:                          # per-job behaviour
     chdir: false                # keep the caller's working directory (relative data paths stay valid)

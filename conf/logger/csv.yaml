@@ -1,7 +1,7 @@
 # CSV only (no wandb).
-wandb:
+wandb:                          # Weights & Biases logger
   enabled: false                # log to wandb
   project: vista-exp            # wandb project name
   mode: offline                 # offline | online | disabled
-csv:
+csv:                            # CSV logger
   enabled: true                 # write metrics.csv into the job folder

@@ -1,7 +1,7 @@
 # Weights & Biases (offline by default: `wandb sync <dir>` uploads later) and a CSV copy.
-wandb:
+wandb:                          # Weights & Biases logger
   enabled: true                 # log to wandb
   project: vista-exp            # wandb project name
   mode: offline                 # offline | online | disabled
-csv:
+csv:                            # CSV logger
   enabled: true                 # also write metrics.csv into the job folder

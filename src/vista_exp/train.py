@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -83,6 +84,8 @@ def run(cfg: DictConfig) -> dict:
         # nothing was trained: leave no job folder behind that looks like a run
         if HydraConfig.initialized() and out.exists():
             shutil.rmtree(out, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                out.parent.rmdir()  # the date folder, if this run was its only job
         raise
     trainer = build_trainer(cfg, out)
     start = time.perf_counter()
@@ -99,13 +102,9 @@ def run(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
-def _hydra_main(cfg: DictConfig) -> None:
+@exit_on_user_error  # inside Hydra's handler, which would otherwise print a traceback for user errors
+def main(cfg: DictConfig) -> None:
     run(cfg)
-
-
-@exit_on_user_error
-def main() -> None:
-    _hydra_main()
 
 
 if __name__ == "__main__":

@@ -1,0 +1,5 @@
+# LoRA on every linear layer of the language model (OpenVLA / the paper: r = 32, alpha = min(r, 16)).
+r: 32                           # adapter rank
+alpha: 16                       # scaling numerator (scale = alpha / r)
+dropout: 0.0                    # dropout on the adapter input
+target_modules: '.*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)$'   # regex over module names

@@ -1,0 +1,77 @@
+"""`vista-train` end to end through its console script, and its answers to bad input."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from vista_exp.data.synthetic import write_synthetic_store
+from vista_exp.models import load_policy
+
+BIN = Path(sys.executable).parent
+
+
+def vista_train(tmp_path, *overrides, env=None):
+    run_dir = tmp_path / "run"
+    cmd = [str(BIN / "vista-train"), "profile=smoke", f"hydra.run.dir={run_dir}", *overrides]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "WANDB_MODE": "offline", **(env or {})})
+    return proc, run_dir
+
+
+@pytest.mark.slow
+def test_smoke_profile_trains_end_to_end(tmp_path, store_path):
+    proc, run = vista_train(tmp_path, f"data.path={store_path}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((run / "train_summary.json").read_text())
+    assert summary["steps"] == 6 and np.isfinite(summary["metrics"]["val/loss"])
+    assert (run / "csv" / "metrics.csv").exists()
+    assert list((run / "wandb").glob("offline-run-*")), "wandb offline run missing"
+    policy = load_policy(run / "policy")
+    a = policy.act([np.zeros((32, 32, 3), np.uint8)], ["move the dot to the blue square"])
+    assert a.shape == (1, 8, 7) and np.isfinite(a).all()
+
+
+@pytest.mark.slow
+def test_module_entry_point_and_multirun(tmp_path, store_path):
+    cmd = [sys.executable, "-m", "vista_exp.train", "-m", "profile=smoke", "logger=csv", f"data.path={store_path}",
+           "stage.lr=1e-3,3e-4", f"hydra.sweep.dir={tmp_path / 'sweep'}", "trainer.max_steps=2"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for job in ("0", "1"):
+        assert (tmp_path / "sweep" / job / "policy" / "model.safetensors").exists()
+
+
+def nan_store(tmp_path):
+    root = write_synthetic_store(tmp_path / "nan", n_episodes=3, image_size=32)
+    with h5py.File(root / "synthetic.hdf5", "r+") as f:  # corrupt it behind the writer's back
+        f["data/demo_1/actions"][2, 0] = np.nan
+    return root
+
+
+BAD = {
+    "missing dataset": (lambda tmp, store: [f"data.path={tmp / 'absent'}"], "does not exist"),
+    "action dimension": (lambda tmp, store: [f"data.path={store}", "data.action_dim=4"], "data.action_dim=4"),
+    "nan actions": (lambda tmp, store: [f"data.path={nan_store(tmp)}"], "NaN or inf"),
+    "unknown key": (lambda tmp, store: [f"data.path={store}", "stage.lerning_rate=1"], "lerning_rate"),
+    "template without task": (lambda tmp, store: [f"data.path={store}", "prompt.instruction='What now?'"], "{task}"),
+    "image size": (lambda tmp, store: [f"data.path={store}", "model.image_size=30"], "patch size"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_one_message_nonzero_exit_nothing_written(tmp_path, store_path, case):
+    make, needle = BAD[case]
+    before = sorted(p.name for p in Path(store_path).iterdir())
+    proc, run = vista_train(tmp_path, *make(tmp_path, store_path))
+    assert proc.returncode != 0
+    assert needle in proc.stderr, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert not run.exists(), f"left {list(run.rglob('*'))}"
+    assert sorted(p.name for p in Path(store_path).iterdir()) == before
