@@ -1,0 +1,49 @@
+"""Helpers shared by the benchmark scripts: timing, a benchmark store, markdown output."""
+
+from __future__ import annotations
+
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+OUT = Path(__file__).resolve().parent / "out"
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def bench_store(n_episodes: int = 64, image_size: int = 64) -> Path:
+    from vista_exp.data.synthetic import write_synthetic_store
+
+    path = OUT / f"store_{n_episodes}x{image_size}"
+    if not (path / "stats.json").exists():
+        write_synthetic_store(path, n_episodes=n_episodes, image_size=image_size, seed=0)
+    return path
+
+
+def compose(*overrides: str):
+    from conftest import compose_cfg
+
+    return compose_cfg(*overrides, f"output_dir={OUT / 'run'}")
+
+
+def rate(fn, n: int, warmup: int = 2) -> float:
+    """Calls per second of fn() over n timed calls after `warmup` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - start)
+
+
+def machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}"
+
+
+def write_section(name: str, markdown: str) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"{name}.md").write_text(markdown)
+    print(markdown)
