@@ -1,6 +1,7 @@
 # vista-train: one training stage of VISTA, composed from the groups below.
 # Override any group or key on the command line, e.g. `vista-train profile=smoke stage.lr=1e-4`.
 defaults:                       # groups composed into this config, in order
+  - paths: default              # filesystem roots
   - data: synthetic             # which episode store and how samples are cut from it
   - model: tiny                 # backbone (and whether it trains fully or through LoRA)
   - head: discrete              # action head
@@ -20,9 +21,6 @@ prompt:                         # prompt templates (the paper's appendix)
   instruction: "What {H} step actions should the robot take to {task}?"   # the paper's instruction prompt; {task} required, {H} = horizon
   track: "The visual trajectory depicts a way to {task}. What {H} step actions should the robot take to follow it?"   # the paper's track-following prompt
   wrapper: "In: {prompt}\nOut: "  # OpenVLA's chat wrapper around either prompt
-
-paths:                          # filesystem roots
-  data_root: ${oc.env:VISTA_DATA,data}   # root of the episode stores (env VISTA_DATA overrides)
 
 hydra:                          # Hydra's own settings
   run:                          # single-run output

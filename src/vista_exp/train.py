@@ -91,7 +91,10 @@ def run(cfg: DictConfig) -> dict:
     start = time.perf_counter()
     trainer.fit(module, dm)
     seconds = time.perf_counter() - start
-    policy = save_policy(vla, out / "policy", cfg.model, cfg.head, cfg)
+    data_info = {"name": cfg.data.name, "suite": cfg.data.get("suite"), "tasks": OmegaConf.to_container(cfg.data.tasks) if cfg.data.get("tasks") else None,
+                 "render_size": cfg.data.get("render_size") or dm.store.meta.get("image_size"),
+                 "gripper": dm.store.meta.get("gripper", "env"), "store": str(dm.store.root)}
+    policy = save_policy(vla, out / "policy", cfg.model, cfg.head, cfg, data=data_info)
     summary = {"stage": cfg.stage.name, "policy": str(policy), "steps": trainer.global_step,
                "train_seconds": round(seconds, 2),
                "samples_per_second": round(trainer.global_step * cfg.data.batch_size / max(seconds, 1e-9), 2),

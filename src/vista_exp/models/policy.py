@@ -47,7 +47,8 @@ def trained_state(vla: VLA) -> dict[str, torch.Tensor]:
 
 
 def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: DictConfig,
-                run_cfg: DictConfig | None = None) -> Path:
+                run_cfg: DictConfig | None = None, data: dict | None = None) -> Path:
+    """data: what evaluation must know about the training data (suite, tasks, render size, gripper convention)."""
     folder = Path(folder)
     with atomic_path(folder, is_dir=True) as tmp:
         save_file(trained_state(vla), str(tmp / "model.safetensors"))
@@ -58,6 +59,7 @@ def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: D
             "model": OmegaConf.to_container(model_cfg, resolve=True),
             "head": OmegaConf.to_container(head_cfg, resolve=True),
             "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
+            "data": data or {},
         })
         if run_cfg is not None:
             (tmp / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg, resolve=True))
@@ -80,4 +82,5 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
                          f"({len(set(state) - expected)} unexpected, {len(expected - set(state))} missing tensors)",
                          "the policy folder was altered or written by another version; retrain or restore it")
     vla.backbone.load_state_dict(state, strict=False)
+    vla.data_info = meta.get("data", {})
     return vla.to(device).eval()

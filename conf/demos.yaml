@@ -1,0 +1,20 @@
+# vista-demos: scripted-expert demonstrations written into an episode store.
+defaults:                       # groups composed into this config, in order
+  - paths: default              # filesystem roots
+  - data: metaworld_mt10        # the suite, tasks, render size and output store
+  - _self_
+
+demos:                          # demonstration generation
+  per_task: 20                  # successful episodes to keep per task
+  block: 10                     # episodes per shard: the unit a re-run skips when it is already written
+  workers: 2                    # parallel processes, one environment each
+  seed_base: 0                  # first reset seed; task k, block b use seed_base + 100000 k + 1000 b onwards
+  max_attempts: 3.0             # give up on a block after this many attempts per kept episode
+  drop_noops: true              # drop no-op steps by OpenVLA's rule (translation+rotation ~0, gripper unchanged)
+  compression: lzf              # HDF5 image compression (lzf, gzip or null)
+
+hydra:                          # Hydra's own settings
+  run:                          # single-run output
+    dir: outputs/demos/${now:%Y-%m-%d}/${now:%H-%M-%S}   # this command's log folder
+  job:                          # per-job behaviour
+    chdir: false                # keep the caller's working directory

@@ -1,0 +1,17 @@
+# vista-eval: closed-loop evaluation of a trained policy in a simulator.
+defaults:                       # groups composed into this config, in order
+  - paths: default              # filesystem roots
+  - eval: metaworld             # the protocol: which states, how many episodes, RHC, step limits
+  - _self_
+
+policy: ???                     # folder of a trained policy (a training job's policy/); required
+output_dir: ${hydra:runtime.output_dir}   # where results.json, results.md and videos/ go
+
+hydra:                          # Hydra's own settings
+  run:                          # single-run output
+    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}   # a single evaluation's folder
+  sweep:                        # multirun output
+    dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}  # a multirun's folder
+    subdir: ${hydra.job.num}    # one folder per sweep point
+  job:                          # per-job behaviour
+    chdir: false                # keep the caller's working directory

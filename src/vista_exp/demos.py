@@ -1,0 +1,162 @@
+"""`vista-demos`: scripted-expert demonstrations -> episode store, in parallel, resumable.
+
+Each (task, block) of `demos.block` episodes is one shard, written atomically when the block is
+full; a re-run skips shards already on disk. Episodes start from fresh random resets seeded
+with a recorded seed (never from a suite's fixed evaluation states) and only successes are kept.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from vista_exp.data.store import Episode, EpisodeStore, create_store, finalize_store, write_shard
+from vista_exp.envs.rollout import noop_mask, run_expert_episode
+from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.fileio import write_json
+from vista_exp.train import CONF_DIR
+
+SEEDS_PER_TASK = 100_000
+SEEDS_PER_BLOCK = 1_000
+
+
+@dataclass(frozen=True)
+class Block:
+    suite: str
+    task: str
+    task_index: int
+    block: int
+    n_episodes: int
+    render_size: int
+    seed_start: int
+    max_attempts: int
+    drop_noops: bool
+    root: str
+    compression: str | None
+
+    @property
+    def shard(self) -> str:
+        return f"{self.task}__{self.block:04d}"
+
+
+def generate_block(job: Block) -> dict:
+    """Worker: fill one shard with successful expert episodes; returns attempt/success counts."""
+    from vista_exp.envs import make_env, make_expert
+
+    env = make_env(job.suite, job.task, image_size=job.render_size)
+    try:
+        expert = make_expert(env)
+        episodes, attempts, dropped = [], 0, 0
+        while len(episodes) < job.n_episodes and attempts < job.max_attempts:
+            seed = job.seed_start + attempts
+            attempts += 1
+            traj = run_expert_episode(env, expert, seed)
+            if not traj.success:
+                continue
+            actions = np.stack(traj.actions).astype(np.float32)
+            frames = np.stack(traj.frames["image"])
+            keep = ~noop_mask(actions) if job.drop_noops else np.ones(len(actions), bool)
+            dropped += int((~keep).sum())
+            episodes.append(Episode(images={"image": frames[keep]}, actions=actions[keep], language=env.instruction,
+                                    task=job.task, success=True, source="scripted", seed=seed))
+        if episodes:
+            write_shard(job.root, job.shard, episodes, compression=job.compression)
+        return {"task": job.task, "block": job.block, "attempts": attempts, "kept": len(episodes),
+                "noops_dropped": dropped, "frames": int(sum(len(e) for e in episodes))}
+    finally:
+        env.close()
+
+
+def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
+    from vista_exp.envs import task_names
+
+    all_tasks = task_names(cfg.data.suite)
+    tasks = list(cfg.data.tasks) if cfg.data.tasks else all_tasks
+    unknown = sorted(set(tasks) - set(all_tasks))
+    if unknown:
+        raise VistaError(f"unknown task(s) {unknown} for {cfg.data.suite}", f"use tasks of the suite: {', '.join(all_tasks)}")
+    d = cfg.demos
+    existing = {p.stem for p in root.glob("*.hdf5")}
+    jobs, skipped = [], []
+    for task in tasks:
+        k = all_tasks.index(task)
+        for b in range(-(-int(d.per_task) // int(d.block))):
+            n = min(int(d.block), int(d.per_task) - b * int(d.block))
+            job = Block(cfg.data.suite, task, k, b, n, int(cfg.data.render_size),
+                        int(d.seed_base) + SEEDS_PER_TASK * k + SEEDS_PER_BLOCK * b,
+                        min(SEEDS_PER_BLOCK, int(np.ceil(float(d.max_attempts) * n))), bool(d.drop_noops), str(root),
+                        None if d.compression in (None, "null") else str(d.compression))
+            if job.shard in existing:
+                skipped.append(job.shard)
+            else:
+                jobs.append(job)
+    return jobs, skipped
+
+
+def report_table(rows: list[dict]) -> str:
+    per_task: dict[str, list[int]] = {}
+    for r in rows:
+        a = per_task.setdefault(r["task"], [0, 0, 0])
+        a[0] += r["kept"]
+        a[1] += r["attempts"]
+        a[2] += r["frames"]
+    lines = ["| task | kept | attempts | expert success | frames |", "|---|---:|---:|---:|---:|"]
+    for task, (kept, attempts, frames) in sorted(per_task.items()):
+        lines.append(f"| {task} | {kept} | {attempts} | {100 * kept / max(attempts, 1):.0f}% | {frames} |")
+    return "\n".join(lines)
+
+
+def run(cfg: DictConfig) -> Path:
+    if not cfg.data.get("suite"):
+        raise VistaError(f"data={cfg.data.name} has no simulator suite", "use a simulator dataset, e.g. data=metaworld_mt10")
+    from vista_exp.envs import make_env
+
+    first = cfg.data.tasks[0] if cfg.data.tasks else None
+    from vista_exp.envs import task_names
+
+    probe = make_env(cfg.data.suite, first or task_names(cfg.data.suite)[0], image_size=int(cfg.data.render_size))
+    action_dim = probe.action_dim
+    probe.close()
+    if action_dim != int(cfg.data.action_dim):
+        raise VistaError(f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",
+                         f"set data.action_dim={action_dim}")
+    root = create_store(cfg.data.path, action_dim=action_dim, cameras=["image"], suite=cfg.data.suite,
+                        image_size=int(cfg.data.render_size), gripper="env")
+    jobs, skipped = plan_blocks(cfg, root)
+    total = sum(j.n_episodes for j in jobs)
+    print(f"{len(skipped)} shard(s) already written, {len(jobs)} to generate ({total} episodes) into {root}")
+    rows = []
+    if jobs:
+        ctx = mp.get_context("spawn")  # fresh interpreters: GL contexts must not cross fork()
+        with ctx.Pool(min(int(cfg.demos.workers), len(jobs))) as pool, tqdm(total=total, desc="demonstrations", unit="ep") as bar:
+            for row in pool.imap_unordered(generate_block, jobs):
+                rows.append(row)
+                bar.update(row["kept"])
+    stats = finalize_store(root)
+    table = report_table(rows)
+    if rows:
+        write_json(root / f"demos_report_{len(list(root.glob('demos_report_*.json')))}.json",
+                   {"config": OmegaConf.to_container(cfg.demos, resolve=True), "blocks": rows})
+        print(table)
+    short = [r for r in rows if r["kept"] < next(j.n_episodes for j in jobs if (j.task, j.block) == (r["task"], r["block"]))]
+    store = EpisodeStore(root)
+    print(f"store: {len(store)} episodes, {store.num_frames} frames, {stats.num_transitions} transitions")
+    if short:
+        print(f"warning: {len(short)} block(s) stopped short of their episode count (expert failures); see the table")
+    return root
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="demos")
+@exit_on_user_error
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""What every simulator adapter shares: the interface, the render backend, fast render settings.
+
+Interface (all suites):
+    env.reset(seed=None, init_state=None) -> obs
+    env.step(action [action_dim]) -> (obs, success: bool, done: bool, info: dict)
+    env.instruction: str, env.action_dim: int, env.task: str, env.max_steps: int, env.close()
+    obs["image"]: the upright main camera, uint8 [image_size, image_size, 3]; other cameras and
+    proprioception under other keys.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from vista_exp.errors import VistaError
+
+GL_BACKENDS = ("egl", "osmesa")
+
+
+def ensure_gl_backend() -> str:
+    """Pick MuJoCo's offscreen backend before mujoco is imported (default: egl)."""
+    backend = os.environ.setdefault("MUJOCO_GL", "egl")
+    if backend not in GL_BACKENDS + ("glfw",):
+        raise VistaError(f"MUJOCO_GL={backend!r} is not an offscreen rendering backend",
+                         "set MUJOCO_GL=egl (Mesa's libEGL: apt-get install libegl1) or MUJOCO_GL=osmesa "
+                         "(apt-get install libosmesa6)")
+    return backend
+
+
+def render_backend_error(err: Exception) -> VistaError:
+    backend = os.environ.get("MUJOCO_GL", "egl")
+    return VistaError(f"MuJoCo could not open an offscreen context with MUJOCO_GL={backend} ({type(err).__name__}: {err})",
+                      "install a backend and select it: MUJOCO_GL=egl (apt-get install libegl1 libgl1) or "
+                      "MUJOCO_GL=osmesa (apt-get install libosmesa6)")
+
+
+def fast_render_model(model) -> None:
+    """No shadow map and no multisampling: 3-10x faster CPU rendering (set before the context exists)."""
+    model.vis.quality.shadowsize = 0
+    model.vis.quality.offsamples = 0
+
+
+def fast_render_scene(scene) -> None:
+    """Switch off shadows and reflections on an mjvScene."""
+    import mujoco
+
+    scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+
+
+def upright(frame: np.ndarray) -> np.ndarray:
+    """Both simulators render upside down: rotate 180 degrees."""
+    return np.ascontiguousarray(frame[::-1, ::-1])
+
+
+class SimEnv:
+    """Base class: subclasses set task, instruction, action_dim, max_steps and implement the rest."""
+
+    suite: str
+    task: str
+    instruction: str
+    action_dim: int
+    max_steps: int
+
+    def reset(self, seed: int | None = None, init_state=None) -> dict:
+        raise NotImplementedError
+
+    def step(self, action) -> tuple[dict, bool, bool, dict]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape[0] != self.action_dim:
+            raise VistaError(f"{self.suite} expects {self.action_dim}-dimensional actions, got {a.shape[0]}",
+                             f"use a policy trained on {self.action_dim}-DoF data for {self.suite}")
+        if not np.isfinite(a).all():
+            raise VistaError(f"the action {a.tolist()} has NaN or inf", "check the policy's normalization statistics")
+        return a

@@ -1,0 +1,56 @@
+"""Episode collection shared by demonstration generation and evaluation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+NOOP_EPS = 1e-4
+
+
+@dataclass
+class Trajectory:
+    """frames [T,H,W,3] uint8 per camera, actions [T,D]; success and step count of the episode."""
+
+    frames: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    actions: list[np.ndarray] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
+    success: bool = False
+    steps: int = 0
+
+
+def is_noop(action: np.ndarray, prev_action: np.ndarray | None) -> bool:
+    """OpenVLA's rule: all but the gripper ~0 and the gripper unchanged from the previous action."""
+    if prev_action is None:
+        return bool(np.linalg.norm(action[:-1]) < NOOP_EPS)
+    return bool(np.linalg.norm(action[:-1]) < NOOP_EPS and action[-1] == prev_action[-1])
+
+
+def noop_mask(actions: np.ndarray) -> np.ndarray:
+    """bool [T]: True where the step is a no-op by OpenVLA's rule (compared with the previous step)."""
+    keep = np.ones(len(actions), bool)
+    for t in range(len(actions)):
+        keep[t] = not is_noop(actions[t], actions[t - 1] if t else None)
+    return ~keep
+
+
+def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), state_key: str | None = None,
+                       init_state=None) -> Trajectory:
+    """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from."""
+    obs = env.reset(seed=seed, init_state=init_state)
+    expert.reset()
+    traj = Trajectory(frames={c: [] for c in cameras})
+    for _ in range(env.max_steps):
+        action = np.asarray(expert(obs), np.float32)
+        for c in cameras:
+            traj.frames[c].append(obs[c])
+        if state_key:
+            traj.states.append(np.asarray(obs[state_key], np.float32))
+        traj.actions.append(action)
+        obs, success, done, _ = env.step(action)
+        traj.steps += 1
+        if done:
+            traj.success = success
+            break
+    return traj

@@ -1,0 +1,1 @@
+"""Rollout evaluation with receding horizon control, success statistics."""

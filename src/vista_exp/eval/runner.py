@@ -1,0 +1,178 @@
+"""Closed-loop evaluation of a policy in a simulator with receding horizon control (RHC).
+
+The policy predicts a chunk of H actions; the first `execute_horizon` of them are executed
+before the next query (H-H: the paper's "8-8", H-4: "8-4"). Tasks run in parallel processes,
+each with its own environment and its own copy of the policy.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vista_exp.errors import VistaError
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    policy: str
+    suite: str
+    task: str
+    seeds: tuple[int, ...]          # one reset seed per episode (Meta-World); LIBERO uses init-state indices
+    init_states: bool               # reset from the suite's fixed initial states (index = seed)
+    render_size: int
+    execute_horizon: int
+    max_steps: int | None
+    wait_steps: int
+    wait_action: tuple[float, ...]
+    gripper: str                    # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
+    blind: bool                     # replace the image by a fixed blank frame (how much success comes from vision)
+    video_dir: str | None
+    threads: int
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    seed: int
+    success: bool
+    steps: int
+    policy_seconds: float
+    sim_seconds: float
+    blind: bool = False
+
+
+def openvla_gripper(action: np.ndarray) -> np.ndarray:
+    """OpenVLA's LIBERO gripper: [0, 1] (1 = open) -> {-1 = open, +1 = close}."""
+    a = action.copy()
+    a[..., -1] = -np.sign(2 * a[..., -1] - 1)
+    return a
+
+
+class RecedingHorizonPolicy:
+    """Queries the policy for a chunk and replays its first `execute_horizon` actions."""
+
+    def __init__(self, policy, instruction: str, execute_horizon: int, blank: np.ndarray | None = None):
+        if not 1 <= execute_horizon <= policy.horizon:
+            raise VistaError(f"eval.execute_horizon={execute_horizon} is outside 1..{policy.horizon} (the policy's chunk)",
+                             f"use a value from 1 to {policy.horizon} (the paper: {policy.horizon} or 4)")
+        self.policy, self.instruction, self.k, self.blank = policy, instruction, execute_horizon, blank
+        self.queue: list[np.ndarray] = []
+        self.queries = 0
+
+    def reset(self) -> None:
+        self.queue = []
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        if not self.queue:
+            image = obs["image"] if self.blank is None else self.blank
+            chunk = self.policy.act([image], [self.instruction])[0]
+            self.queries += 1
+            self.queue = list(chunk[: self.k])
+        return self.queue.pop(0)
+
+
+def run_job(job: EvalJob) -> list[EpisodeResult]:
+    import torch
+
+    from vista_exp.envs import make_env
+    from vista_exp.eval.video import write_video
+    from vista_exp.models import load_policy
+
+    torch.set_num_threads(job.threads)
+    policy = load_policy(job.policy)
+    env = make_env(job.suite, job.task, image_size=job.render_size, **({"max_steps": job.max_steps} if job.max_steps else {}))
+    results = []
+    try:
+        blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
+        rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank)
+        init = env.init_states() if job.init_states else None
+        for i, seed in enumerate(job.seeds):
+            policy_s = sim_s = 0.0
+            t0 = time.perf_counter()
+            obs = env.reset(seed=seed, init_state=None if init is None else init[seed])
+            for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol)
+                obs, _, _, _ = env.step(np.asarray(job.wait_action))
+            sim_s += time.perf_counter() - t0
+            rhc.reset()
+            frames = [obs["image"]] if job.video_dir and i == 0 else None
+            success, steps = False, 0
+            while True:
+                t0 = time.perf_counter()
+                action = rhc(obs)
+                if job.gripper == "openvla":
+                    action = openvla_gripper(action)
+                t1 = time.perf_counter()
+                obs, success, done, _ = env.step(action)
+                t2 = time.perf_counter()
+                policy_s, sim_s, steps = policy_s + t1 - t0, sim_s + t2 - t1, steps + 1
+                if frames is not None:
+                    frames.append(obs["image"])
+                if done:
+                    break
+            if frames is not None:
+                write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
+            results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind))
+    finally:
+        env.close()
+    return results
+
+
+def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[EpisodeResult]:
+    """Run evaluation jobs in `workers` spawned processes (GL contexts must not cross fork())."""
+    from tqdm import tqdm
+
+    results: list[EpisodeResult] = []
+    total = sum(len(j.seeds) for j in jobs)
+    with tqdm(total=total, desc="evaluation", unit="ep", disable=not progress) as bar:
+        if workers <= 1:
+            for job in jobs:
+                rows = run_job(job)
+                results += rows
+                bar.update(len(rows))
+        else:
+            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+                for rows in pool.imap_unordered(run_job, jobs):
+                    results += rows
+                    bar.update(len(rows))
+    return sorted(results, key=lambda r: (r.blind, r.task, r.seed))
+
+
+def summarize(results: list[EpisodeResult]) -> dict:
+    """Per-task and mean success with Wilson 95% intervals; wall time split into simulator and policy."""
+    from vista_exp.eval.stats import wilson_interval
+
+    per_task = {}
+    for task in sorted({r.task for r in results}):
+        rows = [r for r in results if r.task == task]
+        s = sum(r.success for r in rows)
+        per_task[task] = {"success_rate": s / len(rows), "successes": s, "episodes": len(rows),
+                          "ci95": list(wilson_interval(s, len(rows))),
+                          "mean_steps": float(np.mean([r.steps for r in rows]))}
+    s, n = sum(r.success for r in results), len(results)
+    policy_s, sim_s = sum(r.policy_seconds for r in results), sum(r.sim_seconds for r in results)
+    return {"success_rate": s / max(n, 1), "successes": s, "episodes": n, "ci95": list(wilson_interval(s, n)),
+            "task_mean_success_rate": float(np.mean([t["success_rate"] for t in per_task.values()])) if per_task else 0.0,
+            "per_task": per_task, "policy_seconds": round(policy_s, 2), "sim_seconds": round(sim_s, 2),
+            "episodes_detail": [asdict(r) for r in results]}
+
+
+def markdown_table(summaries: dict[str, dict]) -> str:
+    """Columns: one per evaluated variant (e.g. policy, blind baseline); rows: tasks + mean."""
+    names = list(summaries)
+    tasks = sorted({t for s in summaries.values() for t in s["per_task"]})
+    head = "| task | " + " | ".join(names) + " |"
+    lines = [head, "|---|" + "---:|" * len(names)]
+
+    def cell(d):
+        lo, hi = d["ci95"]
+        return f"{100 * d['success_rate']:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}] ({d['successes']}/{d['episodes']})"
+
+    for t in tasks:
+        lines.append(f"| {t} | " + " | ".join(cell(summaries[n]["per_task"][t]) for n in names) + " |")
+    lines.append("| **mean** | " + " | ".join(cell(summaries[n]) for n in names) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,95 @@
+"""`vista-eval policy=<folder> eval=metaworld|libero`: success rates with Wilson 95% intervals."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
+from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.train import CONF_DIR
+
+
+def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
+    if action_dim != env_action_dim or stats_dim != env_action_dim:
+        raise VistaError(f"the policy outputs {action_dim}-dimensional actions (statistics over {stats_dim}) but {suite} takes {env_action_dim}",
+                         f"evaluate a policy trained on {suite} data")
+    trained = info.get("suite")
+    if trained and trained != suite:
+        raise VistaError(f"the policy was trained on {trained} data; its normalization statistics do not fit {suite}",
+                         f"set eval.suite={trained}, or train on {suite} demonstrations")
+
+
+def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
+    from vista_exp.envs import make_env, task_names
+
+    policy_dir = Path(str(cfg.policy))
+    if not (policy_dir / "policy.json").exists():
+        raise VistaError(f"no policy at '{policy_dir}'", "set policy= to the policy/ folder of a training job")
+    meta = read_json(policy_dir / "policy.json")
+    info = meta.get("data", {})
+    e = cfg.eval
+    suite = e.suite or info.get("suite")
+    if not suite:
+        raise VistaError("the policy was not trained on simulator data and eval.suite is not set",
+                         "set eval.suite=<suite> (e.g. metaworld_mt10)")
+    tasks = list(e.tasks) if e.tasks else (info.get("tasks") if suite == info.get("suite") and info.get("tasks") else task_names(suite))
+    unknown = sorted(set(tasks) - set(task_names(suite)))
+    if unknown:
+        raise VistaError(f"unknown task(s) {unknown} for {suite}", f"use tasks of the suite: {', '.join(task_names(suite))}")
+    render = int(e.render_size or info.get("render_size") or 128)
+    probe = make_env(suite, tasks[0], image_size=render)
+    env_dim = probe.action_dim
+    probe.close()
+    stats_dim = len(read_json(policy_dir / "normalizer.json")["mask"])
+    check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
+    if len(e.wait_action) != env_dim:
+        raise VistaError(f"eval.wait_action has {len(e.wait_action)} entries but {suite} takes {env_dim}",
+                         f"set eval.wait_action to {env_dim} numbers")
+    gripper = e.gripper or ("openvla" if info.get("gripper") == "openvla" else "env")
+    video_dir = str(Path(cfg.output_dir) / "videos") if e.video else None
+    seeds = tuple(int(e.seed_base) + i for i in range(int(e.episodes_per_task)))
+    jobs = [EvalJob(str(policy_dir), suite, t, seeds, bool(e.init_states), render, int(e.execute_horizon),
+                    int(e.max_steps) if e.max_steps else None, int(e.wait_steps), tuple(float(x) for x in e.wait_action),
+                    gripper, blind, video_dir, int(e.threads))
+            for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
+    return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"]}
+
+
+def run(cfg: DictConfig) -> dict:
+    jobs, setup = plan(cfg)
+    out = Path(cfg.output_dir)
+    results = run_jobs(jobs, int(cfg.eval.workers))
+    summaries = {"policy": summarize([r for r in results if not r.blind])}
+    if cfg.eval.blind_baseline:
+        summaries["blind (blank image)"] = summarize([r for r in results if r.blind])
+    main = summaries["policy"]
+    e = cfg.eval
+    report = {"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
+              "suite": setup["suite"], "execute_horizon": int(e.execute_horizon), "horizon": setup["horizon"],
+              "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}", "episodes_per_task": int(e.episodes_per_task),
+              "policy": str(cfg.policy), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
+              "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
+              "episodes": main["episodes_detail"]}
+    write_json(out / "results.json", report)
+    table = (f"## {setup['suite']}, RHC {report['rhc']}, {e.episodes_per_task} episodes per task\n\n"
+             f"success rate [Wilson 95% interval] (successes/episodes)\n\n{markdown_table(summaries)}\n\n"
+             f"wall time: simulator {main['sim_seconds']:.0f} s, policy {main['policy_seconds']:.0f} s (summed over workers)\n")
+    with atomic_path(out / "results.md") as tmp:
+        tmp.write_text(table)
+    print(table)
+    return report
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
+@exit_on_user_error
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
