@@ -1,0 +1,1 @@
+"""Importers from published dataset formats into the episode store."""

@@ -1,0 +1,66 @@
+"""`vista-import FORMAT SRC OUT`: convert published demonstrations into an episode store.
+
+FORMAT: libero-hdf5 (LIBERO's original files), rlds (OpenVLA's libero_*_no_noops TFRecords),
+lerobot (LeRobot v2 parquet + video). OUT must not exist yet: an import never touches an
+existing store.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vista_exp.data.importers.common import GRIPPER_CONVENTIONS, write_import
+from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.fileio import atomic_path
+
+
+def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = True, gripper: str = "env",
+        wrist: bool = False, image_key: str | None = None, shard_size: int = 50) -> Path:
+    if gripper not in GRIPPER_CONVENTIONS:
+        raise VistaError(f"unknown gripper convention {gripper!r}", f"use one of {GRIPPER_CONVENTIONS}")
+    out_path = Path(out)
+    if out_path.exists():
+        raise VistaError(f"'{out_path}' already exists", "import into a new folder; existing stores are never modified")
+    if not Path(src).exists():
+        raise VistaError(f"'{src}' does not exist", "pass the downloaded dataset's folder or file")
+    if fmt == "libero-hdf5":
+        from vista_exp.data.importers.libero_hdf5 import read_libero_hdf5 as reader
+        episodes, source = reader(src, wrist=wrist), "libero_hdf5"
+    elif fmt == "rlds":
+        from vista_exp.data.importers.rlds import read_rlds
+        episodes, source = read_rlds(src, action_dim=action_dim, wrist=wrist), "rlds"
+    elif fmt == "lerobot":
+        from vista_exp.data.importers.lerobot import read_lerobot
+        episodes, source = read_lerobot(src, image_key=image_key), "lerobot"
+    else:
+        raise VistaError(f"unknown format {fmt!r}", "use libero-hdf5, rlds or lerobot")
+    cameras = ["image", "wrist"] if wrist and fmt != "lerobot" else ["image"]
+    # the whole store appears at once: a failed import leaves no partial store behind
+    with atomic_path(out_path, is_dir=True) as tmp:
+        write_import(tmp, episodes, action_dim, cameras, source, drop_noops, gripper, shard_size)
+    return out_path
+
+
+@exit_on_user_error
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("format", choices=["libero-hdf5", "rlds", "lerobot"])
+    p.add_argument("src", help="downloaded dataset (folder or file)")
+    p.add_argument("out", help="new episode store folder")
+    p.add_argument("--action-dim", type=int, default=7, help="declared action dimension (LIBERO: 7)")
+    p.add_argument("--keep-noops", action="store_true", help="keep no-op steps (dropped by OpenVLA's rule by default)")
+    p.add_argument("--gripper", default="env", choices=GRIPPER_CONVENTIONS,
+                   help="env: as recorded (-1 open, +1 close); openvla: [0, 1] with 1 = open, as OpenVLA trains")
+    p.add_argument("--wrist", action="store_true", help="also import the wrist camera")
+    p.add_argument("--image-key", default=None, help="LeRobot: which image/video feature is the main camera")
+    a = p.parse_args(argv)
+    out = run(a.format, a.src, a.out, a.action_dim, not a.keep_noops, a.gripper, a.wrist, a.image_key)
+    from vista_exp.data.store import EpisodeStore
+
+    store = EpisodeStore(out)
+    print(f"imported {len(store)} episodes ({store.num_frames} frames) into {out}")
+
+
+if __name__ == "__main__":
+    main()

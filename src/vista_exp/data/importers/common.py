@@ -1,0 +1,50 @@
+"""What every importer does after reading: optional no-op filtering, gripper convention, sharded writes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from vista_exp.data.store import Episode, create_store, finalize_store, write_shard
+from vista_exp.envs.rollout import noop_mask
+
+GRIPPER_CONVENTIONS = ("env", "openvla")
+
+
+def to_openvla_gripper(actions: np.ndarray) -> np.ndarray:
+    """-1 open / +1 close -> OpenVLA's LIBERO convention: clip to [0, 1], then invert (1 = open)."""
+    a = actions.copy()
+    a[:, -1] = 1.0 - np.clip(a[:, -1], 0.0, 1.0)
+    return a
+
+
+def finish_episode(ep: Episode, drop_noops: bool, gripper: str) -> Episode:
+    actions = np.asarray(ep.actions, np.float32)
+    keep = ~noop_mask(actions) if drop_noops else np.ones(len(actions), bool)
+    if gripper == "openvla":
+        actions = to_openvla_gripper(actions)
+    ep.images = {k: v[keep] for k, v in ep.images.items()}
+    ep.extra = {k: np.asarray(v)[keep] for k, v in ep.extra.items()}
+    ep.actions = actions[keep]
+    return ep
+
+
+def write_import(out: str | Path, episodes: Iterable[Episode], action_dim: int, cameras: list[str], source: str,
+                 drop_noops: bool, gripper: str, shard_size: int = 50, **meta) -> Path:
+    """Write episodes into a new store at `out`, `shard_size` episodes per shard, then its statistics."""
+    root = create_store(out, action_dim=action_dim, cameras=cameras, source=source, gripper=gripper, **meta)
+    batch, index = [], 0
+    for ep in episodes:
+        ep = finish_episode(ep, drop_noops, gripper)
+        if len(ep) == 0:
+            continue
+        batch.append(ep)
+        if len(batch) == shard_size:
+            write_shard(root, f"{source}_{index:05d}", batch)
+            batch, index = [], index + 1
+    if batch:
+        write_shard(root, f"{source}_{index:05d}", batch)
+    finalize_store(root)
+    return Path(root)
