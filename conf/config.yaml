@@ -1,6 +1,7 @@
 # vista-train: one training stage of VISTA, composed from the groups below.
 # Override any group or key on the command line, e.g. `vista-train profile=smoke stage.lr=1e-4`.
-defaults:                       # groups composed into this config, in order
+defaults:                       # groups composed into this config, in order (later ones override earlier)
+  - _self_                      # this file first, so groups and experiments can override its keys
   - paths: default              # filesystem roots
   - data: synthetic             # which episode store and how samples are cut from it
   - model: tiny                 # backbone (and whether it trains fully or through LoRA)
@@ -8,9 +9,8 @@ defaults:                       # groups composed into this config, in order
   - stage: sft                  # training stage (Stage 0 SFT)
   - trainer: cpu                # Lightning Trainer settings for the hardware
   - logger: wandb               # where metrics go (wandb offline + csv)
-  - profile: cpu                # run size: smoke (CI, seconds), cpu (minutes)
-  - optional experiment: null   # a file in conf/experiment/ overriding any of the above
-  - _self_
+  - optional experiment: null   # a file in conf/experiment/: what to run (a paper row, an ablation)
+  - profile: cpu                # how big to run it, applied last: smoke (CI, seconds), cpu (minutes)
 
 seed: 0                         # seeds Python, numpy, torch and DataLoader workers
 horizon: 8                      # H: actions per predicted chunk (the paper: 8)

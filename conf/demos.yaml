@@ -1,8 +1,9 @@
 # vista-demos: scripted-expert demonstrations written into an episode store.
-defaults:                       # groups composed into this config, in order
+defaults:                       # groups composed into this config, in order (later ones override earlier)
+  - _self_                      # this file first, so groups and experiments can override its keys
   - paths: default              # filesystem roots
   - data: metaworld_mt10        # the suite, tasks, render size and output store
-  - _self_
+  - optional experiment: null   # an experiment file fixing the data it trains on
 
 demos:                          # demonstration generation
   per_task: 20                  # successful episodes to keep per task

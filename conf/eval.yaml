@@ -1,8 +1,8 @@
 # vista-eval: closed-loop evaluation of a trained policy in a simulator.
-defaults:                       # groups composed into this config, in order
+defaults:                       # groups composed into this config, in order (later ones override earlier)
+  - _self_                      # this file first, so groups and experiments can override its keys
   - paths: default              # filesystem roots
   - eval: metaworld             # the protocol: which states, how many episodes, RHC, step limits
-  - _self_
 
 policy: ???                     # folder of a trained policy (a training job's policy/); required
 output_dir: ${hydra:runtime.output_dir}   # where results.json, results.md and videos/ go

@@ -67,7 +67,7 @@ def generate_block(job: Block) -> dict:
                                     task=job.task, success=True, source="scripted", seed=seed))
         if episodes:
             write_shard(job.root, job.shard, episodes, compression=job.compression)
-        return {"task": job.task, "block": job.block, "attempts": attempts, "kept": len(episodes),
+        return {"task": job.task, "block": job.block, "wanted": job.n_episodes, "attempts": attempts, "kept": len(episodes),
                 "noops_dropped": dropped, "frames": int(sum(len(e) for e in episodes))}
     finally:
         env.close()
@@ -115,12 +115,10 @@ def report_table(rows: list[dict]) -> str:
 def run(cfg: DictConfig) -> Path:
     if not cfg.data.get("suite"):
         raise VistaError(f"data={cfg.data.name} has no simulator suite", "use a simulator dataset, e.g. data=metaworld_mt10")
-    from vista_exp.envs import make_env
+    from vista_exp.envs import make_env, task_names
 
-    first = cfg.data.tasks[0] if cfg.data.tasks else None
-    from vista_exp.envs import task_names
-
-    probe = make_env(cfg.data.suite, first or task_names(cfg.data.suite)[0], image_size=int(cfg.data.render_size))
+    first = cfg.data.tasks[0] if cfg.data.tasks else task_names(cfg.data.suite)[0]
+    probe = make_env(cfg.data.suite, first, image_size=int(cfg.data.render_size))
     action_dim = probe.action_dim
     probe.close()
     if action_dim != int(cfg.data.action_dim):
@@ -144,7 +142,7 @@ def run(cfg: DictConfig) -> Path:
         write_json(root / f"demos_report_{len(list(root.glob('demos_report_*.json')))}.json",
                    {"config": OmegaConf.to_container(cfg.demos, resolve=True), "blocks": rows})
         print(table)
-    short = [r for r in rows if r["kept"] < next(j.n_episodes for j in jobs if (j.task, j.block) == (r["task"], r["block"]))]
+    short = [r for r in rows if r["kept"] < r["wanted"]]
     store = EpisodeStore(root)
     print(f"store: {len(store)} episodes, {store.num_frames} frames, {stats.num_transitions} transitions")
     if short:

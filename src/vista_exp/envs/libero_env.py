@@ -36,7 +36,8 @@ def task_names(suite: str) -> list[str]:
 class LiberoEnv(SimEnv):
     action_dim = 7
 
-    def __init__(self, suite: str, task: str, image_size: int = 128, wrist: bool = False, max_steps: int | None = None):
+    def __init__(self, suite: str, task: str, image_size: int = 128, wrist: bool = False, max_steps: int | None = None,
+                 fast_render: bool = True):
         ensure_gl_backend()
         bench = _benchmark(suite)
         names = [bench.get_task(i).name for i in range(bench.n_tasks)]
@@ -60,11 +61,8 @@ class LiberoEnv(SimEnv):
             # hard_reset=False keeps one simulator (and one render context) across resets: 0.15 s instead of 5 s
             self._env = OffScreenRenderEnv(bddl_file_name=bddl, camera_heights=self.image_size,
                                            camera_widths=self.image_size, camera_names=cameras, hard_reset=False)
-            sim = self._env.env.sim
-            fast_render_model(sim.model)
-            ctx = sim._render_context_offscreen
-            ctx._set_mujoco_context_and_buffers()  # rebuild the context so the new shadow/multisample sizes apply
-            fast_render_scene(ctx.scn)
+            self.fast_render = fast_render
+            self._apply_render_settings()
         except VistaError:
             raise
         except Exception as err:
@@ -73,6 +71,14 @@ class LiberoEnv(SimEnv):
             raise
         self._steps = 0
         self._raw: dict = {}
+
+    def _apply_render_settings(self) -> None:
+        if self.fast_render:
+            sim = self._env.env.sim
+            fast_render_model(sim.model)
+            ctx = sim._render_context_offscreen
+            ctx._set_mujoco_context_and_buffers()  # rebuild the context so the new shadow/multisample sizes apply
+            fast_render_scene(ctx.scn)
 
     def init_states(self) -> np.ndarray:
         """The suite's fixed initial states for this task [50, state_dim] (held out for evaluation)."""
@@ -92,8 +98,15 @@ class LiberoEnv(SimEnv):
         return self._raw
 
     def reset(self, seed: int | None = None, init_state=None) -> dict:
+        """A fixed initial state restores every joint, so a cheap soft reset suffices; a fresh random scene
+        needs the model rebuilt (a soft reset leaves objects placed on fixtures floating or falling)."""
+        inner = self._env.env
+        inner.hard_reset = init_state is None
         self._env.seed(0 if seed is None else int(seed))
         raw = self._env.reset()
+        if inner.hard_reset:
+            self._apply_render_settings()  # the rebuilt model and render context have the defaults again
+            raw = self._env.env._get_observations(force_update=True)
         if init_state is not None:
             raw = self._env.set_init_state(np.asarray(init_state))
         self._steps = 0

@@ -51,7 +51,7 @@ class MetaWorldEnv(SimEnv):
     action_dim = 4
 
     def __init__(self, suite: str, task: str, image_size: int = 128, camera: str = "corner",
-                 extra_cameras: tuple[str, ...] = (), max_steps: int = 500):
+                 extra_cameras: tuple[str, ...] = (), max_steps: int = 500, fast_render: bool = True):
         if task not in SUITES[suite]:
             raise VistaError(f"unknown task {task!r} for {suite}", f"use one of: {', '.join(SUITES[suite])}")
         for cam in (camera, *extra_cameras):
@@ -66,12 +66,14 @@ class MetaWorldEnv(SimEnv):
         cls = metaworld.env_dict.ALL_V3_ENVIRONMENTS[task]
         self._env = cls(render_mode="rgb_array", camera_name=camera, width=self.image_size, height=self.image_size)
         self._env.max_path_length = self.max_steps + 1  # our own step limit decides the episode end
-        fast_render_model(self._env.model)
+        if fast_render:
+            fast_render_model(self._env.model)
         try:
             viewer = self._env.mujoco_renderer._get_viewer("rgb_array")
         except Exception as err:  # EGL/OSMesa failures surface as assorted library errors
             raise render_backend_error(err) from err
-        fast_render_scene(viewer.scn)
+        if fast_render:
+            fast_render_scene(viewer.scn)
         self._steps = 0
         self._state = None
 

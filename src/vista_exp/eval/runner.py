@@ -76,50 +76,57 @@ class RecedingHorizonPolicy:
         return self.queue.pop(0)
 
 
+def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
+    """Run job.seeds episodes of `policy` (anything with .horizon and .act(images, instructions)) in `env`."""
+    from vista_exp.eval.video import write_video
+
+    blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
+    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank)
+    init = env.init_states() if job.init_states else None
+    results = []
+    for i, seed in enumerate(job.seeds):
+        policy_s = sim_s = 0.0
+        t0 = time.perf_counter()
+        obs = env.reset(seed=seed, init_state=None if init is None else init[seed])
+        for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol)
+            obs, _, _, _ = env.step(np.asarray(job.wait_action))
+        sim_s += time.perf_counter() - t0
+        rhc.reset()
+        frames = [obs["image"]] if job.video_dir and i == 0 else None
+        success, steps = False, 0
+        while True:
+            t0 = time.perf_counter()
+            action = rhc(obs)
+            if job.gripper == "openvla":
+                action = openvla_gripper(action)
+            t1 = time.perf_counter()
+            obs, success, done, _ = env.step(action)
+            t2 = time.perf_counter()
+            policy_s, sim_s, steps = policy_s + t1 - t0, sim_s + t2 - t1, steps + 1
+            if frames is not None:
+                frames.append(obs["image"])
+            if done:
+                break
+        if frames is not None:
+            write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
+        results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind))
+    return results
+
+
 def run_job(job: EvalJob) -> list[EpisodeResult]:
+    """Worker: load the policy and an environment, run the job's episodes."""
     import torch
 
     from vista_exp.envs import make_env
-    from vista_exp.eval.video import write_video
     from vista_exp.models import load_policy
 
     torch.set_num_threads(job.threads)
     policy = load_policy(job.policy)
     env = make_env(job.suite, job.task, image_size=job.render_size, **({"max_steps": job.max_steps} if job.max_steps else {}))
-    results = []
     try:
-        blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
-        rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank)
-        init = env.init_states() if job.init_states else None
-        for i, seed in enumerate(job.seeds):
-            policy_s = sim_s = 0.0
-            t0 = time.perf_counter()
-            obs = env.reset(seed=seed, init_state=None if init is None else init[seed])
-            for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol)
-                obs, _, _, _ = env.step(np.asarray(job.wait_action))
-            sim_s += time.perf_counter() - t0
-            rhc.reset()
-            frames = [obs["image"]] if job.video_dir and i == 0 else None
-            success, steps = False, 0
-            while True:
-                t0 = time.perf_counter()
-                action = rhc(obs)
-                if job.gripper == "openvla":
-                    action = openvla_gripper(action)
-                t1 = time.perf_counter()
-                obs, success, done, _ = env.step(action)
-                t2 = time.perf_counter()
-                policy_s, sim_s, steps = policy_s + t1 - t0, sim_s + t2 - t1, steps + 1
-                if frames is not None:
-                    frames.append(obs["image"])
-                if done:
-                    break
-            if frames is not None:
-                write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
-            results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind))
+        return rollout_episodes(env, policy, job)
     finally:
         env.close()
-    return results
 
 
 def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[EpisodeResult]:
@@ -176,3 +183,20 @@ def markdown_table(summaries: dict[str, dict]) -> str:
         lines.append(f"| {t} | " + " | ".join(cell(summaries[n]["per_task"][t]) for n in names) + " |")
     lines.append("| **mean** | " + " | ".join(cell(summaries[n]) for n in names) + " |")
     return "\n".join(lines)
+
+
+class ExpertChunkPolicy:
+    """A scripted expert behind the policy interface, to check the evaluation loop itself.
+
+    The expert reads the simulator state, not the image; each chunk repeats its current action,
+    so receding horizon control with a small execute_horizon still lets a P-controller succeed.
+    """
+
+    def __init__(self, env, horizon: int = 8):
+        from vista_exp.envs import make_expert
+
+        self.expert, self.horizon = make_expert(env), horizon
+
+    def act(self, images, instructions) -> np.ndarray:
+        a = np.asarray(self.expert({}), np.float32)
+        return np.repeat(a[None, None], self.horizon, axis=1).repeat(len(images), axis=0)

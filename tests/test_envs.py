@@ -1,0 +1,89 @@
+"""The simulator adapters, their scripted experts and the evaluation loop, on the real simulators."""
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from vista_exp.envs import make_env, make_expert, task_names  # noqa: E402
+from vista_exp.envs.rollout import noop_mask, run_expert_episode  # noqa: E402
+from vista_exp.errors import VistaError  # noqa: E402
+from vista_exp.eval.runner import EvalJob, ExpertChunkPolicy, openvla_gripper, rollout_episodes, summarize  # noqa: E402
+from vista_exp.eval.stats import wilson_interval  # noqa: E402
+
+MW_TASKS = ["reach-v3", "drawer-close-v3", "button-press-topdown-v3", "window-open-v3"]
+
+
+@pytest.mark.slow
+def test_metaworld_adapter_resets_steps_renders_deterministically():
+    with make_env("metaworld_mt10", "drawer-open-v3", image_size=48) as env:
+        assert env.action_dim == 4 and env.instruction == "open the drawer"
+        a = env.reset(seed=3)
+        assert a["image"].shape == (48, 48, 3) and a["image"].dtype == np.uint8 and a["state"].shape == (39,)
+        b = env.reset(seed=3)
+        np.testing.assert_array_equal(a["image"], b["image"])
+        assert not np.array_equal(env.reset(seed=4)["state"], b["state"])
+        obs, success, done, info = env.step(np.array([0.0, 0.0, 0.0, -1.0]))
+        assert obs["image"].shape == (48, 48, 3) and not done and success is False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", MW_TASKS)
+def test_metaworld_expert_solves_a_seeded_episode(task):
+    with make_env("metaworld_mt10", task, image_size=32) as env:
+        traj = run_expert_episode(env, make_expert(env), seed=11)
+        assert traj.success and traj.steps < env.max_steps
+
+
+@pytest.mark.slow
+def test_evaluation_loop_with_rhc_reaches_success_on_metaworld(tmp_path):
+    with make_env("metaworld_mt10", "drawer-close-v3", image_size=32) as env:
+        job = EvalJob(policy="expert", suite="metaworld_mt10", task="drawer-close-v3", seeds=(10**9, 10**9 + 1),
+                      init_states=False, render_size=32, execute_horizon=4, max_steps=300, wait_steps=0,
+                      wait_action=(0.0, 0.0, 0.0, -1.0), gripper="env", blind=False, video_dir=str(tmp_path), threads=1)
+        results = rollout_episodes(env, ExpertChunkPolicy(env, horizon=8), job)
+    summary = summarize(results)
+    assert summary["success_rate"] > 0 and summary["per_task"]["drawer-close-v3"]["episodes"] == 2
+    assert (tmp_path / "drawer-close-v3.mp4").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_libero_adapter_and_planner_on_spatial():
+    task = task_names("libero_spatial")[0]
+    with make_env("libero_spatial", task, image_size=48) as env:
+        assert env.action_dim == 7 and env.max_steps == 220 and "black bowl" in env.instruction
+        init = env.init_states()
+        assert init.shape[0] == 50
+        obs = env.reset(seed=0, init_state=init[0])
+        assert obs["image"].shape == (48, 48, 3) and obs["image"].dtype == np.uint8
+        obs, success, done, _ = env.step(np.zeros(7))
+        assert not done
+        traj = run_expert_episode(env, make_expert(env), seed=0)
+        assert traj.success
+
+
+def test_unknown_suite_and_task_are_clear_errors():
+    with pytest.raises(VistaError, match="unknown suite"):
+        make_env("metaworld_mt11", "reach-v3")
+    with pytest.raises(VistaError, match="unknown task"):
+        make_env("metaworld_mt10", "fly-v3")
+
+
+def test_bad_render_backend_names_the_choices(monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "directx")
+    with pytest.raises(VistaError, match="osmesa"):
+        make_env("metaworld_mt10", "reach-v3")
+
+
+def test_noop_rule_and_openvla_gripper():
+    a = np.array([[0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, 1], [0.1, 0, 0, 0, 0, 0, 1]], float)
+    assert noop_mask(a).tolist() == [True, True, False, False]
+    np.testing.assert_array_equal(openvla_gripper(np.array([[0.0] * 6 + [1.0], [0.0] * 6 + [0.0]]))[:, -1], [-1, 1])
+
+
+def test_wilson_interval_hand_values():
+    lo, hi = wilson_interval(5, 10)
+    assert abs(lo - 0.2366) < 1e-3 and abs(hi - 0.7634) < 1e-3
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
