@@ -12,7 +12,6 @@ import argparse
 import itertools
 
 import torch
-
 from common import bench_store, compose, machine, rate, write_section
 
 

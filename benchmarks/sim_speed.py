@@ -12,7 +12,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-
 from common import OUT, machine, write_section  # noqa: E402
 
 
@@ -34,9 +33,10 @@ def steps_per_second(suite: str, task: str, size: int, fast: bool, steps: int) -
 
 
 def demos_per_minute(workers: int) -> float:
-    from hydra import compose as hcompose, initialize_config_dir
-
     from common import ROOT
+    from hydra import compose as hcompose
+    from hydra import initialize_config_dir
+
     from vista_exp.demos import run
 
     path = OUT / f"demos_w{workers}"

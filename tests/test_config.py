@@ -1,10 +1,9 @@
 from pathlib import Path
 
 import pytest
+from conftest import CONF, compose_cfg
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
-
-from conftest import CONF, compose_cfg
 
 GROUPS = ["data", "model", "model/lora", "head", "stage", "trainer", "logger", "profile", "experiment"]
 

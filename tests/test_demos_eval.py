@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_dir
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from conftest import CONF  # noqa: E402
+
 from vista_exp.data.store import EpisodeStore  # noqa: E402
 from vista_exp.errors import VistaError  # noqa: E402
 

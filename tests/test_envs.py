@@ -10,7 +10,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from vista_exp.envs import make_env, make_expert, task_names  # noqa: E402
 from vista_exp.envs.rollout import noop_mask, run_expert_episode  # noqa: E402
 from vista_exp.errors import VistaError  # noqa: E402
-from vista_exp.eval.runner import EvalJob, ExpertChunkPolicy, openvla_gripper, rollout_episodes, summarize  # noqa: E402
+from vista_exp.eval.runner import (  # noqa: E402
+    EvalJob,
+    ExpertChunkPolicy,
+    openvla_gripper,
+    rollout_episodes,
+    summarize,
+)
 from vista_exp.eval.stats import wilson_interval  # noqa: E402
 
 MW_TASKS = ["reach-v3", "drawer-close-v3", "button-press-topdown-v3", "window-open-v3"]

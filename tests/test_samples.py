@@ -4,7 +4,13 @@ import torch
 
 from vista_exp.data.augment import center_crop, openvla_augment
 from vista_exp.data.prompts import PromptTemplate
-from vista_exp.data.samples import IGNORE, FrameDataset, chunk_indices, collate, split_episodes
+from vista_exp.data.samples import (
+    IGNORE,
+    FrameDataset,
+    chunk_indices,
+    collate,
+    split_episodes,
+)
 from vista_exp.errors import VistaError
 
 

@@ -4,7 +4,13 @@ import h5py
 import numpy as np
 import pytest
 
-from vista_exp.data.store import Episode, EpisodeStore, create_store, finalize_store, write_shard
+from vista_exp.data.store import (
+    Episode,
+    EpisodeStore,
+    create_store,
+    finalize_store,
+    write_shard,
+)
 from vista_exp.errors import VistaError
 
 

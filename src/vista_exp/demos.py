@@ -11,16 +11,21 @@ import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 
-import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from vista_exp.data.store import Episode, EpisodeStore, create_store, finalize_store, write_shard
+from vista_exp.cli import hydra_command
+from vista_exp.data.store import (
+    Episode,
+    EpisodeStore,
+    create_store,
+    finalize_store,
+    write_shard,
+)
 from vista_exp.envs.rollout import noop_mask, run_expert_episode
-from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
-from vista_exp.train import CONF_DIR
 
 SEEDS_PER_TASK = 100_000
 SEEDS_PER_BLOCK = 1_000
@@ -150,10 +155,7 @@ def run(cfg: DictConfig) -> Path:
     return root
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="demos")
-@exit_on_user_error
-def main(cfg: DictConfig) -> None:
-    run(cfg)
+main = hydra_command("demos", run)
 
 
 if __name__ == "__main__":

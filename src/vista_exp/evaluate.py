@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.cli import hydra_command
+from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
 from vista_exp.fileio import atomic_path, read_json, write_json
-from vista_exp.train import CONF_DIR
 
 
 def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
@@ -85,10 +83,7 @@ def run(cfg: DictConfig) -> dict:
     return report
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
-@exit_on_user_error
-def main(cfg: DictConfig) -> None:
-    run(cfg)
+main = hydra_command("eval", run)
 
 
 if __name__ == "__main__":

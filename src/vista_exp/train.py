@@ -9,21 +9,19 @@ import shutil
 import time
 from pathlib import Path
 
-import hydra
 import lightning as L
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.actions import Normalizer
+from vista_exp.cli import hydra_command
 from vista_exp.data.datamodule import InstructionDataModule, open_store
 from vista_exp.data.prompts import PromptTemplate
-from vista_exp.errors import VistaError, exit_on_user_error
+from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
 from vista_exp.models import build_tokenizer, build_vla, save_policy
 from vista_exp.stages import SFTModule
-
-CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
 
 def prompts(cfg: DictConfig) -> tuple[PromptTemplate, PromptTemplate]:
@@ -104,10 +102,7 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
-@exit_on_user_error  # inside Hydra's handler, which would otherwise print a traceback for user errors
-def main(cfg: DictConfig) -> None:
-    run(cfg)
+main = hydra_command("config", run)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,6 @@ from __future__ import annotations
 from vista_exp.envs.base import SimEnv
 from vista_exp.errors import VistaError
 
-
 LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 
 

@@ -12,7 +12,14 @@ import os
 
 import numpy as np
 
-from vista_exp.envs.base import SimEnv, ensure_gl_backend, fast_render_model, fast_render_scene, render_backend_error, upright
+from vista_exp.envs.base import (
+    SimEnv,
+    ensure_gl_backend,
+    fast_render_model,
+    fast_render_scene,
+    render_backend_error,
+    upright,
+)
 from vista_exp.errors import VistaError
 
 MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520, "libero_90": 400}

@@ -17,6 +17,7 @@ from vista_exp.envs.libero_env import LiberoEnv
 from vista_exp.errors import VistaError
 
 POS_SCALE = 0.05  # metres per unit action (robosuite OSC_POSE output_max)
+ROT_SCALE = 0.5   # radians per unit action
 OPEN, CLOSE = -1.0, 1.0
 
 
@@ -29,18 +30,23 @@ class Grasp:
     dz: float = 0.0           # grasp height above the body origin
     approach: float = 0.12    # height above the grasp to come from
     place_dz: float = 0.10    # release height of the object's body origin above the destination's
+    yaw: float = 0.0          # hand rotation about the vertical (radians) from the start pose, held all episode
 
 
 GRASPS = {
+    # in a drawer the side walls leave no room for the fingers at the bowl's side rim: take the front rim
+    "bowl@drawer": Grasp(dx=-0.045, dz=0.015, place_dz=0.04, yaw=np.pi / 2),
     "bowl": Grasp(dy=0.045, dz=0.015, place_dz=0.04),
     "ramekin": Grasp(dy=0.03, dz=0.01, place_dz=0.04),
     "default": Grasp(dz=0.03, place_dz=0.12),
 }
 
 
-def grasp_for(name: str) -> Grasp:
+def grasp_for(name: str, task: str = "") -> Grasp:
+    """The first entry whose object key is in `name` and whose '@context' (if any) is in the task name."""
     for key, g in GRASPS.items():
-        if key in name:
+        obj, _, context = key.partition("@")
+        if obj in name and (not context or context in task):
             return g
     return GRASPS["default"]
 
@@ -55,18 +61,25 @@ class LiberoPickPlaceExpert:
             raise VistaError(f"the scripted planner needs one object and one destination; {env.task} names {interest}",
                              "use a pick-and-place suite (libero_spatial, libero_object) or import demonstrations")
         self.env, self.obj, self.dest = env, interest[0], interest[1]
-        self.grasp = grasp_for(self.obj)
+        self.grasp = grasp_for(self.obj, env.task)
         self.gain, self.tol, self.settle_steps = gain, tol, settle_steps
         self.reset()
 
     def reset(self) -> None:
         self.phase, self.t, self.phase_t = "settle", 0, 0
+        self.target_rot = None  # set from the first observed hand orientation
         self.lift_z = None
         self.held = None  # eef - object once grasped: where the hand must go to put the object somewhere
 
     def _move(self, eef: np.ndarray, target: np.ndarray, gripper: float) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
         a = np.zeros(7, np.float32)
         a[:3] = np.clip(self.gain * (target - eef) / POS_SCALE, -1.0, 1.0)
+        current = Rotation.from_quat(self.env.raw_obs["robot0_eef_quat"])  # (x, y, z, w), as robosuite
+        if self.target_rot is None:
+            self.target_rot = Rotation.from_euler("z", self.grasp.yaw) * current
+        a[3:6] = np.clip((self.target_rot * current.inv()).as_rotvec() / ROT_SCALE, -1.0, 1.0)
         a[6] = gripper
         return a
 
@@ -84,7 +97,7 @@ class LiberoPickPlaceExpert:
         if self.phase == "settle":
             if self.phase_t >= self.settle_steps:
                 self._next("above")
-            return self._move(eef, eef, OPEN) * np.array([0, 0, 0, 0, 0, 0, 1], np.float32)
+            return self._move(eef, eef, OPEN) * np.array([0, 0, 0, 1, 1, 1, 1], np.float32)
         if self.phase == "above":
             target = grasp_at + np.array([0, 0, g.approach])
             if np.linalg.norm(target - eef) < 2 * self.tol or self.phase_t > 60:

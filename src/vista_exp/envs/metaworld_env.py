@@ -11,7 +11,14 @@ import pickle
 
 import numpy as np
 
-from vista_exp.envs.base import SimEnv, ensure_gl_backend, fast_render_model, fast_render_scene, render_backend_error, upright
+from vista_exp.envs.base import (
+    SimEnv,
+    ensure_gl_backend,
+    fast_render_model,
+    fast_render_scene,
+    render_backend_error,
+    upright,
+)
 from vista_exp.errors import VistaError
 
 INSTRUCTIONS = {

@@ -10,7 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from omegaconf import DictConfig
-from transformers import LlamaConfig, LlavaConfig, LlavaForConditionalGeneration, SiglipVisionConfig
+from transformers import (
+    LlamaConfig,
+    LlavaConfig,
+    LlavaForConditionalGeneration,
+    SiglipVisionConfig,
+)
 
 from vista_exp.errors import VistaError
 

@@ -1,0 +1,26 @@
+"""The Hydra command wrapper shared by vista-train, vista-demos and vista-eval."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable
+
+import hydra
+from omegaconf import DictConfig
+
+from vista_exp.errors import exit_on_user_error
+
+CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
+
+
+def hydra_command(config_name: str, run: Callable[[DictConfig], object]) -> Callable[[], None]:
+    """A console entry point composing conf/<config_name>.yaml; user errors become one message, exit 2
+    (caught inside Hydra's handler, which would otherwise print a traceback)."""
+
+    @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
+    @exit_on_user_error
+    def main(cfg: DictConfig) -> None:
+        run(cfg)
+
+    return main
