@@ -67,7 +67,8 @@ def setup(cfg: DictConfig):
                                cfg.data.val_batch_size)
     if cfg.stage.name != "sft":
         raise VistaError(f"stage={cfg.stage.name} is not available in vista-train", "use stage=sft")
-    module = SFTModule(vla, cfg.stage.lr, cfg.stage.weight_decay, cfg.stage.val_decode)
+    module = SFTModule(vla, cfg.stage.lr, cfg.stage.weight_decay, cfg.stage.val_decode, schedule=cfg.stage.schedule,
+                       warmup_steps=cfg.stage.warmup_steps, min_lr_ratio=cfg.stage.min_lr_ratio)
     return vla, dm, module
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import lightning as L
 import torch
 
@@ -9,17 +11,35 @@ from vista_exp.models.vla import VLA
 
 
 class StageModule(L.LightningModule):
-    def __init__(self, vla: VLA, lr: float, weight_decay: float = 0.0):
+    def __init__(self, vla: VLA, lr: float, weight_decay: float = 0.0, schedule: str = "constant",
+                 warmup_steps: int = 0, min_lr_ratio: float = 0.1):
         super().__init__()
+        if schedule not in ("constant", "cosine"):
+            raise ValueError(f"stage.schedule must be constant or cosine, not {schedule!r}")
         self.vla = vla
         self.lr, self.weight_decay = float(lr), float(weight_decay)
+        self.schedule, self.warmup_steps, self.min_lr_ratio = schedule, int(warmup_steps), float(min_lr_ratio)
 
     def trainable_parameters(self) -> list[torch.nn.Parameter]:
         return [p for p in self.vla.parameters() if p.requires_grad]
 
+    def lr_factor(self, step: int, total: int) -> float:
+        """Multiplier of the base learning rate at `step`: 1 (constant) or linear warm-up then cosine decay."""
+        if self.schedule == "constant":
+            return 1.0
+        if step < self.warmup_steps:
+            return (step + 1) / self.warmup_steps
+        progress = min(1.0, (step - self.warmup_steps) / max(1, total - self.warmup_steps))
+        return self.min_lr_ratio + (1 - self.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
     def configure_optimizers(self):
-        # the paper trains every stage with Adam at a constant learning rate
-        return torch.optim.Adam(self.trainable_parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        # the paper trains every stage with Adam at a constant learning rate (stage.schedule=constant)
+        opt = torch.optim.Adam(self.trainable_parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        if self.schedule == "constant":
+            return opt
+        total = max(1, int(self.trainer.max_steps))
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: self.lr_factor(step, total))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     def state_dict(self, *args, **kwargs):
         # checkpoints hold what trains, not the frozen base weights under an adapter

@@ -19,8 +19,8 @@ class SFTModule(StageModule):
     """Logs loss and teacher-forced action-token accuracy; on validation also the L1 error of greedily
     decoded actions (normalized units), which is what the policy will actually output."""
 
-    def __init__(self, vla: VLA, lr: float, weight_decay: float = 0.0, val_decode: bool = True):
-        super().__init__(vla, lr, weight_decay)
+    def __init__(self, vla: VLA, lr: float, weight_decay: float = 0.0, val_decode: bool = True, **schedule):
+        super().__init__(vla, lr, weight_decay, **schedule)
         self.val_decode = val_decode
         self.train_acc, self.val_acc = MeanMetric(), MeanMetric()
         self.val_l1 = MeanAbsoluteError()
