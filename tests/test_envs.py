@@ -70,6 +70,16 @@ def test_libero_adapter_and_planner_on_spatial():
         assert traj.success
 
 
+@pytest.mark.slow
+def test_libero_planner_on_object():
+    task = task_names("libero_object")[1]  # the cream cheese: a flat box, grasped across its narrow side
+    with make_env("libero_object", task, image_size=32) as env:
+        assert env.max_steps == 280 and "basket" in env.instruction
+        lo, hi = env.object_aabb("cream_cheese_1")
+        assert (hi > lo).all()
+        assert run_expert_episode(env, make_expert(env), seed=0).success
+
+
 def test_unknown_suite_and_task_are_clear_errors():
     with pytest.raises(VistaError, match="unknown suite"):
         make_env("metaworld_mt11", "reach-v3")

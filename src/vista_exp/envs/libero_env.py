@@ -35,6 +35,14 @@ def _benchmark(suite: str):
     return benchmark.get_benchmark_dict()[suite]()
 
 
+def _descends(model, body: int, ancestor: int) -> bool:
+    while body > 0:
+        body = model.body_parentid[body]
+        if body == ancestor:
+            return True
+    return False
+
+
 def task_names(suite: str) -> list[str]:
     b = _benchmark(suite)
     return [b.get_task(i).name for i in range(b.n_tasks)]
@@ -126,8 +134,22 @@ class LiberoEnv(SimEnv):
         success = bool(self._env.env._check_success())
         return self._obs(raw), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
 
-    def object_pos(self, name: str) -> np.ndarray:
-        return np.asarray(self._raw[f"{name}_pos"])
+    def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame axis-aligned bounds (lo, hi) [3] of every geom of an object or fixture."""
+        inner = self._env.env
+        entity = {**inner.objects_dict, **inner.fixtures_dict}[name]
+        sim = inner.sim
+        m, d = sim.model, sim.data
+        root = m.body_name2id(entity.root_body)
+        bodies = {b for b in range(m.nbody) if b == root or _descends(m, b, root)}
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        pts = []
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] in bodies:
+                centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+                pts.append(d.geom_xpos[g] + (centre + corners * half) @ d.geom_xmat[g].reshape(3, 3).T)
+        pts = np.concatenate(pts)
+        return pts.min(0), pts.max(0)
 
     def close(self) -> None:
         if self._env is not None:

@@ -1,10 +1,11 @@
-"""A scripted pick-and-place planner for LIBERO on privileged object poses.
+"""A scripted pick-and-place planner for LIBERO on privileged object poses and geometry.
 
 It reads the task's objects of interest (object to move, destination) from the BDDL problem and
 drives the end effector through waypoints with a proportional controller on OSC_POSE deltas:
 settle -> above the object -> down to the grasp -> close -> lift -> above the destination ->
-down -> open -> up. Rotation stays fixed. Heights and offsets are per object category, since a
-bowl is grasped at its rim and a bottle around its middle.
+down -> open -> up. The grasp comes from the object's bounding box (centre, a height near its
+top, fingers across its narrower side), except for bowls, which are taken by the rim. Carry
+and release heights clear the destination's top.
 """
 
 from __future__ import annotations
@@ -19,36 +20,34 @@ from vista_exp.errors import VistaError
 POS_SCALE = 0.05  # metres per unit action (robosuite OSC_POSE output_max)
 ROT_SCALE = 0.5   # radians per unit action
 OPEN, CLOSE = -1.0, 1.0
+CLEARANCE = 0.06  # carry the object's bottom this far above the destination's top
+FINGER_DEPTH = 0.03  # grasp this far below the top of an object (the fingertips' reach below the hand site)
 
 
 @dataclass(frozen=True)
-class Grasp:
-    """Offsets in metres from the object's body position."""
+class RimGrasp:
+    """Bowls: a point on the rim, offsets from the body origin in metres."""
 
     dx: float = 0.0
-    dy: float = 0.0
-    dz: float = 0.0           # grasp height above the body origin
-    approach: float = 0.12    # height above the grasp to come from
-    place_dz: float = 0.10    # release height of the object's body origin above the destination's
-    yaw: float = 0.0          # hand rotation about the vertical (radians) from the start pose, held all episode
+    dy: float = 0.045
+    dz: float = 0.015
+    yaw: float = 0.0          # hand rotation about the vertical (radians) from the start pose
+    release: float = 0.02     # release with the bowl's bottom this far above the destination's top
 
 
-GRASPS = {
+RIM_GRASPS = {
     # in a drawer the side walls leave no room for the fingers at the bowl's side rim: take the front rim
-    "bowl@drawer": Grasp(dx=-0.045, dz=0.015, place_dz=0.04, yaw=np.pi / 2),
-    "bowl": Grasp(dy=0.045, dz=0.015, place_dz=0.04),
-    "ramekin": Grasp(dy=0.03, dz=0.01, place_dz=0.04),
-    "default": Grasp(dz=0.03, place_dz=0.12),
+    "drawer": RimGrasp(dx=-0.045, dy=0.0, yaw=np.pi / 2),
+    "": RimGrasp(),
 }
 
 
-def grasp_for(name: str, task: str = "") -> Grasp:
-    """The first entry whose object key is in `name` and whose '@context' (if any) is in the task name."""
-    for key, g in GRASPS.items():
-        obj, _, context = key.partition("@")
-        if obj in name and (not context or context in task):
-            return g
-    return GRASPS["default"]
+@dataclass
+class GraspPlan:
+    point: np.ndarray        # hand position at the grasp (world) [3]
+    yaw: float               # hand yaw from the start pose
+    bottom_below_hand: float  # object's bottom below the hand once grasped
+    release: float           # object's bottom above the destination's top at release
 
 
 class LiberoPickPlaceExpert:
@@ -61,24 +60,37 @@ class LiberoPickPlaceExpert:
             raise VistaError(f"the scripted planner needs one object and one destination; {env.task} names {interest}",
                              "use a pick-and-place suite (libero_spatial, libero_object) or import demonstrations")
         self.env, self.obj, self.dest = env, interest[0], interest[1]
-        self.grasp = grasp_for(self.obj, env.task)
         self.gain, self.tol, self.settle_steps = gain, tol, settle_steps
         self.reset()
 
     def reset(self) -> None:
-        self.phase, self.t, self.phase_t = "settle", 0, 0
-        self.target_rot = None  # set from the first observed hand orientation
-        self.lift_z = None
-        self.held = None  # eef - object once grasped: where the hand must go to put the object somewhere
+        self.phase, self.phase_t = "settle", 0
+        self.plan: GraspPlan | None = None
+        self.target_rot = None
+        self.held = None      # hand - object origin once grasped
+        self.carry_z = None
 
-    def _move(self, eef: np.ndarray, target: np.ndarray, gripper: float) -> np.ndarray:
+    def _plan(self) -> GraspPlan:
+        lo, hi = self.env.object_aabb(self.obj)
+        origin = np.asarray(self.env.raw_obs[f"{self.obj}_pos"])
+        if "bowl" in self.obj:
+            g = next(v for k, v in RIM_GRASPS.items() if k in self.env.task)
+            point = origin + np.array([g.dx, g.dy, g.dz])
+            return GraspPlan(point, g.yaw, point[2] - lo[2], g.release)
+        centre = (lo + hi) / 2
+        z = max(lo[2] + 0.01, hi[2] - FINGER_DEPTH)
+        extent = hi - lo
+        yaw = np.pi / 2 if extent[0] < extent[1] else 0.0  # the fingers close along y at yaw 0
+        return GraspPlan(np.array([centre[0], centre[1], z]), yaw, z - lo[2], 0.02)
+
+    def _move(self, hand: np.ndarray, target: np.ndarray, gripper: float, yaw: float = 0.0) -> np.ndarray:
         from scipy.spatial.transform import Rotation
 
         a = np.zeros(7, np.float32)
-        a[:3] = np.clip(self.gain * (target - eef) / POS_SCALE, -1.0, 1.0)
+        a[:3] = np.clip(self.gain * (target - hand) / POS_SCALE, -1.0, 1.0)
         current = Rotation.from_quat(self.env.raw_obs["robot0_eef_quat"])  # (x, y, z, w), as robosuite
         if self.target_rot is None:
-            self.target_rot = Rotation.from_euler("z", self.grasp.yaw) * current
+            self.target_rot = Rotation.from_euler("z", yaw) * current
         a[3:6] = np.clip((self.target_rot * current.inv()).as_rotvec() / ROT_SCALE, -1.0, 1.0)
         a[6] = gripper
         return a
@@ -88,51 +100,54 @@ class LiberoPickPlaceExpert:
 
     def __call__(self, obs: dict) -> np.ndarray:
         raw = self.env.raw_obs
-        eef = np.asarray(raw["robot0_eef_pos"])
-        obj, dest = np.asarray(raw[f"{self.obj}_pos"]), np.asarray(raw[f"{self.dest}_pos"])
-        g = self.grasp
-        grasp_at = obj + np.array([g.dx, g.dy, g.dz])
-        self.t += 1
+        hand = np.asarray(raw["robot0_eef_pos"])
         self.phase_t += 1
-        if self.phase == "settle":
+        if self.phase == "settle":  # objects drop onto the table after a reset
             if self.phase_t >= self.settle_steps:
                 self._next("above")
-            return self._move(eef, eef, OPEN) * np.array([0, 0, 0, 1, 1, 1, 1], np.float32)
+            return np.array([0, 0, 0, 0, 0, 0, OPEN], np.float32)
+        if self.plan is None:
+            self.plan = self._plan()
+        p = self.plan
+        dest_top = self.env.object_aabb(self.dest)[1][2]
         if self.phase == "above":
-            target = grasp_at + np.array([0, 0, g.approach])
-            if np.linalg.norm(target - eef) < 2 * self.tol or self.phase_t > 60:
+            target = p.point + np.array([0, 0, 0.12])
+            if np.linalg.norm(target - hand) < 2 * self.tol or self.phase_t > 60:
                 self._next("down")
-            return self._move(eef, target, OPEN)
+            return self._move(hand, target, OPEN, p.yaw)
         if self.phase == "down":
-            if np.linalg.norm(grasp_at - eef) < self.tol or self.phase_t > 40:
+            if np.linalg.norm(p.point - hand) < self.tol or self.phase_t > 40:
                 self._next("close")
-            return self._move(eef, grasp_at, OPEN)
+            return self._move(hand, p.point, OPEN, p.yaw)
         if self.phase == "close":
             if self.phase_t > 12:
-                self.lift_z = max(eef[2], dest[2] + g.place_dz) + 0.12
+                self.carry_z = max(hand[2], dest_top + CLEARANCE + p.bottom_below_hand)
                 self._next("lift")
-            return self._move(eef, grasp_at, CLOSE)
+            return self._move(hand, p.point, CLOSE)
         if self.phase == "lift":
-            target = np.array([eef[0], eef[1], self.lift_z])
-            if abs(target[2] - eef[2]) < 2 * self.tol or self.phase_t > 40:
-                self.held = eef - obj
+            target = np.array([hand[0], hand[1], self.carry_z])
+            if abs(target[2] - hand[2]) < 2 * self.tol or self.phase_t > 50:
+                self.held = hand - np.asarray(raw[f"{self.obj}_pos"])
                 self._next("carry")
-            return self._move(eef, target, CLOSE)
-        place = dest + np.array([0.0, 0.0, g.place_dz]) + self.held if self.held is not None else eef
+            return self._move(hand, target, CLOSE)
+        dest = np.asarray(raw[f"{self.dest}_pos"])
+        dest_xy = (self.env.object_aabb(self.dest)[0][:2] + self.env.object_aabb(self.dest)[1][:2]) / 2 \
+            if "bowl" not in self.obj else dest[:2]
+        over = np.array([dest_xy[0] + self.held[0], dest_xy[1] + self.held[1], self.carry_z])
+        place = np.array([over[0], over[1], dest_top + p.release + p.bottom_below_hand])
         if self.phase == "carry":
-            target = np.array([place[0], place[1], self.lift_z])
-            if np.linalg.norm((target - eef)[:2]) < self.tol or self.phase_t > 80:
+            if np.linalg.norm((over - hand)[:2]) < self.tol or self.phase_t > 80:
                 self._next("lower")
-            return self._move(eef, target, CLOSE)
+            return self._move(hand, over, CLOSE)
         if self.phase == "lower":
-            if np.linalg.norm(place - eef) < self.tol or self.phase_t > 40:
+            if np.linalg.norm(place - hand) < self.tol or self.phase_t > 40:
                 self._next("release")
-            return self._move(eef, place, CLOSE)
+            return self._move(hand, place, CLOSE)
         if self.phase == "release":
             if self.phase_t > 10:
                 self._next("retreat")
-            return self._move(eef, eef, OPEN)
-        return self._move(eef, np.array([eef[0], eef[1], place[2] + 0.1]), OPEN)
+            return self._move(hand, hand, OPEN)
+        return self._move(hand, np.array([hand[0], hand[1], place[2] + 0.1]), OPEN)
 
 
 def make_libero_expert(env) -> LiberoPickPlaceExpert:
