@@ -134,22 +134,29 @@ class LiberoEnv(SimEnv):
         success = bool(self._env.env._check_success())
         return self._obs(raw), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
 
-    def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """World-frame axis-aligned bounds (lo, hi) [3] of every geom of an object or fixture."""
+    def _entity_points(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Corners [K, 3] (world) of every geom's box of an object or fixture, with its root body's pose."""
         inner = self._env.env
         entity = {**inner.objects_dict, **inner.fixtures_dict}[name]
-        sim = inner.sim
-        m, d = sim.model, sim.data
+        m, d = inner.sim.model, inner.sim.data
         root = m.body_name2id(entity.root_body)
         bodies = {b for b in range(m.nbody) if b == root or _descends(m, b, root)}
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-        pts = []
-        for g in range(m.ngeom):
-            if m.geom_bodyid[g] in bodies:
-                centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
-                pts.append(d.geom_xpos[g] + (centre + corners * half) @ d.geom_xmat[g].reshape(3, 3).T)
-        pts = np.concatenate(pts)
+        pts = [d.geom_xpos[g] + (m.geom_aabb[g][:3] + corners * m.geom_aabb[g][3:]) @ d.geom_xmat[g].reshape(3, 3).T
+               for g in range(m.ngeom) if m.geom_bodyid[g] in bodies]
+        return np.concatenate(pts), d.xpos[root].copy(), d.xmat[root].reshape(3, 3).copy()
+
+    def object_aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame axis-aligned bounds (lo, hi) [3] of an object or fixture."""
+        pts, _, _ = self._entity_points(name)
         return pts.min(0), pts.max(0)
+
+    def object_footprint(self, name: str) -> tuple[float, float, float]:
+        """(yaw of the object's own x axis in the world, its extent along that axis, along its y axis)."""
+        pts, pos, rot = self._entity_points(name)
+        local = (pts - pos) @ rot  # into the body frame
+        ext = local.max(0) - local.min(0)
+        return float(np.arctan2(rot[1, 0], rot[0, 0])), float(ext[0]), float(ext[1])
 
     def close(self) -> None:
         if self._env is not None:

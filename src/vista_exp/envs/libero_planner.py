@@ -21,6 +21,7 @@ POS_SCALE = 0.05  # metres per unit action (robosuite OSC_POSE output_max)
 ROT_SCALE = 0.5   # radians per unit action
 OPEN, CLOSE = -1.0, 1.0
 CLEARANCE = 0.06  # carry the object's bottom this far above the destination's top
+LIFT = 0.10       # the least lift after grasping
 FINGER_DEPTH = 0.03  # grasp this far below the top of an object (the fingertips' reach below the hand site)
 
 
@@ -79,8 +80,10 @@ class LiberoPickPlaceExpert:
             return GraspPlan(point, g.yaw, point[2] - lo[2], g.release)
         centre = (lo + hi) / 2
         z = max(lo[2] + 0.01, hi[2] - FINGER_DEPTH)
-        extent = hi - lo
-        yaw = np.pi / 2 if extent[0] < extent[1] else 0.0  # the fingers close along y at yaw 0
+        # close the fingers (along world y at yaw 0) across the object's narrower side
+        body_yaw, along_x, along_y = self.env.object_footprint(self.obj)
+        closing = body_yaw if along_x < along_y else body_yaw + np.pi / 2
+        yaw = (closing - np.pi / 2 + np.pi / 2) % np.pi - np.pi / 2  # a two-finger grip is symmetric under 180 degrees
         return GraspPlan(np.array([centre[0], centre[1], z]), yaw, z - lo[2], 0.02)
 
     def _move(self, hand: np.ndarray, target: np.ndarray, gripper: float, yaw: float = 0.0) -> np.ndarray:
@@ -121,7 +124,8 @@ class LiberoPickPlaceExpert:
             return self._move(hand, p.point, OPEN, p.yaw)
         if self.phase == "close":
             if self.phase_t > 12:
-                self.carry_z = max(hand[2], dest_top + CLEARANCE + p.bottom_below_hand)
+                # lift at least LIFT out of whatever holds the object (a drawer, a stove), and clear the destination
+                self.carry_z = max(hand[2] + LIFT, dest_top + CLEARANCE + p.bottom_below_hand)
                 self._next("lift")
             return self._move(hand, p.point, CLOSE)
         if self.phase == "lift":
