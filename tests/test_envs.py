@@ -71,6 +71,14 @@ def test_libero_adapter_and_planner_on_spatial():
 
 
 @pytest.mark.slow
+def test_libero_planner_takes_a_bowl_out_of_a_drawer():
+    task = task_names("libero_spatial")[4]
+    assert "drawer" in task
+    with make_env("libero_spatial", task, image_size=32) as env:
+        assert run_expert_episode(env, make_expert(env), seed=0).success
+
+
+@pytest.mark.slow
 def test_libero_planner_on_object():
     task = task_names("libero_object")[1]  # the cream cheese: a flat box, grasped across its narrow side
     with make_env("libero_object", task, image_size=32) as env:
