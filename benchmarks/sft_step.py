@@ -51,10 +51,14 @@ def main() -> None:
         base = rate(lambda: step(naive), args.steps) * bs
         rows.append((vla.tokenizer.vocab_size, ours, base))
 
+    def endless(loader):
+        while True:
+            yield from loader
+
     loader_rates = {}
     for workers in (0, 2):
         dm.num_workers = workers
-        it = iter(dm.train_dataloader())
+        it = endless(dm.train_dataloader())
         loader_rates[workers] = rate(lambda: next(it), args.loader_batches, warmup=3) * bs
     step_rate = rows[0][1]
     md = [
