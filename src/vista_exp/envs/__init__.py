@@ -8,6 +8,12 @@ from vista_exp.errors import VistaError
 LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 
 
+def unknown_suite(suite: str) -> VistaError:
+    from vista_exp.envs import metaworld_env
+
+    return VistaError(f"unknown suite {suite!r}", f"use one of: {', '.join([*metaworld_env.SUITES, *LIBERO_SUITES])}")
+
+
 def make_env(suite: str, task: str, image_size: int = 128, **kw) -> SimEnv:
     """An environment for `task` of `suite` rendering [image_size, image_size, 3] images."""
     from vista_exp.envs import metaworld_env
@@ -18,8 +24,7 @@ def make_env(suite: str, task: str, image_size: int = 128, **kw) -> SimEnv:
         from vista_exp.envs import libero_env
 
         return libero_env.LiberoEnv(suite, task, image_size=image_size, **kw)
-    raise VistaError(f"unknown suite {suite!r}",
-                     f"use one of: {', '.join([*metaworld_env.SUITES, *LIBERO_SUITES])}")
+    raise unknown_suite(suite)
 
 
 def task_names(suite: str) -> list[str]:
@@ -31,8 +36,7 @@ def task_names(suite: str) -> list[str]:
         from vista_exp.envs import libero_env
 
         return libero_env.task_names(suite)
-    raise VistaError(f"unknown suite {suite!r}",
-                     f"use one of: {', '.join([*metaworld_env.SUITES, *LIBERO_SUITES])}")
+    raise unknown_suite(suite)
 
 
 def make_expert(env: SimEnv):

@@ -15,7 +15,6 @@ class Trajectory:
 
     frames: dict[str, list[np.ndarray]] = field(default_factory=dict)
     actions: list[np.ndarray] = field(default_factory=list)
-    states: list[np.ndarray] = field(default_factory=list)
     success: bool = False
     steps: int = 0
 
@@ -35,8 +34,7 @@ def noop_mask(actions: np.ndarray) -> np.ndarray:
     return ~keep
 
 
-def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), state_key: str | None = None,
-                       init_state=None) -> Trajectory:
+def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None) -> Trajectory:
     """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from."""
     obs = env.reset(seed=seed, init_state=init_state)
     expert.reset()
@@ -45,8 +43,6 @@ def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("imag
         action = np.asarray(expert(obs), np.float32)
         for c in cameras:
             traj.frames[c].append(obs[c])
-        if state_key:
-            traj.states.append(np.asarray(obs[state_key], np.float32))
         traj.actions.append(action)
         obs, success, done, _ = env.step(action)
         traj.steps += 1
