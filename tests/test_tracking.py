@@ -1,0 +1,69 @@
+"""The paper's track filters on hand-built tracks, and segment choice near boundaries."""
+
+import numpy as np
+import pytest
+
+from vista_exp.tracking.filters import active_track_mask
+from vista_exp.tracking.segments import grid_points, segment_for_frame, segments
+
+
+def track(steps):
+    """A track [T, 2] from per-step (dx, dy) moves, starting at (50, 50)."""
+    return np.concatenate([[[50.0, 50.0]], 50.0 + np.cumsum(np.asarray(steps, float), 0)])
+
+
+T = 33  # 32 steps
+STATIC = track([[0, 0]] * (T - 1))
+JITTER = track([[0.6, -0.6], [-0.6, 0.6]] * ((T - 1) // 2))         # L1 1.2 px a step: mean below 2
+STEADY = track([[2.0, 1.0]] * (T - 1))                               # L1 3 px every step
+JUMPING = track([[2.0, 1.0]] * 15 + [[11.0, 0.0]] + [[2.0, 1.0]] * 16)  # one 11 px step
+BRIEF = track([[30 / 7, 0.0]] * 7 + [[0.0, 0.0]] * 25)               # moves in 7/32 < 1/4 of the steps; mean 30/32 px
+BRIEF_FAST = track([[9.0, 0.0]] * 7 + [[0.0, 0.0]] * 25)             # mean 63/32 < 2 px too
+BURSTS = track(([[9.0, 0.0]] + [[0.0, 0.0]] * 3) * 8)                # mean 2.25 px but moving in 8/32 = 1/4 of the steps
+RARE = track(([[9.5, 0.0]] + [[0.0, 0.0]] * 4) * 6 + [[0.0, 0.0]] * 2)  # mean 1.78 < 2
+
+
+def test_the_three_filters_on_hand_built_tracks():
+    tracks = np.stack([STATIC, JITTER, STEADY, JUMPING, BRIEF, BRIEF_FAST, BURSTS, RARE])
+    assert active_track_mask(tracks).tolist() == [False, False, True, False, False, False, True, False]
+
+
+def test_moving_fraction_threshold_is_inclusive_at_one_quarter():
+    fewer = track(([[9.0, 0.0]] + [[0.0, 0.0]] * 3) * 7 + [[0.0, 0.0]] * 4)  # 7/32 steps move, mean 1.97
+    assert not active_track_mask(fewer[None])[0]
+    assert active_track_mask(BURSTS[None], min_moving_frac=0.25)[0]
+    assert not active_track_mask(BURSTS[None], min_moving_frac=0.26)[0]
+
+
+def test_thresholds_are_parameters():
+    assert active_track_mask(JUMPING[None], max_jump=12.0)[0]
+    assert not active_track_mask(STEADY[None], min_mean_disp=3.5)[0]
+    assert active_track_mask(JITTER[None], min_mean_disp=1.0, min_moving_frac=0.25)[0]
+
+
+def test_invisible_steps_are_left_out():
+    vis = np.ones((1, T), bool)
+    vis[0, 16] = False  # hides the two steps around the jump's start frame
+    assert not active_track_mask(JUMPING[None])[0]
+    assert active_track_mask(JUMPING[None], visible=vis)[0]
+    assert not active_track_mask(STEADY[None], visible=np.zeros((1, T), bool))[0]
+
+
+def test_segments_libero_and_calvin():
+    assert segments(70) == [(0, 32), (16, 48), (32, 64), (48, 70), (64, 70)]
+    assert segments(20) == [(0, 20), (16, 20)]
+    assert segments(50, length=None) == [(0, 50)]
+
+
+@pytest.mark.parametrize("t,expected", [(0, (0, 32)), (15, (0, 32)), (16, (16, 48)), (31, (16, 48)),
+                                        (32, (32, 50)), (47, (32, 50)), (48, (48, 50)), (49, (48, 50))])
+def test_segment_choice_near_boundaries_and_the_episode_end(t, expected):
+    assert segment_for_frame(t, 50) == expected
+    start, end = expected
+    assert start <= t < start + 16
+
+
+def test_grid_is_900_points_inside_the_image():
+    g = grid_points(128, 128)
+    assert g.shape == (900, 2) and g.min() > 0 and g.max() < 128
+    assert len(np.unique(g[:, 0])) == 30
