@@ -67,3 +67,44 @@ def test_grid_is_900_points_inside_the_image():
     g = grid_points(128, 128)
     assert g.shape == (900, 2) and g.min() > 0 and g.max() < 128
     assert len(np.unique(g[:, 0])) == 30
+
+
+def moving_texture(T=12, size=96, step=(1.5, -1.0), seed=0):
+    """A smooth random texture translated by `step` px per frame (subpixel shifts by warpAffine)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    base = cv2.GaussianBlur(rng.integers(0, 255, (size * 2, size * 2), dtype=np.uint8), (0, 0), 2.0)
+    frames = []
+    for t in range(T):
+        m = np.float32([[1, 0, step[0] * t - size / 2], [0, 1, step[1] * t - size / 2]])
+        g = cv2.warpAffine(base, m, (size, size), flags=cv2.INTER_LINEAR)
+        frames.append(np.repeat(g[:, :, None], 3, -1))
+    return np.stack(frames)
+
+
+def test_lk_recovers_a_known_translation_and_marks_lost_points():
+    from vista_exp.tracking.lk import LKTracker
+
+    frames = moving_texture()
+    grid = grid_points(96, 96, 8)
+    grid = grid[(grid[:, 0] > 20) & (grid[:, 0] < 76) & (grid[:, 1] > 20) & (grid[:, 1] < 76)]
+    queries = np.concatenate([np.full((len(grid), 1), 4.0), grid], 1)  # query at frame 4: forward and backward
+    tracks, visible = LKTracker()(frames, queries)
+    truth = grid[:, None, :] + (np.arange(12) - 4)[None, :, None] * np.array([1.5, -1.0])
+    err = np.linalg.norm(tracks - truth, axis=-1)[visible]
+    assert visible.mean() > 0.9 and np.median(err) < 0.5
+    # a point pushed off the image loses visibility
+    edge = np.array([[0.0, 95.0, 48.0]])
+    _, vis = LKTracker()(frames, edge)
+    assert vis[0, 0] and not vis[0, -1]
+
+
+def test_lk_tracks_feed_the_filters():
+    from vista_exp.tracking.lk import LKTracker
+
+    frames = moving_texture(T=33, step=(2.0, 1.0))
+    grid = grid_points(96, 96, 6)
+    tracks, visible = LKTracker()(frames, np.concatenate([np.zeros((len(grid), 1)), grid], 1))
+    mask = active_track_mask(tracks, visible)
+    assert mask.any()  # 3 px a step in L1, under the jump threshold
