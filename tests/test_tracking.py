@@ -108,3 +108,25 @@ def test_lk_tracks_feed_the_filters():
     tracks, visible = LKTracker()(frames, np.concatenate([np.zeros((len(grid), 1)), grid], 1))
     mask = active_track_mask(tracks, visible)
     assert mask.any()  # 3 px a step in L1, under the jump threshold
+
+
+def test_overlay_draws_each_track_in_its_own_colour_and_leaves_the_input():
+    from vista_exp.tracking.overlay import draw_tracks, track_colours
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    tracks = np.array([[[10, 10], [20, 10], [30, 10]], [[10, 50], [10, 40], [12, 30]]], np.float32)
+    out = draw_tracks(img, tracks)
+    assert img.sum() == 0 and out.shape == img.shape and out.dtype == np.uint8
+    colours = track_colours(2)
+    assert len({tuple(c) for c in colours}) == 2
+    assert (np.abs(out[10, 15].astype(int) - colours[0]).max() < 40) and (np.abs(out[45, 10].astype(int) - colours[1]).max() < 40)
+    hidden = draw_tracks(img, tracks, visible=np.array([[True, True, True], [True, False, False]]))
+    assert hidden[45, 10].sum() == 0  # a track with one visible point is not drawn
+
+
+def test_track_prompt_is_the_papers():
+    from vista_exp.data.prompts import TRACK, PromptTemplate
+
+    assert PromptTemplate(TRACK).render("Pick up the black bowl", 8) == (
+        "In: The visual trajectory depicts a way to pick up the black bowl. "
+        "What 8 step actions should the robot take to follow it?\nOut: ")
