@@ -130,3 +130,26 @@ def test_track_prompt_is_the_papers():
     assert PromptTemplate(TRACK).render("Pick up the black bowl", 8) == (
         "In: The visual trajectory depicts a way to pick up the black bowl. "
         "What 8 step actions should the robot take to follow it?\nOut: ")
+
+
+def test_frame_tracks_sample_active_ones_from_t_seeded():
+    from vista_exp.tracking.sampling import frame_tracks
+
+    rng = np.random.default_rng(0)
+    seg = rng.normal(size=(40, 32, 2)).astype(np.float32)
+    vis = np.ones((40, 32), bool)
+    active = np.zeros(40, bool)
+    active[::2] = True  # 20 active
+    pts, v = frame_tracks(seg, vis, active, seg_start=16, t=20, length=8, n=16, rng=np.random.default_rng(1))
+    assert pts.shape == (16, 8, 2) and v.shape == (16, 8)
+    again, _ = frame_tracks(seg, vis, active, 16, 20, 8, 16, np.random.default_rng(1))
+    np.testing.assert_array_equal(pts, again)
+    rows = [int(np.flatnonzero((seg[:, 4] == p[0]).all(-1))[0]) for p in pts]
+    assert all(r % 2 == 0 for r in rows)  # only active tracks
+    # near the segment end the window is cut; with fewer active tracks than n, all are used
+    few = np.zeros(40, bool)
+    few[:3] = True
+    pts, _ = frame_tracks(seg, vis, few, 16, 45, 8, 16, np.random.default_rng(1))
+    assert pts.shape == (3, 3, 2)
+    none, _ = frame_tracks(seg, vis, np.zeros(40, bool), 16, 20, 8, 16, np.random.default_rng(1))
+    assert none.shape[0] == 0  # flagged: no active track
