@@ -79,13 +79,10 @@ def generate_block(job: Block) -> dict:
 
 
 def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
-    from vista_exp.envs import task_names
+    from vista_exp.envs import resolve_tasks, task_names
 
     all_tasks = task_names(cfg.data.suite)
-    tasks = list(cfg.data.tasks) if cfg.data.tasks else all_tasks
-    unknown = sorted(set(tasks) - set(all_tasks))
-    if unknown:
-        raise VistaError(f"unknown task(s) {unknown} for {cfg.data.suite}", f"use tasks of the suite: {', '.join(all_tasks)}")
+    tasks = resolve_tasks(cfg.data.suite, cfg.data.tasks)
     d = cfg.demos
     existing = {p.stem for p in root.glob("*.hdf5")}
     jobs, skipped = [], []
@@ -120,12 +117,9 @@ def report_table(rows: list[dict]) -> str:
 def run(cfg: DictConfig) -> Path:
     if not cfg.data.get("suite"):
         raise VistaError(f"data={cfg.data.name} has no simulator suite", "use a simulator dataset, e.g. data=metaworld_mt10")
-    from vista_exp.envs import make_env, task_names
+    from vista_exp.envs import env_class
 
-    first = cfg.data.tasks[0] if cfg.data.tasks else task_names(cfg.data.suite)[0]
-    probe = make_env(cfg.data.suite, first, image_size=int(cfg.data.render_size))
-    action_dim = probe.action_dim
-    probe.close()
+    action_dim = env_class(cfg.data.suite).action_dim
     if action_dim != int(cfg.data.action_dim):
         raise VistaError(f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",
                          f"set data.action_dim={action_dim}")

@@ -23,7 +23,7 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
 
 
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
-    from vista_exp.envs import make_env, task_names
+    from vista_exp.envs import env_class, resolve_tasks
 
     policy_dir = Path(str(cfg.policy))
     if not (policy_dir / "policy.json").exists():
@@ -35,14 +35,10 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     if not suite:
         raise VistaError("the policy was not trained on simulator data and eval.suite is not set",
                          "set eval.suite=<suite> (e.g. metaworld_mt10)")
-    tasks = list(e.tasks) if e.tasks else (info.get("tasks") if suite == info.get("suite") and info.get("tasks") else task_names(suite))
-    unknown = sorted(set(tasks) - set(task_names(suite)))
-    if unknown:
-        raise VistaError(f"unknown task(s) {unknown} for {suite}", f"use tasks of the suite: {', '.join(task_names(suite))}")
+    trained_tasks = info.get("tasks") if suite == info.get("suite") else None
+    tasks = resolve_tasks(suite, e.tasks or trained_tasks)
     render = int(e.render_size or info.get("render_size") or 128)
-    probe = make_env(suite, tasks[0], image_size=render)
-    env_dim = probe.action_dim
-    probe.close()
+    env_dim = env_class(suite).action_dim
     stats_dim = len(read_json(policy_dir / "normalizer.json")["mask"])
     check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
     if len(e.wait_action) != env_dim:
