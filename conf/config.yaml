@@ -6,6 +6,8 @@ defaults:                       # groups composed into this config, in order (la
   - data: synthetic             # which episode store and how samples are cut from it
   - model: tiny                 # backbone (and whether it trains fully or through LoRA)
   - head: discrete              # action head
+  - tracker: lk                 # which tracker's track store the track-following view reads
+  - tracks: default             # track store location and overlay drawing for the track view
   - stage: sft                  # training stage (Stage 0 SFT)
   - trainer: cpu                # Lightning Trainer settings for the hardware
   - logger: wandb               # where metrics go (wandb offline + csv)

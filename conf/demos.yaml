@@ -13,6 +13,7 @@ demos:                          # demonstration generation
   max_attempts: 3.0             # give up on a block after this many attempts per kept episode
   drop_noops: true              # drop no-op steps by OpenVLA's rule (translation+rotation ~0, gripper unchanged)
   compression: lzf              # HDF5 image compression (lzf, gzip or null)
+  oracle: false                 # also record depth, segmentation and body poses per frame for tracker=sim_oracle (about 2x the store size)
 
 hydra:                          # Hydra's own settings
   run:                          # single-run output

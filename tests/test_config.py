@@ -5,7 +5,7 @@ from conftest import CONF, compose_cfg
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-GROUPS = ["data", "model", "model/lora", "head", "stage", "trainer", "logger", "profile", "experiment"]
+GROUPS = ["data", "model", "model/lora", "head", "tracker", "tracks", "stage", "trainer", "logger", "profile", "experiment"]
 
 
 def options():

@@ -153,3 +153,27 @@ def test_frame_tracks_sample_active_ones_from_t_seeded():
     assert pts.shape == (3, 3, 2)
     none, _ = frame_tracks(seg, vis, np.zeros(40, bool), 16, 20, 8, 16, np.random.default_rng(1))
     assert none.shape[0] == 0  # flagged: no active track
+
+
+def test_drawing_changes_pixels_only_near_the_tracks():
+    from vista_exp.tracking.overlay import draw_tracks
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (96, 96, 3), dtype=np.uint8)
+    tracks = np.array([[[20, 20], [30, 24], [40, 30]], [[70, 80], [60, 70], [50, 64]]], np.float32)
+    width = 2
+    out = draw_tracks(img, tracks, width=width)
+    changed = np.argwhere((out != img).any(-1))[:, ::-1].astype(float)  # (x, y)
+    assert len(changed) > 20
+
+    def distance_to_polyline(p, line):
+        d = []
+        for a, b in zip(line[:-1], line[1:]):
+            ab = b - a
+            s = np.clip(((p - a) @ ab) / (ab @ ab), 0, 1)
+            d.append(np.linalg.norm(p - (a + s[:, None] * ab), axis=1))
+        return np.min(d, 0)
+
+    near = np.min([distance_to_polyline(changed, line) for line in tracks], 0)
+    # antialiased line of width w plus the arrowhead (tip 0.3 of the last segment, ~4 px here)
+    assert near.max() <= width + 4.5

@@ -44,6 +44,7 @@ class Block:
     drop_noops: bool
     root: str
     compression: str | None
+    oracle: bool = False
 
     @property
     def shard(self) -> str:
@@ -54,27 +55,33 @@ def generate_block(job: Block) -> dict:
     """Worker: fill one shard with successful expert episodes; returns attempt/success counts."""
     from vista_exp.envs import make_env, make_expert
 
+    from vista_exp.envs.oracle import OracleRecorder
+
     env = make_env(job.suite, job.task, image_size=job.render_size)
+    recorder = OracleRecorder(env) if job.oracle else None
     try:
         expert = make_expert(env)
         episodes, attempts, dropped = [], 0, 0
         while len(episodes) < job.n_episodes and attempts < job.max_attempts:
             seed = job.seed_start + attempts
             attempts += 1
-            traj = run_expert_episode(env, expert, seed)
+            traj = run_expert_episode(env, expert, seed, recorder=recorder)
             if not traj.success:
                 continue
             actions = np.stack(traj.actions).astype(np.float32)
             frames = np.stack(traj.frames["image"])
             keep = ~noop_mask(actions) if job.drop_noops else np.ones(len(actions), bool)
             dropped += int((~keep).sum())
+            extra = {k: np.stack(v)[keep] for k, v in traj.extra.items()}
             episodes.append(Episode(images={"image": frames[keep]}, actions=actions[keep], language=env.instruction,
-                                    task=job.task, success=True, source="scripted", seed=seed))
+                                    task=job.task, success=True, source="scripted", seed=seed, extra=extra))
         if episodes:
             write_shard(job.root, job.shard, episodes, compression=job.compression)
         return {"task": job.task, "block": job.block, "wanted": job.n_episodes, "attempts": attempts, "kept": len(episodes),
                 "noops_dropped": dropped, "frames": int(sum(len(e) for e in episodes))}
     finally:
+        if recorder is not None:
+            recorder.close()
         env.close()
 
 
@@ -93,7 +100,7 @@ def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
             job = Block(cfg.data.suite, task, k, b, n, int(cfg.data.render_size),
                         int(d.seed_base) + SEEDS_PER_TASK * k + SEEDS_PER_BLOCK * b,
                         min(SEEDS_PER_BLOCK, int(np.ceil(float(d.max_attempts) * n))), bool(d.drop_noops), str(root),
-                        None if d.compression in (None, "null") else str(d.compression))
+                        None if d.compression in (None, "null") else str(d.compression), bool(d.get("oracle", False)))
             if job.shard in existing:
                 skipped.append(job.shard)
             else:

@@ -10,7 +10,7 @@ from omegaconf import DictConfig
 from torch.utils.data import DataLoader, Dataset
 
 from vista_exp.data.prompts import PromptTemplate
-from vista_exp.data.samples import Collator, FrameDataset, SampleBuilder, split_episodes
+from vista_exp.data.samples import Collator, FrameDataset, PairedFrameDataset, SampleBuilder, TrackFrameDataset, split_episodes
 from vista_exp.data.store import EpisodeStore
 from vista_exp.errors import VistaError
 
@@ -50,6 +50,7 @@ class InstructionDataModule(L.LightningDataModule):
         self.val_batch_size = int(val_batch_size or batch_size)
         self.train_episodes, self.val_episodes = split_episodes(len(store), val_fraction, seed)
         self.collate = Collator(builder.tokenizer.pad_id)
+        self.batch_multiple = 1  # Stage 1 sets 2: in-batch pairing needs an even batch
 
     def make_dataset(self, episodes: list[int]) -> Dataset:
         return FrameDataset(self.store, episodes, self.builder, self.prompt, self.camera)
@@ -64,6 +65,9 @@ class InstructionDataModule(L.LightningDataModule):
                           persistent_workers=self.num_workers > 0)
 
     def train_dataloader(self) -> DataLoader:
+        if self.batch_size % self.batch_multiple:
+            raise VistaError(f"data.batch_size={self.batch_size} is not a multiple of {self.batch_multiple}, which this stage needs",
+                             f"set data.batch_size to a multiple of {self.batch_multiple} (in-batch pairing needs an even batch per device)")
         if len(self.train_set) < self.batch_size:
             raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
                              "lower data.batch_size or add episodes")
@@ -71,3 +75,29 @@ class InstructionDataModule(L.LightningDataModule):
 
     def val_dataloader(self):
         return [] if self.val_set is None else self._loader(self.val_set, self.val_batch_size, train=False)
+
+
+class TrackDataModule(InstructionDataModule):
+    """Track-following samples (overlaid frame + track prompt) over the same episode split."""
+
+    def __init__(self, store: EpisodeStore, builder: SampleBuilder, prompt: PromptTemplate, camera: str | None,
+                 batch_size: int, tracks, on_empty: str = "keep", line_width: int = 2, arrow_tip: float = 0.3, **kw):
+        super().__init__(store, builder, prompt, camera, batch_size, **kw)
+        self.tracks, self.on_empty, self.line_width, self.arrow_tip = tracks, on_empty, line_width, arrow_tip
+
+    def make_dataset(self, episodes: list[int]) -> Dataset:
+        return TrackFrameDataset(self.store, episodes, self.builder, self.prompt, self.tracks, self.camera,
+                                 self.on_empty, self.line_width, self.arrow_tip)
+
+
+class PairedDataModule(TrackDataModule):
+    """Batches {"plain": instruction samples, "track": track samples} of the same frames (Stage 2)."""
+
+    def __init__(self, store: EpisodeStore, builder: SampleBuilder, instruction: PromptTemplate, track: PromptTemplate,
+                 camera: str | None, batch_size: int, tracks, **kw):
+        super().__init__(store, builder, track, camera, batch_size, tracks, **kw)
+        self.instruction = instruction
+
+    def make_dataset(self, episodes: list[int]) -> Dataset:
+        plain = FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera)
+        return PairedFrameDataset(plain, super().make_dataset(episodes))

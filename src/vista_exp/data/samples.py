@@ -23,6 +23,8 @@ from vista_exp.actions import ActionTokenizer, Normalizer
 from vista_exp.data.augment import openvla_augment, resize
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.store import EpisodeStore
+from vista_exp.errors import VistaError
+from vista_exp.tracking.overlay import draw_tracks
 
 IGNORE = -100
 
@@ -117,12 +119,14 @@ def collate(samples: list[dict[str, torch.Tensor]], pad_id: int) -> dict[str, to
 
 
 class Collator:
-    """Picklable collate_fn for DataLoader workers."""
+    """Picklable collate_fn for DataLoader workers; paired samples are collated per view."""
 
     def __init__(self, pad_id: int):
         self.pad_id = pad_id
 
     def __call__(self, samples):
+        if "input_ids" not in samples[0]:
+            return {view: collate([s[view] for s in samples], self.pad_id) for view in samples[0]}
         return collate(samples, self.pad_id)
 
 
@@ -149,12 +153,61 @@ class FrameDataset(Dataset):
     def view(self, episode: int, t: int) -> tuple[np.ndarray, PromptTemplate]:
         return self.store.frame(episode, t, self.camera), self.prompt
 
+    def sample(self, e: int, t: int, seed: int | None) -> dict[str, torch.Tensor]:
+        image, prompt = self.view(e, t)
+        rng = np.random.default_rng(seed) if seed is not None else None
+        return self.builder(image, self.store.attrs(e)["language"], self.chunk(e, t), prompt, rng)
+
+    def augment_seed(self) -> int | None:
+        # drawn from torch's generator, which DataLoader seeds per worker: deterministic under a fixed seed
+        return int(torch.randint(0, 2**62, ()).item()) if self.builder.augment else None
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         e, t = (int(x) for x in self.index[i])
-        image, prompt = self.view(e, t)
-        # drawn from torch's generator, which DataLoader seeds per worker: deterministic under a fixed seed
-        rng = np.random.default_rng(int(torch.randint(0, 2**62, ()).item())) if self.builder.augment else None
-        return self.builder(image, self.store.attrs(e)["language"], self.chunk(e, t), prompt, rng)
+        return self.sample(e, t, self.augment_seed())
+
+
+class TrackFrameDataset(FrameDataset):
+    """Track-following samples: the frame overlaid with its stored tracks, with the track prompt.
+
+    Frames without any active track are dropped (`on_empty="skip"`) or shown plain with the track
+    prompt (`"keep"`); `skipped` counts them either way.
+    """
+
+    def __init__(self, store: EpisodeStore, episodes: list[int], builder: SampleBuilder, prompt: PromptTemplate,
+                 tracks, camera: str | None = None, on_empty: str = "keep", line_width: int = 2, arrow_tip: float = 0.3):
+        super().__init__(store, episodes, builder, prompt, camera)
+        if on_empty not in ("keep", "skip"):
+            raise VistaError(f"tracks.on_empty={on_empty!r} is not an option", "use tracks.on_empty=keep or skip")
+        self.tracks, self.line_width, self.arrow_tip = tracks, int(line_width), float(arrow_tip)
+        empty = np.array([tracks.count(e)[t] == 0 for e, t in self.index], bool)
+        self.empty_frames = int(empty.sum())
+        if on_empty == "skip":
+            self.index = self.index[~empty]
+
+    def view(self, episode: int, t: int) -> tuple[np.ndarray, PromptTemplate]:
+        points, visible = self.tracks.tracks(episode, t)
+        image = self.store.frame(episode, t, self.camera)
+        return draw_tracks(image, points, visible, self.line_width, self.arrow_tip), self.prompt
+
+
+class PairedFrameDataset(Dataset):
+    """The plain and the track sample of the same frame: {"plain": ..., "track": ...}.
+
+    Both views share one augmentation draw, so a crop or colour jitter is the same in both.
+    """
+
+    def __init__(self, plain: FrameDataset, track: TrackFrameDataset):
+        self.plain, self.track = plain, track
+        self.index = track.index
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict[str, dict[str, torch.Tensor]]:
+        e, t = (int(x) for x in self.index[i])
+        seed = self.track.augment_seed()
+        return {"plain": self.plain.sample(e, t, seed), "track": self.track.sample(e, t, seed)}
 
 
 def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:

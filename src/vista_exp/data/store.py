@@ -144,11 +144,25 @@ class EpisodeStore:
         shard, key = self._index[episode]
         return self._file(shard)["data"][key]["obs"][camera][()]
 
+    def key(self, episode: int) -> str:
+        """A name for the episode that survives adding shards: '<shard stem>/<demo key>'."""
+        shard, demo = self._index[episode]
+        return f"{Path(shard).stem}/{demo}"
+
+    def extra(self, episode: int, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Per-step arrays stored with the episode (all, or the named ones that exist)."""
+        shard, key = self._index[episode]
+        demo = self._file(shard)["data"][key]
+        if "extra" not in demo:
+            return {}
+        names = demo["extra"].keys() if keys is None else [k for k in keys if k in demo["extra"]]
+        return {k: demo["extra"][k][()] for k in names}
+
     def episode(self, episode: int) -> Episode:
         a = self.attrs(episode)
         shard, key = self._index[episode]
         demo = self._file(shard)["data"][key]
-        extra = {k: demo["extra"][k][()] for k in demo.get("extra", {}).keys()} if "extra" in demo else {}
+        extra = self.extra(episode)
         return Episode(images={c: demo["obs"][c][()] for c in self.cameras}, actions=self.actions(episode),
                        language=a["language"], task=a["task"], success=bool(a["success"]),
                        source=a["source"], seed=int(a["seed"]), extra=extra)
@@ -231,7 +245,9 @@ def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode]
                 if ep.extra:
                     ex = g.create_group("extra")
                     for k, v in ep.extra.items():
-                        ex.create_dataset(k, data=np.asarray(v))
+                        v = np.asarray(v)
+                        chunks = (1, *v.shape[1:]) if v.ndim >= 3 else None  # per-frame maps: one frame per chunk
+                        ex.create_dataset(k, data=v, chunks=chunks, compression=compression if chunks else None)
                 g.attrs.update(language=ep.language, task=ep.task, success=bool(ep.success),
                                source=ep.source, seed=int(ep.seed), num_samples=len(ep))
                 n += 1

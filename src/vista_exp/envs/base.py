@@ -73,6 +73,9 @@ class SimEnv:
     def close(self) -> None:
         raise NotImplementedError
 
+    def make_render_current(self) -> None:
+        """Make the env's own GL context current again after another renderer used the thread's context."""
+
     def __enter__(self):
         return self
 

@@ -107,6 +107,15 @@ class LiberoEnv(SimEnv):
             obs["image_wrist"] = upright(raw[f"{WRIST}_image"])
         return obs
 
+    def mujoco_handles(self):
+        """(MjModel, MjData, main camera name): what the track oracle projects with."""
+        sim = self._env.env.sim
+        return sim.model._model, sim.data._data, "agentview"
+
+    def make_render_current(self) -> None:
+        # robosuite renders into whichever GL context is current; another renderer (the oracle's) switches it
+        self._env.env.sim._render_context_offscreen.gl_ctx.make_current()
+
     @property
     def raw_obs(self) -> dict:
         """The simulator's own observation dict, privileged object poses included."""

@@ -123,6 +123,10 @@ class MetaWorldEnv(SimEnv):
     def state(self) -> np.ndarray:
         return self._state
 
+    def mujoco_handles(self):
+        """(MjModel, MjData, main camera name): what the track oracle projects with."""
+        return self._env.model, self._env.data, self.camera
+
     def close(self) -> None:
         if self._env is not None:
             self._env.close()

@@ -17,6 +17,7 @@ class Trajectory:
     actions: list[np.ndarray] = field(default_factory=list)
     success: bool = False
     steps: int = 0
+    extra: dict[str, list[np.ndarray]] = field(default_factory=dict)  # per-frame arrays, e.g. the track oracle's
 
 
 def is_noop(action: np.ndarray, prev_action: np.ndarray | None) -> bool:
@@ -34,15 +35,22 @@ def noop_mask(actions: np.ndarray) -> np.ndarray:
     return ~keep
 
 
-def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None) -> Trajectory:
-    """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from."""
+def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None,
+                       recorder=None) -> Trajectory:
+    """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from.
+    A recorder (`OracleRecorder`) adds its arrays for every frame to `extra`."""
     obs = env.reset(seed=seed, init_state=init_state)
     expert.reset()
+    if recorder is not None:
+        recorder.reset(obs)
     traj = Trajectory(frames={c: [] for c in cameras})
     for _ in range(env.max_steps):
         action = np.asarray(expert(obs), np.float32)
         for c in cameras:
             traj.frames[c].append(obs[c])
+        if recorder is not None:
+            for k, v in recorder.record().items():
+                traj.extra.setdefault(k, []).append(v)
         traj.actions.append(action)
         obs, success, done, _ = env.step(action)
         traj.steps += 1

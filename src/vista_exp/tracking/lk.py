@@ -11,6 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from vista_exp.tracking.inputs import check_inputs
+
 
 class LKTracker:
     def __init__(self, win_size: int = 15, max_level: int = 3, fb_threshold: float = 1.0):
@@ -29,11 +31,10 @@ class LKTracker:
         inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
         return q, st.ravel().astype(bool) & st_back.ravel().astype(bool) & (fb < self.fb_threshold) & inside
 
-    def __call__(self, frames: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        frames = np.asarray(frames)
-        if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
-            raise ValueError(f"frames must be uint8 [T, H, W, 3], got {frames.dtype}{list(frames.shape)}")
-        queries = np.asarray(queries, np.float32).reshape(-1, 3)
+    needs_oracle = False
+
+    def __call__(self, frames: np.ndarray, queries: np.ndarray, oracle=None) -> tuple[np.ndarray, np.ndarray]:
+        frames, queries = check_inputs(frames, queries)
         T, n = frames.shape[0], queries.shape[0]
         gray = [cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in frames]
         tracks = np.zeros((n, T, 2), np.float32)
