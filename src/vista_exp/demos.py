@@ -54,7 +54,6 @@ class Block:
 def generate_block(job: Block) -> dict:
     """Worker: fill one shard with successful expert episodes; returns attempt/success counts."""
     from vista_exp.envs import make_env, make_expert
-
     from vista_exp.envs.oracle import OracleRecorder
 
     env = make_env(job.suite, job.task, image_size=job.render_size)

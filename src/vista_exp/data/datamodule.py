@@ -10,7 +10,14 @@ from omegaconf import DictConfig
 from torch.utils.data import DataLoader, Dataset
 
 from vista_exp.data.prompts import PromptTemplate
-from vista_exp.data.samples import Collator, FrameDataset, PairedFrameDataset, SampleBuilder, TrackFrameDataset, split_episodes
+from vista_exp.data.samples import (
+    Collator,
+    FrameDataset,
+    PairedFrameDataset,
+    SampleBuilder,
+    TrackFrameDataset,
+    split_episodes,
+)
 from vista_exp.data.store import EpisodeStore
 from vista_exp.errors import VistaError
 
