@@ -8,16 +8,28 @@ defaults:                       # groups composed into this config, in order (la
   - head: discrete              # action head
   - tracker: lk                 # which tracker's track store the track-following view reads
   - tracks: default             # track store location and overlay drawing for the track view
-  - stage: sft                  # training stage (Stage 0 SFT)
+  - stage: sft                  # the stage vista-train trains (sft, co_sft; track_dpo / distill with stage.parent)
+  - stage@stage0: sft           # vista-run's Stage 0: instruction-following SFT
+  - stage@stage1: track_dpo     # vista-run's Stage 1: track-following DPO
+  - stage@stage2: distill       # vista-run's Stage 2: SFT with latent distillation
+  - distill_loss: cosine        # Stage 2's latent distance: cosine (the paper's default) or l2
+  - eval: metaworld             # vista-run's closed-loop evaluation protocol
   - trainer: cpu                # Lightning Trainer settings for the hardware
   - logger: wandb               # where metrics go (wandb offline + csv)
   - optional experiment: null   # a file in conf/experiment/: what to run (a paper row, an ablation)
   - profile: cpu                # how big to run it, applied last: smoke (CI, seconds), cpu (minutes)
 
+run_name: null                  # how reports name this run (experiment files set it, e.g. vista, openvla_8step)
 seed: 0                         # seeds Python, numpy, torch and DataLoader workers
 horizon: 8                      # H: actions per predicted chunk (the paper: 8)
 threads: null                   # torch CPU threads; null = torch's default
 output_dir: ${hydra:runtime.output_dir}   # where this job writes its policy, logs and summary
+
+pipeline:                       # vista-run: the stages chained, each a reusable artifact, then evaluation
+  stages: [stage0, stage1, stage2]   # config keys of the stages to chain: VISTA; [stage0] = OpenVLA-8step (or Co-SFT with stage@stage0=co_sft)
+  artifacts: ${paths.artifacts}  # artifact store: one folder per (stage, hash of what determines it)
+  evaluate: true                # evaluate the last stage's policy in the simulator (results.json in the job folder)
+  lock_timeout: 86400           # s: how long a job waits for another job training the same artifact
 
 prompt:                         # prompt templates (the paper's appendix)
   instruction: "What {H} step actions should the robot take to {task}?"   # the paper's instruction prompt; {task} required, {H} = horizon

@@ -1,5 +1,5 @@
 # @package _global_
-# The embedded default (`make demo`): Stage 0 on scripted Meta-World demonstrations, on a CPU in minutes.
+# Stage 0 alone through vista-train on four Meta-World tasks (the quick check; `make demo` runs the pipeline).
 defaults:                       # groups this experiment selects
   - override /data: metaworld_mt10   # Meta-World MT10 demonstrations
 data:                           # data selection

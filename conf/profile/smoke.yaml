@@ -12,3 +12,15 @@ data:                           # data overrides
 model:                          # model overrides
   image_size: 32                # input side in pixels
 threads: 2                      # torch CPU threads
+stage0:                         # vista-run's Stage 0
+  max_steps: 6                  # optimizer steps
+stage1:                         # vista-run's Stage 1
+  max_steps: 4                  # optimizer steps
+  batch_size: 4                 # samples per step (even: in-batch pairs)
+stage2:                         # vista-run's Stage 2
+  max_steps: 4                  # optimizer steps
+eval:                           # evaluation overrides
+  episodes_per_task: 1          # one rollout per task
+  max_steps: 16                 # steps per rollout
+  video: false                  # no videos
+  workers: 1                    # one process

@@ -42,10 +42,11 @@ def build_loggers(cfg: DictConfig, out: Path) -> list:
     return loggers
 
 
-def build_trainer(cfg: DictConfig, out: Path) -> L.Trainer:
+def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None) -> L.Trainer:
     t = cfg.trainer
     callbacks = [L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []
-    return L.Trainer(accelerator=t.accelerator, devices=t.devices, precision=t.precision, max_steps=t.max_steps,
+    return L.Trainer(accelerator=t.accelerator, devices=t.devices, precision=t.precision,
+                     max_steps=int(max_steps or t.max_steps),
                      val_check_interval=t.val_check_interval, check_val_every_n_epoch=None,
                      limit_val_batches=t.limit_val_batches, log_every_n_steps=t.log_every_n_steps,
                      gradient_clip_val=t.gradient_clip_val, enable_checkpointing=t.enable_checkpointing,
@@ -54,22 +55,125 @@ def build_trainer(cfg: DictConfig, out: Path) -> L.Trainer:
                      enable_model_summary=False)
 
 
-def setup(cfg: DictConfig):
-    """Everything that can fail on bad input, before anything is trained or written."""
+STAGES = ("sft", "co_sft", "track_dpo", "distill")
+NEEDS_PARENT = ("track_dpo", "distill")
+NEEDS_TRACKS = ("co_sft", "track_dpo", "distill")
+
+
+def stage_steps(cfg: DictConfig, stage: DictConfig) -> int:
+    steps = int(stage.max_steps or cfg.trainer.max_steps)
+    return int(round(steps * float(stage.get("steps_scale", 1.0))))
+
+
+def stage_batch_size(cfg: DictConfig, stage: DictConfig) -> int:
+    return int(stage.batch_size or cfg.data.batch_size)
+
+
+def open_tracks(cfg: DictConfig, store):
+    from vista_exp.tracking.store import TrackStore
+
+    return TrackStore(str(cfg.tracks.path), store)
+
+
+def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
+    """The DataModule a stage trains on: instruction, track, paired or mixed samples over one split."""
+    from vista_exp.data.datamodule import CoSFTDataModule, PairedDataModule, TrackDataModule
+
     instruction, track = prompts(cfg)
+    builder = vla.sample_builder(bool(cfg.data.augment))
+    d = cfg.data
+    common = {"num_workers": d.num_workers, "val_fraction": d.val_fraction, "seed": cfg.seed, "val_batch_size": d.val_batch_size}
+    batch = stage_batch_size(cfg, stage)
+    if stage.name == "sft":
+        return InstructionDataModule(store, builder, instruction, d.camera, batch, **common)
+    tracks = open_tracks(cfg, store)
+    draw = {"on_empty": cfg.tracks.on_empty, "line_width": cfg.tracks.line_width, "arrow_tip": cfg.tracks.arrow_tip}
+    if stage.name == "track_dpo":
+        if batch % 2:
+            raise VistaError(f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch per device",
+                             f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}")
+        dm = TrackDataModule(store, builder, track, d.camera, batch, tracks, **draw, **common)
+        dm.batch_multiple = 2
+        return dm
+    if stage.name == "distill":
+        return PairedDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
+    return CoSFTDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
+
+
+def build_module(cfg: DictConfig, stage: DictConfig, vla):
+    from vista_exp.stages import DistillModule, TrackDPOModule
+
+    sched = {"schedule": stage.schedule, "warmup_steps": stage.warmup_steps, "min_lr_ratio": stage.min_lr_ratio}
+    if stage.name in ("sft", "co_sft"):
+        return SFTModule(vla, stage.lr, stage.weight_decay, stage.val_decode, **sched)
+    if stage.name == "track_dpo":
+        return TrackDPOModule(vla, stage.lr, stage.beta, str(stage.pairing), bool(stage.prefix_sharing), stage.weight_decay, **sched)
+    return DistillModule(vla, stage.lr, float(stage.gamma), str(cfg.distill_loss.name), stage.weight_decay, **sched)
+
+
+def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = None):
+    """(vla, datamodule, module) for one stage; everything that can fail on bad input fails here."""
+    from vista_exp.models.lora import next_stage_adapter
+    from vista_exp.models.policy import load_policy
+
+    if stage.name not in STAGES:
+        raise VistaError(f"unknown stage {stage.name!r}", f"use one of: {', '.join(STAGES)}")
     store = open_store(cfg.data)
-    normalizer = Normalizer(store.stats(), list(cfg.data.action_norm_mask))
-    tokenizer = build_tokenizer(store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins,
-                                cfg.model.vocab_size)
-    vla = build_vla(cfg.model, cfg.head, tokenizer, normalizer, cfg.horizon, instruction)
-    dm = InstructionDataModule(store, vla.sample_builder(bool(cfg.data.augment)), instruction, cfg.data.camera,
-                               cfg.data.batch_size, cfg.data.num_workers, cfg.data.val_fraction, cfg.seed,
-                               cfg.data.val_batch_size)
-    if cfg.stage.name != "sft":
-        raise VistaError(f"stage={cfg.stage.name} is not available in vista-train", "use stage=sft")
-    module = SFTModule(vla, cfg.stage.lr, cfg.stage.weight_decay, cfg.stage.val_decode, schedule=cfg.stage.schedule,
-                       warmup_steps=cfg.stage.warmup_steps, min_lr_ratio=cfg.stage.min_lr_ratio)
-    return vla, dm, module
+    parent = parent or stage.get("parent")
+    if stage.name in NEEDS_PARENT:
+        if not parent:
+            raise VistaError(f"stage {stage.name} starts from the previous stage's policy, and none was given",
+                             "run the pipeline (`vista-run experiment=...`, which trains Stage 0 first), or train Stage 0 with "
+                             "`vista-train stage=sft` and pass its folder: stage.parent=<job folder>/policy")
+        if not (Path(str(parent)) / "policy.json").exists():
+            raise VistaError(f"stage {stage.name} needs the previous stage's policy at '{parent}', and there is none",
+                             "train the previous stage first (`vista-run` does it) or fix stage.parent")
+        vla = load_policy(parent)
+        vla.backbone = next_stage_adapter(vla.backbone, stage.lora)
+        vla.train()
+    else:
+        instruction, track = prompts(cfg)
+        normalizer = Normalizer(store.stats(), list(cfg.data.action_norm_mask))
+        tokenizer = build_tokenizer(store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins,
+                                    cfg.model.vocab_size)
+        vla = build_vla(cfg.model, cfg.head, tokenizer, normalizer, cfg.horizon, instruction)
+    if stage.name == "distill" and float(stage.gamma) < 0:
+        raise VistaError(f"stage2.gamma={stage.gamma} is negative", "use gamma >= 0 (the paper: 0.1; 0 gives DPO-then-SFT)")
+    dm = build_datamodule(cfg, stage, vla, store)
+    return vla, dm, build_module(cfg, stage, vla)
+
+
+def setup(cfg: DictConfig):
+    """vista-train's stage (cfg.stage)."""
+    return setup_stage(cfg, cfg.stage)
+
+
+def data_info(cfg: DictConfig, store) -> dict:
+    return {"name": cfg.data.name, "suite": cfg.data.get("suite"),
+            "tasks": OmegaConf.to_container(cfg.data.tasks) if cfg.data.get("tasks") else None,
+            "render_size": cfg.data.get("render_size") or store.meta.get("image_size"),
+            "gripper": store.meta.get("gripper", "env"), "store": str(store.root)}
+
+
+def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None, built=None) -> dict:
+    """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary.
+    built: what `setup_stage` returned, when the caller already checked the inputs with it."""
+    vla, dm, module = built or setup_stage(cfg, stage, parent)
+    trainer = build_trainer(cfg, out, stage_steps(cfg, stage))
+    start = time.perf_counter()
+    trainer.fit(module, dm)
+    seconds = time.perf_counter() - start
+    lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
+    policy = save_policy(vla, out / "policy", cfg.model, cfg.head, cfg, data=data_info(cfg, dm.store),
+                         parent=str(Path(str(parent or stage.parent)).resolve()) if lora is not None else None, adapter=lora)
+    summary = {"stage": stage.name, "policy": str(policy), "steps": trainer.global_step,
+               "train_seconds": round(seconds, 2),
+               "samples_per_second": round(trainer.global_step * stage_batch_size(cfg, stage) / max(seconds, 1e-9), 2),
+               "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
+    if hasattr(dm.train_set, "empty_frames"):
+        summary["frames_without_tracks"] = int(dm.train_set.empty_frames)
+    write_json(out / "train_summary.json", summary)
+    return summary
 
 
 def run(cfg: DictConfig) -> dict:
@@ -78,7 +182,7 @@ def run(cfg: DictConfig) -> dict:
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     try:
-        vla, dm, module = setup(cfg)
+        built = setup_stage(cfg, cfg.stage)
     except VistaError:
         # nothing was trained: leave no job folder behind that looks like a run
         if HydraConfig.initialized() and out.exists():
@@ -86,19 +190,7 @@ def run(cfg: DictConfig) -> dict:
             with contextlib.suppress(OSError):
                 out.parent.rmdir()  # the date folder, if this run was its only job
         raise
-    trainer = build_trainer(cfg, out)
-    start = time.perf_counter()
-    trainer.fit(module, dm)
-    seconds = time.perf_counter() - start
-    data_info = {"name": cfg.data.name, "suite": cfg.data.get("suite"), "tasks": OmegaConf.to_container(cfg.data.tasks) if cfg.data.get("tasks") else None,
-                 "render_size": cfg.data.get("render_size") or dm.store.meta.get("image_size"),
-                 "gripper": dm.store.meta.get("gripper", "env"), "store": str(dm.store.root)}
-    policy = save_policy(vla, out / "policy", cfg.model, cfg.head, cfg, data=data_info)
-    summary = {"stage": cfg.stage.name, "policy": str(policy), "steps": trainer.global_step,
-               "train_seconds": round(seconds, 2),
-               "samples_per_second": round(trainer.global_step * cfg.data.batch_size / max(seconds, 1e-9), 2),
-               "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
-    write_json(out / "train_summary.json", summary)
+    summary = train_stage(cfg, cfg.stage, out, built=built)
     print(json.dumps(summary["metrics"], indent=1))
     return summary
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 from omegaconf import DictConfig
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import (
@@ -108,3 +108,18 @@ class PairedDataModule(TrackDataModule):
     def make_dataset(self, episodes: list[int]) -> Dataset:
         plain = FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera)
         return PairedFrameDataset(plain, super().make_dataset(episodes))
+
+
+class CoSFTDataModule(TrackDataModule):
+    """The Co-SFT baseline's data: instruction and track-following samples of the same split, mixed."""
+
+    def __init__(self, store: EpisodeStore, builder: SampleBuilder, instruction: PromptTemplate, track: PromptTemplate,
+                 camera: str | None, batch_size: int, tracks, **kw):
+        super().__init__(store, builder, track, camera, batch_size, tracks, **kw)
+        self.instruction = instruction
+
+    def make_dataset(self, episodes: list[int]) -> Dataset:
+        track = super().make_dataset(episodes)
+        mixed = ConcatDataset([FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera), track])
+        mixed.empty_frames = track.empty_frames
+        return mixed

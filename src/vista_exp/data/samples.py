@@ -156,7 +156,9 @@ class FrameDataset(Dataset):
     def sample(self, e: int, t: int, seed: int | None) -> dict[str, torch.Tensor]:
         image, prompt = self.view(e, t)
         rng = np.random.default_rng(seed) if seed is not None else None
-        return self.builder(image, self.store.attrs(e)["language"], self.chunk(e, t), prompt, rng)
+        sample = self.builder(image, self.store.attrs(e)["language"], self.chunk(e, t), prompt, rng)
+        sample["episode"] = torch.tensor(e)  # lets Stage 1 pair chunks of different episodes
+        return sample
 
     def augment_seed(self) -> int | None:
         # drawn from torch's generator, which DataLoader seeds per worker: deterministic under a fixed seed

@@ -20,7 +20,7 @@ from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
 from vista_exp.models.backbones import build_backbone
-from vista_exp.models.lora import apply_lora
+from vista_exp.models.lora import apply_lora, next_stage_adapter
 from vista_exp.models.text_tokenizer import WordTokenizer
 from vista_exp.models.vla import VLA
 
@@ -47,8 +47,11 @@ def trained_state(vla: VLA) -> dict[str, torch.Tensor]:
 
 
 def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: DictConfig,
-                run_cfg: DictConfig | None = None, data: dict | None = None) -> Path:
-    """data: what evaluation must know about the training data (suite, tasks, render size, gripper convention)."""
+                run_cfg: DictConfig | None = None, data: dict | None = None, parent: str | None = None,
+                adapter: DictConfig | None = None) -> Path:
+    """data: what evaluation must know about the training data (suite, tasks, render size, gripper convention).
+    parent/adapter: a later stage stores only its adapter; loading rebuilds the parent policy, merges its
+    adapter and adds this one (so no stage stores a second copy of the weights)."""
     folder = Path(folder)
     with atomic_path(folder, is_dir=True) as tmp:
         save_file(trained_state(vla), str(tmp / "model.safetensors"))
@@ -60,6 +63,8 @@ def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: D
             "head": OmegaConf.to_container(head_cfg, resolve=True),
             "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
             "data": data or {},
+            "parent": parent,
+            "adapter": OmegaConf.to_container(adapter, resolve=True) if adapter is not None else None,
         })
         if run_cfg is not None:
             (tmp / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg, resolve=True))
@@ -72,9 +77,16 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
     if not (path / "policy.json").exists():
         raise VistaError(f"no policy at '{path}' (missing policy.json)", "pass the folder a training run saved its policy to")
     meta = read_json(path / "policy.json")
-    model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
-    vla = build_vla(model_cfg, head_cfg, WordTokenizer.load(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
-                    meta["horizon"], PromptTemplate(**meta["prompt"]))
+    if meta.get("parent"):
+        if not (Path(meta["parent"]) / "policy.json").exists():
+            raise VistaError(f"the policy at '{path}' is an adapter on '{meta['parent']}', which is gone",
+                             "keep the artifact store the pipeline wrote (or retrain the earlier stages)")
+        vla = load_policy(meta["parent"])
+        vla.backbone = next_stage_adapter(vla.backbone, OmegaConf.create(meta["adapter"]))
+    else:
+        model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
+        vla = build_vla(model_cfg, head_cfg, WordTokenizer.load(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
+                        meta["horizon"], PromptTemplate(**meta["prompt"]))
     state = load_file(str(path / "model.safetensors"))
     expected = set(trained_state(vla))
     if set(state) != expected:

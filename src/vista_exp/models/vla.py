@@ -71,13 +71,39 @@ class VLA(nn.Module):
                              s.image_size, s.n_image_tokens, s.pixel_mean, s.pixel_std, augment)
 
     # ----- forward passes
-    def hidden_states(self, batch: dict) -> torch.Tensor:
-        """Last-layer hidden states [B, L, d] (after the final norm, i.e. what the LM head reads)."""
+    def vision_trains(self) -> bool:
+        """Whether any weight of the vision tower or projector trains (LoRA on the LM leaves them frozen)."""
         core = self.llava.model
-        pixels = batch["pixel_values"].to(core.vision_tower.dtype)
-        out = core(input_ids=batch["input_ids"], pixel_values=pixels, attention_mask=batch["attention_mask"],
-                   position_ids=position_ids(batch["attention_mask"]))
-        return out.last_hidden_state
+        return any(p.requires_grad for m in (core.vision_tower, core.multi_modal_projector) for p in m.parameters())
+
+    def image_features(self, pixel_values: torch.Tensor):
+        """The projected image tokens of pixel_values [B, 3, S, S], to pass as `image=` to several forward passes
+        (the policy and the reference, chosen and rejected); gradients flow only if the vision side trains."""
+        core = self.llava.model
+        with torch.set_grad_enabled(torch.is_grad_enabled() and self.vision_trains()):
+            return core.get_image_features(pixel_values=pixel_values.to(core.vision_tower.dtype), return_dict=True)
+
+    def hidden_states(self, batch: dict, image=None, attention_mask: torch.Tensor | None = None,
+                      positions: torch.Tensor | None = None) -> torch.Tensor:
+        """Last-layer hidden states [B, L, d] (after the final norm, i.e. what the LM head reads).
+
+        image: precomputed `image_features` (else batch["pixel_values"] is encoded); attention_mask: a float
+        additive 4D mask [B, 1, L, L] replacing the causal + padding mask; positions [B, L] to go with it.
+        """
+        core = self.llava.model
+        mask2d = batch["attention_mask"]
+        kwargs = {"input_ids": batch["input_ids"], "attention_mask": mask2d if attention_mask is None else attention_mask,
+                  "position_ids": position_ids(mask2d) if positions is None else positions}
+        if image is None:
+            kwargs["pixel_values"] = batch["pixel_values"].to(core.vision_tower.dtype)
+        else:
+            kwargs["mm_encoder_outputs"] = {"image": image}
+        return core(**kwargs).last_hidden_state
+
+    def token_logprob_sum(self, hidden: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
+        """hidden [B, K, d] predicting ids [B, K] -> [B] summed log-probabilities (full-vocabulary softmax)."""
+        logp = torch.log_softmax(self.llava.lm_head(hidden).float(), dim=-1)
+        return logp.gather(-1, ids[..., None]).squeeze(-1).sum(-1)
 
     def target_hidden(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """Hidden states [B, M+1, d] at the positions that predict the targets [B, M+1]."""
@@ -104,12 +130,11 @@ class VLA(nn.Module):
     def loss(self, batch: dict) -> torch.Tensor:
         return self.sft_loss(self.forward_actions(batch))
 
-    def chunk_logprob(self, batch: dict) -> torch.Tensor:
+    def chunk_logprob(self, batch: dict, image=None) -> torch.Tensor:
         """[B]: sum of the log-probabilities of the M action tokens (the stop token excluded)."""
-        out = self.forward_actions(batch)
         m = self.n_action_tokens
-        logp = torch.log_softmax(out.logits[:, :m].float(), dim=-1)
-        return logp.gather(-1, out.targets[:, :m, None]).squeeze(-1).sum(-1)
+        hidden = self.hidden_states(batch, image=image)
+        return self.token_logprob_sum(hidden[:, -(m + 2):-2], batch["input_ids"][:, -(m + 1):-1])
 
     # ----- decoding
     def _next_token(self, logits: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:

@@ -2,12 +2,29 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import lightning as L
 import torch
 
 from vista_exp.models.vla import VLA
+
+
+@contextlib.contextmanager
+def previous_stage(vla: VLA):
+    """The frozen previous-stage model (Stage 1's reference, Stage 2's teacher): the same weights with the
+    current adapter disabled, in eval mode and without gradients, whatever mode Lightning left the module in."""
+    backbone = vla.backbone
+    if not hasattr(backbone, "disable_adapter"):
+        raise TypeError("the previous-stage view needs a LoRA-wrapped backbone (stages after Stage 0 always train one)")
+    was_training = backbone.training
+    backbone.eval()
+    try:
+        with backbone.disable_adapter(), torch.no_grad():
+            yield vla
+    finally:
+        backbone.train(was_training)
 
 
 class StageModule(L.LightningModule):

@@ -1,0 +1,2 @@
+# Negative mean cosine similarity between student and teacher action latents (the paper's default).
+name: cosine                    # distillation loss

@@ -1,0 +1,8 @@
+# @package _global_
+# OpenVLA-1step baseline: Stage 0 SFT predicting one action per query.
+run_name: openvla_1step         # how reports name this run
+horizon: 1                      # H = 1
+pipeline:                       # pipeline overrides
+  stages: [stage0]              # Stage 0 only
+eval:                           # evaluation overrides
+  execute_horizon: 1            # one action per query ("1-1")

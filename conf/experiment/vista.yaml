@@ -1,0 +1,5 @@
+# @package _global_
+# VISTA: Stage 0 SFT -> Stage 1 track-following DPO -> Stage 2 SFT with latent distillation (gamma 0.1, cosine).
+run_name: vista                 # how reports name this run
+pipeline:                       # pipeline overrides
+  stages: [stage0, stage1, stage2]   # all three stages
