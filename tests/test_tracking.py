@@ -120,6 +120,7 @@ def test_overlay_draws_each_track_in_its_own_colour_and_leaves_the_input():
     colours = track_colours(2)
     assert len({tuple(c) for c in colours}) == 2
     assert (np.abs(out[10, 15].astype(int) - colours[0]).max() < 40) and (np.abs(out[45, 10].astype(int) - colours[1]).max() < 40)
+    np.testing.assert_array_equal(draw_tracks(img + 7, np.zeros((0, 8, 2), np.float32)), img + 7)  # no tracks: plain
     hidden = draw_tracks(img, tracks, visible=np.array([[True, True, True], [True, False, False]]))
     assert hidden[45, 10].sum() == 0  # a track with one visible point is not drawn
 

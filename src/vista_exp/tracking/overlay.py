@@ -16,6 +16,8 @@ def draw_tracks(image: np.ndarray, tracks: np.ndarray, visible: np.ndarray | Non
                 arrow_tip: float = 0.3) -> np.ndarray:
     """image [H, W, 3] uint8 with tracks [n, L, 2] (pixel x, y) drawn on a copy; invisible points are skipped."""
     out = np.ascontiguousarray(image.copy())
+    if len(tracks) == 0:  # a frame without active tracks (tracks.on_empty=keep) shows the plain image
+        return out
     colours = track_colours(len(tracks))
     for i, pts in enumerate(np.asarray(tracks, np.float32)):
         keep = np.ones(len(pts), bool) if visible is None else np.asarray(visible[i], bool)

@@ -1,0 +1,74 @@
+"""vista-run end to end on real Meta-World demonstrations (smoke profile): a sweep trains each artifact once."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from conftest import CONF  # noqa: E402
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def demo_store(tmp_path_factory):
+    from vista_exp.demos import run
+
+    path = tmp_path_factory.mktemp("pipe") / "store"
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="demos", overrides=[f"data.path={path}", "data.render_size=64", "demos.per_task=2",
+                                                     "demos.block=2", "demos.workers=1", "data.tasks=[drawer-close-v3]"])
+    run(cfg)
+    return path
+
+
+def vista_run(store, artifacts, sweep_dir, *args):
+    cmd = [str(BIN / "vista-run"), "-m", "experiment=vista", "profile=smoke", "data=metaworld_mt10", f"data.path={store}",
+           "data.tasks=[drawer-close-v3]", "data.render_size=64", "logger=csv", "trainer.progress_bar=none",
+           f"pipeline.artifacts={artifacts}", f"hydra.sweep.dir={sweep_dir}", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store, tmp_path):
+    from vista_exp.pipeline import trained_counts
+
+    artifacts = tmp_path / "artifacts"
+    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "stage2.gamma=0.01,0.1", "distill_loss=cosine,l2",
+                     "eval.execute_horizon=4,8")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}
+    results = sorted((tmp_path / "sweep").rglob("results.json"))
+    assert len(results) == 8
+    trained = 0
+    for path in results:
+        r = json.loads(path.read_text())
+        assert 0.0 <= r["success_rate"] <= 1.0 and r["rhc"] in ("8-4", "8-8")
+        trained += sum(s["trained"] for s in r["pipeline"]["stages"])
+        assert (path.parent / "pipeline.json").exists()
+    assert trained == 6  # 1 + 1 + 4 trainings over the 8 jobs, every other stage reused
+    # a second sweep over RHC only trains nothing
+    proc = vista_run(demo_store, artifacts, tmp_path / "again", "eval.execute_horizon=4,8")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}  # gamma 0.1 cosine was trained above
+    assert proc.stdout.count(": reused ") == 6 and not list(artifacts.glob(".*.tmp"))
+    # the report renders the sweep
+    report = subprocess.run([str(BIN / "vista-report"), str(tmp_path / "sweep")], capture_output=True, text=True)
+    assert report.returncode == 0 and "vista (gamma=0.01, cosine)" in report.stdout
+    assert (tmp_path / "sweep" / "report.tex").exists()
+
+
+@pytest.mark.slow
+def test_bad_pipeline_input_is_refused(demo_store, tmp_path):
+    proc = vista_run(demo_store, tmp_path / "a", tmp_path / "s", "stage1.batch_size=3")
+    assert proc.returncode != 0 and "odd" in proc.stderr and "Traceback" not in proc.stderr
+    proc = vista_run(demo_store, tmp_path / "a", tmp_path / "s", "stage2.gamma=-1")
+    assert proc.returncode != 0 and "gamma=-1" in proc.stderr
+    proc = vista_run(demo_store, tmp_path / "a", tmp_path / "s", "distill_loss=kl")
+    assert proc.returncode != 0 and "distill_loss" in proc.stderr
