@@ -8,11 +8,11 @@ STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1
 DEMO_DIR ?= outputs/demo
 LIBERO_DIR ?= outputs/libero_spatial
 LIBERO_DEMOS ?= 20
-# the GPU profile needs CUDA; everywhere else the CPU profile runs
+# with CUDA the single-GPU profile, without it the CPU profile; PROFILE=paper applies the appendix's settings
 PROFILE ?= $(shell $(BIN)/python -c "import torch; print('gpu' if torch.cuda.is_available() else 'cpu')" 2>/dev/null || echo cpu)
 export MUJOCO_GL ?= egl
-TRAIN_ARGS ?=
-EVAL_ARGS ?=
+DEMO_TASKS ?= [reach-v3,drawer-close-v3,button-press-topdown-v3,window-open-v3]
+RUN_ARGS ?=
 
 .PHONY: help install test demo libero-spatial bench clean
 
@@ -31,18 +31,20 @@ install: $(STAMP) ## create .venv (if missing) and install torch, then the packa
 test: $(STAMP) ## run the whole test suite (slow tests included)
 	$(BIN)/python -m pytest
 
-demo: $(STAMP) ## the main job: Meta-World demonstrations -> Stage 0 -> evaluation with a blind baseline (CPU, ~15 min)
-	$(BIN)/vista-demos experiment=metaworld_demo demos.per_task=20 data.path=$(DEMO_DIR)/store
-	$(BIN)/vista-train experiment=metaworld_demo profile=cpu logger=csv data.path=$(DEMO_DIR)/store hydra.run.dir=$(DEMO_DIR)/train $(TRAIN_ARGS)
-	$(BIN)/vista-eval policy=$(DEMO_DIR)/train/policy eval.episodes_per_task=10 eval.max_steps=200 eval.blind_baseline=true hydra.run.dir=$(DEMO_DIR)/eval $(EVAL_ARGS)
-	@echo "greedy-decode action error (validation, normalized units):"; grep -o '"val/action_l1": [0-9.]*' $(DEMO_DIR)/train/train_summary.json
-	@echo "results: $(DEMO_DIR)/eval/results.md, videos in $(DEMO_DIR)/eval/videos/"
+demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~30 min)
+	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
+	$(BIN)/vista-run -m experiment=vista,openvla_8step data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 \
+		data.path=$(DEMO_DIR)/store pipeline.artifacts=$(DEMO_DIR)/artifacts profile=cpu logger=csv \
+		eval.execute_horizon=4,8 eval.episodes_per_task=10 eval.max_steps=200 hydra.sweep.dir=$(DEMO_DIR)/runs $(RUN_ARGS)
+	$(BIN)/vista-report $(DEMO_DIR)/runs
 
-libero-spatial: $(STAMP) ## LIBERO-Spatial: scripted demonstrations -> Stage 0 -> evaluation on the suite's initial states
-	@echo "profile: $(PROFILE) ($(if $(filter command line,$(origin PROFILE)),set on the command line,$(if $(filter gpu,$(PROFILE)),CUDA is available,no CUDA device: the CPU profile; PROFILE=gpu on a GPU machine)))"
+libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA and OpenVLA-8step at 8-4 and 8-8 -> report
+	@echo "profile: $(PROFILE) ($(if $(filter command line,$(origin PROFILE)),set on the command line,$(if $(filter gpu,$(PROFILE)),CUDA is available,no CUDA device: the CPU profile; PROFILE=paper for the appendix's settings)))"
 	$(BIN)/vista-demos data=libero_spatial demos.per_task=$(LIBERO_DEMOS) data.path=$(LIBERO_DIR)/store
-	$(BIN)/vista-train data=libero_spatial trainer=$(if $(filter gpu,$(PROFILE)),gpu,cpu) profile=$(PROFILE) logger=csv data.path=$(LIBERO_DIR)/store hydra.run.dir=$(LIBERO_DIR)/train $(TRAIN_ARGS)
-	$(BIN)/vista-eval policy=$(LIBERO_DIR)/train/policy eval=libero $(if $(filter cpu,$(PROFILE)),eval.episodes_per_task=10,) hydra.run.dir=$(LIBERO_DIR)/eval $(EVAL_ARGS)
+	$(BIN)/vista-run -m experiment=vista,openvla_8step data=libero_spatial eval=libero data.path=$(LIBERO_DIR)/store \
+		pipeline.artifacts=$(LIBERO_DIR)/artifacts trainer=$(if $(filter cpu,$(PROFILE)),cpu,gpu) profile=$(PROFILE) logger=csv \
+		eval.execute_horizon=4,8 $(if $(filter cpu,$(PROFILE)),eval.episodes_per_task=10,) hydra.sweep.dir=$(LIBERO_DIR)/runs $(RUN_ARGS)
+	$(BIN)/vista-report $(LIBERO_DIR)/runs
 
 bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.md
 	$(BIN)/python benchmarks/run_all.py
