@@ -72,3 +72,20 @@ def test_bad_pipeline_input_is_refused(demo_store, tmp_path):
     assert proc.returncode != 0 and "gamma=-1" in proc.stderr
     proc = vista_run(demo_store, tmp_path / "a", tmp_path / "s", "distill_loss=kl")
     assert proc.returncode != 0 and "distill_loss" in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(demo_store, tmp_path):
+    from vista_exp.pipeline import trained_counts
+
+    artifacts = tmp_path / "artifacts"
+    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "head=discrete,oft", "eval.execute_horizon=4")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 2}
+    heads = {}
+    for path in (tmp_path / "sweep").rglob("results.json"):
+        r = json.loads(path.read_text())
+        heads[r["pipeline"]["settings"]["head"]] = r
+    assert set(heads) == {"discrete", "oft"} and heads["oft"]["rhc"] == "8-4"
+    policy = json.loads((Path(heads["oft"]["pipeline"]["policy"]) / "policy.json").read_text())
+    assert policy["head"]["name"] == "oft" and policy["parent"]  # an OFT adapter + head on the discrete Stage 1

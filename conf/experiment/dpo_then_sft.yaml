@@ -5,3 +5,5 @@ pipeline:                       # pipeline overrides
   stages: [stage0, stage1, stage2]   # all three stages
 stage2:                         # Stage 2 overrides
   gamma: 0.0                    # L = L_SFT
+stage0:                         # Stage 0 overrides
+  head: discrete                # as in VISTA

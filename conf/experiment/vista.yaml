@@ -3,3 +3,5 @@
 run_name: vista                 # how reports name this run
 pipeline:                       # pipeline overrides
   stages: [stage0, stage1, stage2]   # all three stages
+stage0:                         # Stage 0 overrides
+  head: discrete                # Stages 0 and 1 stay discrete; head=oft makes only the Stage 2 student continuous (VISTA-OFT)

@@ -1,6 +1,7 @@
 # Stage 0: instruction-following SFT (OpenVLA-style, chunks of H actions).
 name: sft                       # stage type
 parent: null                    # policy folder to start from; null = a fresh backbone (Stage 0)
+head: null                      # the head this stage trains: discrete, oft, or null = the run's head group
 lr: 5e-4                        # Adam learning rate, constant (the paper: 5e-4)
 weight_decay: 0.0               # Adam weight decay
 schedule: constant              # constant (the paper) | cosine (linear warm-up, then cosine decay to min_lr_ratio * lr)

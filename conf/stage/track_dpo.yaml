@@ -9,3 +9,4 @@ beta: 0.1                       # DPO temperature (the paper's alpha = 0.1)
 pairing: neighbour              # neighbour = the paper's in-batch pairs (b with b^1); other_episode = never two chunks of one episode
 prefix_sharing: true            # score chosen and rejected in one pass over [prefix, chosen, rejected] (a 4D mask)
 val_decode: false               # (unused by this stage)
+head: discrete                  # DPO scores action-token likelihoods: always the discrete head

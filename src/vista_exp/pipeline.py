@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.cli import hydra_command
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
-from vista_exp.train import NEEDS_PARENT, NEEDS_TRACKS, stage_batch_size, stage_steps, train_stage
+from vista_exp.train import NEEDS_PARENT, NEEDS_TRACKS, stage_batch_size, stage_head, stage_steps, train_stage
 
 MARKER = "COMPLETE"
 NOT_WEIGHTS = {"data": ("num_workers", "val_batch_size", "batch_size"), "tracks": ("workers", "previews")}
@@ -44,8 +44,8 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None) -> dict:
     """Everything that determines the weights of stage `key` (a config key such as stage1)."""
     stage = cfg[key]
     record = {
-        "stage": {k: v for k, v in _plain(stage).items() if k != "parent"},
-        "model": _plain(cfg.model), "head": _plain(cfg.head), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
+        "stage": {k: v for k, v in _plain(stage).items() if k not in ("parent", "head")},
+        "model": _plain(cfg.model), "head": _plain(stage_head(cfg, stage)), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
         "prompt": _plain(cfg.prompt),
         "data": {k: v for k, v in _plain(cfg.data).items() if k not in NOT_WEIGHTS["data"]},
         "trainer": {k: _plain(cfg.trainer[k]) for k in TRAINER_KEYS},
@@ -153,7 +153,8 @@ def run(cfg: DictConfig) -> dict:
         steps.append({"stage": key, "name": cfg[key].name, "artifact": str(parent), "hash": parent_hash, "trained": trained})
         print(f"{key} ({cfg[key].name}): {'trained' if trained else 'reused'} {parent}")
     info = {"stages": steps, "policy": str(parent / "policy"),
-            "settings": {"experiment": cfg.run_name, "horizon": int(cfg.horizon), "head": cfg.head.name,
+            "settings": {"experiment": cfg.run_name, "horizon": int(cfg.horizon),
+                         "head": stage_head(cfg, cfg[keys[-1]]).name,
                          "gamma": float(cfg.stage2.gamma) if "stage2" in keys else None,
                          "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
                          "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name}}

@@ -60,6 +60,19 @@ NEEDS_PARENT = ("track_dpo", "distill")
 NEEDS_TRACKS = ("co_sft", "track_dpo", "distill")
 
 
+def stage_head(cfg: DictConfig, stage: DictConfig) -> DictConfig:
+    """The head a stage trains: its own `head` key, or the run's head group when null."""
+    from vista_exp.cli import CONF_DIR
+
+    name = stage.get("head") or cfg.head.name
+    if name == cfg.head.name:
+        return cfg.head
+    path = CONF_DIR / "head" / f"{name}.yaml"
+    if not path.exists():
+        raise VistaError(f"{stage.name} asks for head {name!r}, which is not in conf/head/", "use head discrete or oft")
+    return OmegaConf.load(path)
+
+
 def stage_steps(cfg: DictConfig, stage: DictConfig) -> int:
     steps = int(stage.max_steps or cfg.trainer.max_steps)
     return int(round(steps * float(stage.get("steps_scale", 1.0))))
@@ -119,6 +132,10 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     if stage.name not in STAGES:
         raise VistaError(f"unknown stage {stage.name!r}", f"use one of: {', '.join(STAGES)}")
     store = open_store(cfg.data)
+    head = stage_head(cfg, stage)
+    if stage.name == "track_dpo" and head.name != "discrete":
+        raise VistaError(f"Stage 1 scores action-token likelihoods, so it needs the discrete head, not {head.name}",
+                         "set stage1.head=discrete (the OFT head is for Stage 0 baselines and the Stage 2 student)")
     parent = parent or stage.get("parent")
     if stage.name in NEEDS_PARENT:
         if not parent:
@@ -130,13 +147,15 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
                              "train the previous stage first (`vista-run` does it) or fix stage.parent")
         vla = load_policy(parent)
         vla.backbone = next_stage_adapter(vla.backbone, stage.lora)
+        if head.name != vla.head_name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
+            vla.set_head(head)
         vla.train()
     else:
         instruction, track = prompts(cfg)
         normalizer = Normalizer(store.stats(), list(cfg.data.action_norm_mask))
         tokenizer = build_tokenizer(store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins,
                                     cfg.model.vocab_size)
-        vla = build_vla(cfg.model, cfg.head, tokenizer, normalizer, cfg.horizon, instruction)
+        vla = build_vla(cfg.model, head, tokenizer, normalizer, cfg.horizon, instruction)
     if stage.name == "distill" and float(stage.gamma) < 0:
         raise VistaError(f"stage2.gamma={stage.gamma} is negative", "use gamma >= 0 (the paper: 0.1; 0 gives DPO-then-SFT)")
     dm = build_datamodule(cfg, stage, vla, store)
@@ -164,7 +183,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     trainer.fit(module, dm)
     seconds = time.perf_counter() - start
     lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
-    policy = save_policy(vla, out / "policy", cfg.model, cfg.head, cfg, data=data_info(cfg, dm.store),
+    policy = save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
                          parent=str(Path(str(parent or stage.parent)).resolve()) if lora is not None else None, adapter=lora)
     summary = {"stage": stage.name, "policy": str(policy), "steps": trainer.global_step,
                "train_seconds": round(seconds, 2),

@@ -38,12 +38,15 @@ def build_vla(model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokeni
               horizon: int, prompt: PromptTemplate) -> VLA:
     backbone, spec = build_backbone(model_cfg, tokenizer)
     backbone = apply_lora(backbone, model_cfg.get("lora"))
-    return VLA(backbone, spec, tokenizer, normalizer, horizon, prompt, n_bins=int(head_cfg.n_bins),
-               decode_support=str(head_cfg.decode_support), temperature=float(head_cfg.temperature))
+    vla = VLA(backbone, spec, tokenizer, normalizer, horizon, prompt, n_bins=int(head_cfg.n_bins),
+              decode_support=str(head_cfg.get("decode_support", "full")), temperature=float(head_cfg.get("temperature", 0.0)))
+    vla.set_head(head_cfg)
+    return vla
 
 
 def trained_state(vla: VLA) -> dict[str, torch.Tensor]:
-    return {n: p.detach().cpu().contiguous() for n, p in vla.backbone.named_parameters() if p.requires_grad}
+    """What trained: backbone tensors (all of them, or the adapter) and the OFT head, by VLA parameter name."""
+    return {n: p.detach().cpu().contiguous() for n, p in vla.named_parameters() if p.requires_grad}
 
 
 def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: DictConfig,
@@ -83,6 +86,8 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
                              "keep the artifact store the pipeline wrote (or retrain the earlier stages)")
         vla = load_policy(meta["parent"])
         vla.backbone = next_stage_adapter(vla.backbone, OmegaConf.create(meta["adapter"]))
+        if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
+            vla.set_head(OmegaConf.create(meta["head"]))
     else:
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
         vla = build_vla(model_cfg, head_cfg, WordTokenizer.load(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
@@ -93,6 +98,6 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
         raise VistaError(f"the weights in '{path}' do not match its model config "
                          f"({len(set(state) - expected)} unexpected, {len(expected - set(state))} missing tensors)",
                          "the policy folder was altered or written by another version; retrain or restore it")
-    vla.backbone.load_state_dict(state, strict=False)
+    vla.load_state_dict(state, strict=False)
     vla.data_info = meta.get("data", {})
     return vla.to(device).eval()

@@ -1,4 +1,4 @@
-"""The VLA: a Llava backbone with a discrete action head (OpenVLA's action tokens).
+"""The VLA: a Llava backbone with a discrete head (OpenVLA's action tokens) or a continuous one (OpenVLA-OFT).
 
 Every stage talks to this interface only. Shapes: B batch, L tokens, M = H*D action tokens,
 d hidden size, V vocabulary. A training batch carries input_ids/labels/attention_mask [B, L],
@@ -7,6 +7,10 @@ pixel_values [B, 3, S, S] and actions [B, H, D] (normalized); a prediction batch
 Logits are computed only at the M + 1 positions that predict the action tokens and the stop
 token, never over the whole sequence: the full-vocabulary projection of every image and prompt
 position is the dominant cost of a naive implementation and is never needed.
+
+With `head=oft` the M action positions hold placeholders (zero input embeddings by default, or one
+learned embedding), attend to the whole prefix and to each other through a float additive 4D mask
+(the prefix stays causal), and one forward pass gives the M latents that the MLP head regresses.
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ from vista_exp.actions import ActionTokenizer, Normalizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import IGNORE, SampleBuilder, collate
 from vista_exp.models.backbones import BackboneSpec
+from vista_exp.models.heads import OFTActionHead
+
+HEADS = ("discrete", "oft")
+PLACEHOLDERS = ("zero", "learned")
 
 
 @dataclass
@@ -49,6 +57,25 @@ class VLA(nn.Module):
         self.horizon, self.prompt = int(horizon), prompt
         self.action_tokenizer = ActionTokenizer(tokenizer.vocab_size, n_bins)
         self.decode_support, self.temperature = decode_support, float(temperature)
+        self.head_name = "discrete"
+        self.action_head: nn.Module | None = None
+        self.placeholder: nn.Parameter | None = None
+
+    def set_head(self, cfg) -> None:
+        """Switch to the head a config names; `oft` adds a fresh MLP head (and a learned placeholder if chosen)."""
+        name = str(cfg.name)
+        if name not in HEADS:
+            raise ValueError(f"head must be one of {HEADS}, not {name!r}")
+        self.head_name = name
+        if name == "discrete":
+            self.action_head, self.placeholder = None, None
+            return
+        if str(cfg.placeholder) not in PLACEHOLDERS:
+            raise ValueError(f"head.placeholder must be one of {PLACEHOLDERS}, not {cfg.placeholder!r}")
+        d = self.llava.config.text_config.hidden_size
+        device = next(self.backbone.parameters()).device
+        self.action_head = OFTActionHead(d, self.action_dim, cfg.get("hidden"), str(cfg.mlp)).to(device)
+        self.placeholder = nn.Parameter(torch.zeros(d, device=device)) if cfg.placeholder == "learned" else None
 
     # ----- structure
     @property
@@ -118,9 +145,50 @@ class VLA(nn.Module):
         h, t = self.target_hidden(batch)
         return ActionOutput(logits=self.llava.lm_head(h), hidden=h, targets=t)
 
-    def encode(self, batch: dict) -> torch.Tensor:
-        """Latents [B, M, d]: the hidden states that predict the M action tokens."""
+    def discrete_latents(self, batch: dict) -> torch.Tensor:
+        """[B, M, d]: the causal hidden states that predict the M action tokens (the discrete head's latents)."""
         return self.target_hidden(batch)[0][:, : self.n_action_tokens]
+
+    def encode(self, batch: dict) -> torch.Tensor:
+        """Latents [B, M, d] at the M = H*D action positions: those predicting the action tokens (discrete),
+        or the placeholders (OFT)."""
+        return self.discrete_latents(batch) if self.head_name == "discrete" else self.oft_latents(batch)
+
+    # ----- the OFT head
+    def oft_mask(self, attention_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        """[B, L] padding mask whose last M positions are placeholders -> float additive [B, 1, L, L]:
+        causal over the prefix, the action block sees the whole prefix and itself in both directions."""
+        b, length = attention_mask.shape
+        q = torch.arange(length, device=attention_mask.device)
+        action = q >= length - self.n_action_tokens
+        allowed = (q[None, :] <= q[:, None]) | (action[:, None] & action[None, :])
+        allowed = allowed[None] & attention_mask.bool()[:, None, :]
+        allowed |= torch.eye(length, dtype=torch.bool, device=q.device)[None]  # padded rows see themselves
+        mask = torch.zeros(b, 1, length, length, dtype=dtype, device=q.device)
+        return mask.masked_fill_(~allowed[:, None], torch.finfo(dtype).min)
+
+    def oft_hidden(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, pixel_values: torch.Tensor) -> torch.Tensor:
+        """One pass over [prefix, M placeholders] (the last M of input_ids [B, L]) -> hidden [B, L, d]."""
+        core = self.llava.model
+        embeds = core.get_input_embeddings()(input_ids)
+        image = self.image_features(pixel_values)
+        feats = torch.cat(list(image.pooler_output), 0).to(embeds.dtype)
+        embeds = embeds.masked_scatter((input_ids == self.llava.config.image_token_id)[..., None], feats)
+        m = self.n_action_tokens
+        fill = torch.zeros_like(embeds[:, -m:]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, -m:])
+        embeds = torch.cat([embeds[:, :-m], fill], 1)
+        out = core.language_model(inputs_embeds=embeds, attention_mask=self.oft_mask(attention_mask, embeds.dtype),
+                                  position_ids=position_ids(attention_mask))
+        return out.last_hidden_state
+
+    def oft_latents(self, batch: dict) -> torch.Tensor:
+        """[B, M, d] at the placeholders of a training batch (its action tokens and stop token are not read)."""
+        ids, mask = batch["input_ids"][:, :-1], batch["attention_mask"][:, :-1]
+        return self.oft_hidden(ids, mask, batch["pixel_values"])[:, -self.n_action_tokens:]
+
+    def oft_loss(self, latents: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """L1 between the head's output on latents [B, M, d] and normalized actions [B, H, D]."""
+        return (self.action_head(latents) - actions).abs().mean()
 
     @staticmethod
     def sft_loss(out: ActionOutput) -> torch.Tensor:
@@ -128,7 +196,16 @@ class VLA(nn.Module):
         return F.cross_entropy(out.logits.flatten(0, 1).float(), out.targets.flatten())
 
     def loss(self, batch: dict) -> torch.Tensor:
-        return self.sft_loss(self.forward_actions(batch))
+        """The SFT loss of the head: cross-entropy on action tokens, or L1 on normalized actions (OFT)."""
+        return self.student_step(batch)[0]
+
+    def student_step(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(SFT loss, latents [B, M, d]) from one pass: what Stage 0 and the Stage 2 student train on."""
+        if self.head_name == "oft":
+            latents = self.oft_latents(batch)
+            return self.oft_loss(latents, batch["actions"]), latents
+        out = self.forward_actions(batch)
+        return self.sft_loss(out), out.hidden[:, : self.n_action_tokens]
 
     def chunk_logprob(self, batch: dict, image=None) -> torch.Tensor:
         """[B]: sum of the log-probabilities of the M action tokens (the stop token excluded)."""
@@ -175,9 +252,22 @@ class VLA(nn.Module):
         return a if normalized else self.normalizer.unnormalize(a)
 
     @torch.no_grad()
+    def predict_normalized(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Action chunk [B, H, D] in normalized units from a prompt-only batch: autoregressive decoding (discrete)
+        or one forward pass over [prompt, M placeholders] (OFT)."""
+        if self.head_name == "discrete":
+            return self.tokens_to_actions(self.predict_tokens(batch, generator), normalized=True)
+        ids, mask = batch["input_ids"], batch["attention_mask"]
+        m = self.n_action_tokens
+        ids = torch.cat([ids, ids.new_full((ids.shape[0], m), self.tokenizer.pad_id)], 1)  # ids unused: placeholders
+        mask = torch.cat([mask, mask.new_ones(mask.shape[0], m)], 1)
+        latents = self.oft_hidden(ids, mask, batch["pixel_values"])[:, -m:]
+        return self.action_head(latents).clamp(-1, 1)
+
+    @torch.no_grad()
     def predict(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
         """Action chunk [B, H, D] in the dataset's raw action units."""
-        return self.tokens_to_actions(self.predict_tokens(batch, generator))
+        return self.normalizer.unnormalize(self.predict_normalized(batch, generator))
 
     @torch.no_grad()
     def act(self, images: list[np.ndarray], instructions: list[str]) -> np.ndarray:

@@ -3,7 +3,8 @@
 L = L_SFT + gamma * L_distill. The student (Stage 1 weights merged, a new adapter) sees the plain frame with
 the instruction prompt; the teacher (the same weights with the student's adapter disabled) sees the track
 view of the same frame with the track prompt. L_distill compares the M = H*D action latents of the last
-layer: for the discrete head, the hidden states that predict the action tokens.
+layer: for the discrete head, the hidden states that predict the action tokens; for the OFT student, the
+H*D placeholder positions of its bidirectional action block (the teacher stays discrete and causal).
 """
 
 from __future__ import annotations
@@ -31,16 +32,15 @@ class DistillModule(StageModule):
     def teacher_latents(self, track: dict) -> torch.Tensor:
         """[B, M, d] from the frozen teacher on the track view."""
         with previous_stage(self.vla):
-            return self.vla.encode(track)
+            # the teacher is the discrete causal Stage 1 model whatever the student's head
+            return self.vla.discrete_latents(track)
 
     def losses(self, batch: dict) -> dict[str, torch.Tensor]:
         """batch {"plain", "track"} of the same frames -> loss, sft and distill terms."""
-        out = self.vla.forward_actions(batch["plain"])
-        sft = self.vla.sft_loss(out)
+        sft, student = self.vla.student_step(batch["plain"])
         if self.gamma == 0:
             # DPO-then-SFT: no teacher pass at all, so the loss is exactly the SFT loss
             return {"loss": sft, "sft": sft, "distill": torch.zeros((), device=sft.device)}
-        student = out.hidden[:, : self.vla.n_action_tokens]
         distill = distill_loss(student, self.teacher_latents(batch["track"]), self.distill)
         return {"loss": sft + self.gamma * distill, "sft": sft, "distill": distill.detach()}
 

@@ -1,4 +1,5 @@
-"""Stage 0: OpenVLA-style SFT, cross-entropy on the H*D action tokens and the stop token."""
+"""Stage 0: OpenVLA-style SFT, cross-entropy on the H*D action tokens and the stop token (discrete head),
+or OpenVLA-OFT's L1 regression on normalized actions (`head=oft`)."""
 
 from __future__ import annotations
 
@@ -26,6 +27,9 @@ class SFTModule(StageModule):
         self.val_l1 = MeanAbsoluteError()
 
     def _step(self, batch: dict):
+        """(loss, teacher-forced action-token accuracy; None for the OFT head, which has no tokens)."""
+        if self.vla.head_name == "oft":
+            return self.vla.loss(batch), None
         out = self.vla.forward_actions(batch)
         loss = self.vla.sft_loss(out)
         m = self.vla.n_action_tokens
@@ -34,18 +38,19 @@ class SFTModule(StageModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         loss, acc = self._step(batch)
-        self.train_acc(acc)
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch["input_ids"]))
-        self.log("train/action_token_acc", self.train_acc, batch_size=len(batch["input_ids"]))
+        if acc is not None:
+            self.train_acc(acc)
+            self.log("train/action_token_acc", self.train_acc, batch_size=len(batch["input_ids"]))
         return loss
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         loss, acc = self._step(batch)
         b = len(batch["input_ids"])
-        self.val_acc(acc)
         self.log("val/loss", loss, prog_bar=True, batch_size=b)
-        self.log("val/action_token_acc", self.val_acc, batch_size=b)
+        if acc is not None:
+            self.val_acc(acc)
+            self.log("val/action_token_acc", self.val_acc, batch_size=b)
         if self.val_decode:
-            ids = self.vla.predict_tokens(prompt_part(batch, self.vla.n_action_tokens + 1))
-            self.val_l1(self.vla.tokens_to_actions(ids, normalized=True), batch["actions"])
+            self.val_l1(self.vla.predict_normalized(prompt_part(batch, self.vla.n_action_tokens + 1)), batch["actions"])
             self.log("val/action_l1", self.val_l1, prog_bar=True, batch_size=b)
