@@ -31,6 +31,14 @@ pipeline:                       # vista-run: the stages chained, each a reusable
   evaluate: true                # evaluate the last stage's policy in the simulator (results.json in the job folder)
   lock_timeout: 86400           # s: how long a job waits for another job training the same artifact
 
+vc:                             # visual conditioning logged during training (paper section 3.2, Figure 4A)
+  enabled: true                 # log the VC curve on a fixed set of frames and save it with the stage
+  every_n_val: 1                # measure at every n-th validation
+  frames: 16                    # fixed frames measured (evenly spaced over the validation split)
+  seed: 0                       # seeds the sampled prefixes and the diffusion noise (the same at every check)
+  greedy: false                 # true = the prefix a_<tau is decoded greedily instead of sampled
+  support: full                 # full = KL over the whole vocabulary; action_bins = over the 256 bin tokens
+
 prompt:                         # prompt templates (the paper's appendix)
   instruction: "What {H} step actions should the robot take to {task}?"   # the paper's instruction prompt; {task} required, {H} = horizon
   track: "The visual trajectory depicts a way to {task}. What {H} step actions should the robot take to follow it?"   # the paper's track-following prompt

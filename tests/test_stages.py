@@ -7,7 +7,12 @@ import torch
 from omegaconf import OmegaConf
 
 from vista_exp.errors import VistaError
-from vista_exp.stages.losses import distill_loss, dpo_loss, in_batch_rejected_index, other_episode_rejected_index
+from vista_exp.stages.losses import (
+    distill_loss,
+    dpo_loss,
+    in_batch_rejected_index,
+    other_episode_rejected_index,
+)
 
 LORA = OmegaConf.create({"r": 32, "alpha": 16, "dropout": 0.0,
                          "target_modules": r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)$"})

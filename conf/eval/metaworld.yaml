@@ -14,3 +14,4 @@ workers: 2                      # parallel processes, one environment and one po
 threads: 1                      # torch threads per worker
 video: true                     # write one rollout video per task
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame
+record_vc: false                # also record visual conditioning at every policy query (success vs failure, Figure 3)

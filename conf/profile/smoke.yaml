@@ -19,6 +19,8 @@ stage1:                         # vista-run's Stage 1
   batch_size: 4                 # samples per step (even: in-batch pairs)
 stage2:                         # vista-run's Stage 2
   max_steps: 4                  # optimizer steps
+vc:                             # visual conditioning overrides
+  frames: 2                     # fixed frames measured
 eval:                           # evaluation overrides
   episodes_per_task: 1          # one rollout per task
   max_steps: 16                 # steps per rollout

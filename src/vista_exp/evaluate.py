@@ -49,7 +49,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     seeds = tuple(int(e.seed_base) + i for i in range(int(e.episodes_per_task)))
     jobs = [EvalJob(str(policy_dir), suite, t, seeds, bool(e.init_states), render, int(e.execute_horizon),
                     int(e.max_steps) if e.max_steps else None, int(e.wait_steps), tuple(float(x) for x in e.wait_action),
-                    gripper, blind, video_dir, int(e.threads))
+                    gripper, blind, video_dir, int(e.threads), bool(e.get("record_vc", False)))
             for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
     return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"]}
 

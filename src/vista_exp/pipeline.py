@@ -29,7 +29,14 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.cli import hydra_command
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
-from vista_exp.train import NEEDS_PARENT, NEEDS_TRACKS, stage_batch_size, stage_head, stage_steps, train_stage
+from vista_exp.train import (
+    NEEDS_PARENT,
+    NEEDS_TRACKS,
+    stage_batch_size,
+    stage_head,
+    stage_steps,
+    train_stage,
+)
 
 MARKER = "COMPLETE"
 NOT_WEIGHTS = {"data": ("num_workers", "val_batch_size", "batch_size"), "tracks": ("workers", "previews")}

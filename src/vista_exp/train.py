@@ -42,9 +42,9 @@ def build_loggers(cfg: DictConfig, out: Path) -> list:
     return loggers
 
 
-def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None) -> L.Trainer:
+def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None) -> L.Trainer:
     t = cfg.trainer
-    callbacks = [L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []
+    callbacks = ([L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []) + list(extra_callbacks or [])
     return L.Trainer(accelerator=t.accelerator, devices=t.devices, precision=t.precision,
                      max_steps=int(max_steps or t.max_steps),
                      val_check_interval=t.val_check_interval, check_val_every_n_epoch=None,
@@ -90,7 +90,11 @@ def open_tracks(cfg: DictConfig, store):
 
 def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
     """The DataModule a stage trains on: instruction, track, paired or mixed samples over one split."""
-    from vista_exp.data.datamodule import CoSFTDataModule, PairedDataModule, TrackDataModule
+    from vista_exp.data.datamodule import (
+        CoSFTDataModule,
+        PairedDataModule,
+        TrackDataModule,
+    )
 
     instruction, track = prompts(cfg)
     builder = vla.sample_builder(bool(cfg.data.augment))
@@ -167,6 +171,23 @@ def setup(cfg: DictConfig):
     return setup_stage(cfg, cfg.stage)
 
 
+def vc_callbacks(cfg: DictConfig, stage: DictConfig, vla, dm) -> list:
+    """The visual-conditioning callback on a fixed set of frames in the stage's own view (Figure 4A: Stages 0
+    and 2 on plain images, Stage 1 on track images); none for the OFT head, which has no token distribution."""
+    from vista_exp.eval.visual_conditioning import (
+        VisualConditioningCallback,
+        fixed_frames,
+    )
+
+    if not cfg.vc.enabled or vla.head_name != "discrete":
+        return []
+    dm.setup()
+    dataset = dm.val_set if dm.val_set is not None else dm.train_set
+    view = "track" if stage.name == "track_dpo" else "plain"
+    return [VisualConditioningCallback(fixed_frames(dataset, int(cfg.vc.frames)), view, cfg.vc.every_n_val, cfg.vc.seed,
+                                       cfg.vc.greedy, str(cfg.vc.support))]
+
+
 def data_info(cfg: DictConfig, store) -> dict:
     return {"name": cfg.data.name, "suite": cfg.data.get("suite"),
             "tasks": OmegaConf.to_container(cfg.data.tasks) if cfg.data.get("tasks") else None,
@@ -178,7 +199,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary.
     built: what `setup_stage` returned, when the caller already checked the inputs with it."""
     vla, dm, module = built or setup_stage(cfg, stage, parent)
-    trainer = build_trainer(cfg, out, stage_steps(cfg, stage))
+    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm))
     start = time.perf_counter()
     trainer.fit(module, dm)
     seconds = time.perf_counter() - start

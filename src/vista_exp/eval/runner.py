@@ -33,6 +33,7 @@ class EvalJob:
     blind: bool                     # replace the image by a fixed blank frame (how much success comes from vision)
     video_dir: str | None
     threads: int
+    record_vc: bool = False         # visual conditioning [M] at every policy query (Figure 3's success/failure split)
 
 
 @dataclass
@@ -44,6 +45,7 @@ class EpisodeResult:
     policy_seconds: float
     sim_seconds: float
     blind: bool = False
+    vc: list[list[float]] | None = None   # per policy query: VC per action token [M]
 
 
 def openvla_gripper(action: np.ndarray) -> np.ndarray:
@@ -56,22 +58,39 @@ def openvla_gripper(action: np.ndarray) -> np.ndarray:
 class RecedingHorizonPolicy:
     """Queries the policy for a chunk and replays its first `execute_horizon` actions."""
 
-    def __init__(self, policy, instruction: str, execute_horizon: int, blank: np.ndarray | None = None):
+    def __init__(self, policy, instruction: str, execute_horizon: int, blank: np.ndarray | None = None,
+                 record_vc: bool = False, seed: int = 0):
         if not 1 <= execute_horizon <= policy.horizon:
             raise VistaError(f"eval.execute_horizon={execute_horizon} is outside 1..{policy.horizon} (the policy's chunk)",
                              f"use a value from 1 to {policy.horizon} (the paper: {policy.horizon} or 4)")
         self.policy, self.instruction, self.k, self.blank = policy, instruction, execute_horizon, blank
+        self.record_vc, self.seed = record_vc, seed
         self.queue: list[np.ndarray] = []
         self.queries = 0
+        self.vc: list[list[float]] = []
 
-    def reset(self) -> None:
-        self.queue = []
+    def reset(self, seed: int = 0) -> None:
+        self.queue, self.vc, self.seed = [], [], seed
+
+    def measure_vc(self, image: np.ndarray) -> list[float]:
+        """VC per action token of the policy at this observation (seeded per episode and query)."""
+        import torch
+
+        from vista_exp.data.samples import collate
+        from vista_exp.eval.visual_conditioning import visual_conditioning
+
+        builder = self.policy.sample_builder(augment=False)
+        batch = collate([builder.prompt_only(image, self.instruction, self.policy.prompt)], self.policy.tokenizer.pad_id)
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + len(self.vc))
+        return visual_conditioning(self.policy, batch, generator)[0].tolist()
 
     def __call__(self, obs: dict) -> np.ndarray:
         if not self.queue:
             image = obs["image"] if self.blank is None else self.blank
             chunk = self.policy.act([image], [self.instruction])[0]
             self.queries += 1
+            if self.record_vc:
+                self.vc.append(self.measure_vc(image))
             self.queue = list(chunk[: self.k])
         return self.queue.pop(0)
 
@@ -81,7 +100,7 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
     from vista_exp.eval.video import write_video
 
     blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
-    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank)
+    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind)
     init = env.init_states() if job.init_states else None
     results = []
     for i, seed in enumerate(job.seeds):
@@ -91,7 +110,7 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
         for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol)
             obs, _, _, _ = env.step(np.asarray(job.wait_action))
         sim_s += time.perf_counter() - t0
-        rhc.reset()
+        rhc.reset(seed)
         frames = [obs["image"]] if job.video_dir and i == 0 else None
         success, steps = False, 0
         while True:
@@ -109,7 +128,8 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
                 break
         if frames is not None:
             write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
-        results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind))
+        results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind,
+                                     vc=list(rhc.vc) if rhc.record_vc else None))
     return results
 
 

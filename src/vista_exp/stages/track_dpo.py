@@ -20,7 +20,11 @@ from torchmetrics import MeanMetric
 
 from vista_exp.models.vla import VLA, position_ids
 from vista_exp.stages.base import StageModule, previous_stage
-from vista_exp.stages.losses import dpo_loss, in_batch_rejected_index, other_episode_rejected_index
+from vista_exp.stages.losses import (
+    dpo_loss,
+    in_batch_rejected_index,
+    other_episode_rejected_index,
+)
 
 PAIRINGS = ("neighbour", "other_episode")
 

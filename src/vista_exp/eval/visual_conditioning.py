@@ -1,0 +1,184 @@
+"""Visual conditioning (paper section 3.2): how far the action-token distribution moves when the image is
+destroyed by forward diffusion.
+
+    VC_tau = KL( pi(. | o, g, a_<tau) || pi(. | o', g, a_<tau) ),  tau = 1..M  (M = H*D)
+
+o' is o after K = 999 steps of forward diffusion with a linear beta schedule 1e-5 .. 5e-3 (VCD's noise),
+applied in closed form, o' = sqrt(abar) o + sqrt(1 - abar) eps, to the model-normalized pixel tensor. The
+prefix a_<tau is sampled from the clean-image policy (seeded; greedy as an option). Both distributions
+come from one teacher-forced pass each over [prompt, a_1 .. a_M], with logits only at the M positions:
+never one pass per position. `support="action_bins"` renormalizes both over the 256 bin tokens.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torchmetrics import Metric
+
+from vista_exp.errors import VistaError
+from vista_exp.fileio import write_json
+
+SUPPORTS = ("full", "action_bins")
+
+
+def alpha_bar(steps: int = 999, beta_start: float = 1e-5, beta_end: float = 5e-3) -> float:
+    """prod_k (1 - beta_k) of the linear schedule."""
+    betas = torch.linspace(beta_start, beta_end, steps, dtype=torch.float64)
+    return float(torch.prod(1 - betas))
+
+
+def diffusion_noise(pixels: torch.Tensor, steps: int = 999, beta_start: float = 1e-5, beta_end: float = 5e-3,
+                    generator: torch.Generator | None = None) -> torch.Tensor:
+    """pixels [B, 3, S, S] (model-normalized) after `steps` of forward diffusion, in closed form."""
+    abar = alpha_bar(steps, beta_start, beta_end)
+    eps = torch.randn(pixels.shape, generator=generator, dtype=pixels.dtype, device=pixels.device)
+    return abar ** 0.5 * pixels + (1 - abar) ** 0.5 * eps
+
+
+def _check(vla) -> None:
+    if getattr(vla, "head_name", "discrete") != "discrete":
+        raise VistaError("visual conditioning compares action-token distributions, and an OFT policy has none",
+                         "measure the discrete policies (Stages 0-2 of VISTA, OpenVLA-8step)")
+
+
+def _log_probs(vla, logits: torch.Tensor, support: str) -> torch.Tensor:
+    if support == "action_bins":
+        logits = logits[..., vla.action_tokenizer.first_id:]
+    return torch.log_softmax(logits.float(), dim=-1)
+
+
+def teacher_forced_logits(vla, prompt: dict, tokens: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+    """One pass over [prompt, tokens [B, M]] -> logits [B, M, V] predicting each token from its prefix."""
+    m = tokens.shape[1]
+    batch = {"input_ids": torch.cat([prompt["input_ids"], tokens], 1),
+             "attention_mask": torch.cat([prompt["attention_mask"], prompt["attention_mask"].new_ones(tokens.shape)], 1),
+             "pixel_values": pixels}
+    hidden = vla.hidden_states(batch)
+    return vla.llava.lm_head(hidden[:, -(m + 1):-1])
+
+
+def sample_prefix(vla, prompt: dict, generator: torch.Generator | None, greedy: bool) -> torch.Tensor:
+    """[B, M] action tokens decoded from the clean image: sampled at temperature 1 (seeded) or greedy."""
+    saved = vla.temperature
+    vla.temperature = 0.0 if greedy else 1.0
+    try:
+        return vla.predict_tokens(prompt, generator)
+    finally:
+        vla.temperature = saved
+
+
+@torch.no_grad()
+def visual_conditioning(vla, prompt: dict, generator: torch.Generator | None = None, greedy: bool = False,
+                        support: str = "full", steps: int = 999, tokens: torch.Tensor | None = None) -> torch.Tensor:
+    """Per-token KL(p_clean || p_noisy) [B, M] for a prompt-only batch (input_ids, attention_mask, pixel_values)."""
+    _check(vla)
+    if support not in SUPPORTS:
+        raise VistaError(f"visual conditioning support={support!r} is not an option", "use support=full or support=action_bins")
+    pixels = prompt["pixel_values"]
+    if tokens is None:
+        tokens = sample_prefix(vla, prompt, generator, greedy)
+    noisy = diffusion_noise(pixels, steps=steps, generator=generator)
+    clean_lp = _log_probs(vla, teacher_forced_logits(vla, prompt, tokens, pixels), support)
+    noisy_lp = _log_probs(vla, teacher_forced_logits(vla, prompt, tokens, noisy), support)
+    return F.kl_div(noisy_lp, clean_lp, log_target=True, reduction="none").sum(-1).clamp(min=0)
+
+
+@torch.no_grad()
+def visual_conditioning_stepwise(vla, prompt: dict, tokens: torch.Tensor, noisy_pixels: torch.Tensor,
+                                 support: str = "full") -> torch.Tensor:
+    """The naive reference: one clean and one noisy forward pass per position tau. [B, M]."""
+    out = []
+    for tau in range(tokens.shape[1]):
+        ids = torch.cat([prompt["input_ids"], tokens[:, :tau]], 1)
+        mask = torch.cat([prompt["attention_mask"], prompt["attention_mask"].new_ones(tokens[:, :tau].shape)], 1)
+        kls = []
+        for pixels in (prompt["pixel_values"], noisy_pixels):
+            hidden = vla.hidden_states({"input_ids": ids, "attention_mask": mask, "pixel_values": pixels})
+            kls.append(_log_probs(vla, vla.llava.lm_head(hidden[:, -1]), support))
+        out.append(F.kl_div(kls[1], kls[0], log_target=True, reduction="none").sum(-1).clamp(min=0))
+    return torch.stack(out, 1)
+
+
+class VisualConditioningMetric(Metric):
+    """Mean VC per action-token position over the frames it is updated with: compute() -> [M]."""
+
+    full_state_update = False
+
+    def __init__(self, n_tokens: int, **kwargs):
+        super().__init__(**kwargs)
+        self.add_state("total", default=torch.zeros(n_tokens, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, vc: torch.Tensor) -> None:
+        """vc [B, M]."""
+        self.total += vc.double().sum(0)
+        self.count += vc.shape[0]
+
+    def compute(self) -> torch.Tensor:
+        return (self.total / self.count.clamp(min=1)).float()
+
+
+def fixed_frames(dataset, n_frames: int) -> dict:
+    """A prompt-only batch of n evenly spaced frames of a stage's dataset, each in that stage's view
+    (plain + instruction prompt, or overlay + track prompt; the plain view of a paired dataset)."""
+    from torch.utils.data import ConcatDataset
+
+    from vista_exp.data.samples import PairedFrameDataset, collate
+
+    if isinstance(dataset, PairedFrameDataset):
+        dataset = dataset.plain
+    if isinstance(dataset, ConcatDataset):
+        dataset = dataset.datasets[0]
+    picks = torch.linspace(0, len(dataset) - 1, min(n_frames, len(dataset))).round().long().tolist()
+    samples = []
+    for i in picks:
+        e, t = (int(x) for x in dataset.index[i])
+        image, prompt = dataset.view(e, t)
+        samples.append(dataset.builder.prompt_only(image, dataset.store.attrs(e)["language"], prompt))
+    return collate(samples, dataset.builder.tokenizer.pad_id)
+
+
+class VisualConditioningCallback(L.Callback):
+    """Logs the VC curve on a fixed set of frames every `every_n_val` validations and writes every curve to
+    <stage folder>/visual_conditioning.json at the end of training (the per-stage plot reads it)."""
+
+    def __init__(self, frames: dict, view: str, every_n_val: int = 1, seed: int = 0, greedy: bool = False,
+                 support: str = "full"):
+        self.frames, self.view, self.every = frames, view, max(1, int(every_n_val))
+        self.seed, self.greedy, self.support = int(seed), bool(greedy), support
+        self.checks, self.curves = 0, []
+
+    def measure(self, pl_module) -> torch.Tensor:
+        vla = pl_module.vla
+        device = next(vla.parameters()).device
+        batch = {k: v.to(device) for k, v in self.frames.items()}
+        generator = torch.Generator(device=device).manual_seed(self.seed)  # the same draws at every check
+        metric = VisualConditioningMetric(vla.n_action_tokens).to(device)
+        was_training = vla.training
+        vla.eval()
+        metric.update(visual_conditioning(vla, batch, generator, self.greedy, self.support))
+        vla.train(was_training)
+        return metric.compute().cpu()
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if trainer.sanity_checking:
+            return
+        self.checks += 1
+        if self.checks % self.every:
+            return
+        curve = self.measure(pl_module)
+        self.curves.append({"step": int(trainer.global_step), "vc": curve.tolist()})
+        d = pl_module.vla.action_dim
+        pl_module.log_dict({"vc/mean": curve.mean().item(), "vc/first_action": curve[:d].mean().item(),
+                            "vc/last_action": curve[-d:].mean().item()})
+
+    def on_fit_end(self, trainer, pl_module) -> None:
+        if not self.curves or self.curves[-1]["step"] != trainer.global_step:
+            self.curves.append({"step": int(trainer.global_step), "vc": self.measure(pl_module).tolist()})
+        write_json(Path(trainer.default_root_dir) / "visual_conditioning.json",
+                   {"view": self.view, "frames": int(self.frames["input_ids"].shape[0]), "support": self.support,
+                    "greedy": self.greedy, "action_dim": pl_module.vla.action_dim, "curves": self.curves})

@@ -1,0 +1,93 @@
+"""Visual conditioning: the diffusion noise, KL per action token, one-pass teacher forcing, the callback hook."""
+
+import numpy as np
+import pytest
+import torch
+
+from vista_exp.eval.visual_conditioning import (
+    VisualConditioningMetric,
+    alpha_bar,
+    diffusion_noise,
+    visual_conditioning,
+    visual_conditioning_stepwise,
+)
+
+
+def prompt_batch(vla, dm, picks=(0, 5, 11)):
+    from vista_exp.data.samples import collate
+    from vista_exp.stages.sft import prompt_part
+
+    full = collate([dm.train_set[i] for i in picks], vla.tokenizer.pad_id)
+    return prompt_part(full, vla.n_action_tokens + 1)
+
+
+def test_noise_matches_the_closed_form_moments():
+    abar = alpha_bar()
+    assert abar == pytest.approx(float(np.prod(1 - np.linspace(1e-5, 5e-3, 999))), rel=1e-9)
+    x = torch.full((64, 3, 64, 64), 0.7)
+    noisy = diffusion_noise(x, generator=torch.Generator().manual_seed(0))
+    assert noisy.mean().item() == pytest.approx(0.7 * abar ** 0.5, abs=3e-3)
+    assert noisy.var().item() == pytest.approx(1 - abar, rel=1e-2)
+    again = diffusion_noise(x, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(noisy, again)
+
+
+def test_vc_is_zero_for_a_model_that_ignores_the_image_and_positive_otherwise(tiny):
+    vla, dm = tiny
+    vla.eval()
+    prompt = prompt_batch(vla, dm)
+    seeing = visual_conditioning(vla, prompt, torch.Generator().manual_seed(0))
+    assert seeing.shape == (3, vla.n_action_tokens) and seeing.min() >= 0 and seeing.mean() > 1e-4
+    proj = vla.llava.model.multi_modal_projector.linear_2
+    with torch.no_grad():  # every image maps to the same (zero) image tokens: the model is blind
+        proj.weight.zero_()
+        proj.bias.zero_()
+    blind = visual_conditioning(vla, prompt, torch.Generator().manual_seed(0))
+    assert torch.count_nonzero(blind) == 0
+
+
+@pytest.mark.parametrize("support", ["full", "action_bins"])
+def test_one_pass_teacher_forcing_equals_stepwise_recomputation(tiny, support):
+    from vista_exp.eval.visual_conditioning import sample_prefix
+
+    vla, dm = tiny
+    vla.eval()
+    prompt = prompt_batch(vla, dm)
+    tokens = sample_prefix(vla, prompt, torch.Generator().manual_seed(1), greedy=False)
+    noisy = diffusion_noise(prompt["pixel_values"], generator=torch.Generator().manual_seed(2))
+    slow = visual_conditioning_stepwise(vla, prompt, tokens, noisy, support)
+    # the one-pass function draws its own noise: feed it the same tokens and the same noise draw
+    gen = torch.Generator().manual_seed(2)
+    fast = visual_conditioning(vla, prompt, gen, support=support, tokens=tokens)
+    torch.testing.assert_close(fast, slow, atol=1e-5, rtol=1e-4)
+
+
+def test_the_metric_averages_per_token():
+    metric = VisualConditioningMetric(3)
+    metric.update(torch.tensor([[1.0, 2.0, 3.0]]))
+    metric.update(torch.tensor([[3.0, 2.0, 1.0], [2.0, 2.0, 2.0]]))
+    torch.testing.assert_close(metric.compute(), torch.tensor([2.0, 2.0, 2.0]))
+
+
+def test_rhc_records_vc_at_every_query(tiny):
+    from vista_exp.eval.runner import RecedingHorizonPolicy
+
+    vla, dm = tiny
+    vla.eval()
+    rhc = RecedingHorizonPolicy(vla, dm.store.attrs(0)["language"], 4, record_vc=True)
+    rhc.reset(seed=3)
+    image = dm.store.frame(0, 0)
+    for _ in range(8):
+        rhc({"image": image})
+    assert rhc.queries == 2 and len(rhc.vc) == 2 and len(rhc.vc[0]) == vla.n_action_tokens
+
+
+def test_vc_refuses_an_oft_policy(tiny):
+    from omegaconf import OmegaConf
+
+    from vista_exp.errors import VistaError
+
+    vla, dm = tiny
+    vla.set_head(OmegaConf.create({"name": "oft", "placeholder": "zero", "mlp": "residual", "hidden": None}))
+    with pytest.raises(VistaError, match="OFT policy"):
+        visual_conditioning(vla, prompt_batch(vla, dm))
