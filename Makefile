@@ -35,7 +35,7 @@ demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA a
 	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
 	$(BIN)/vista-run -m experiment=vista,openvla_8step data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 \
 		data.path=$(DEMO_DIR)/store pipeline.artifacts=$(DEMO_DIR)/artifacts profile=cpu logger=csv \
-		eval.execute_horizon=4,8 eval.episodes_per_task=10 eval.max_steps=200 hydra.sweep.dir=$(DEMO_DIR)/runs $(RUN_ARGS)
+		eval.execute_horizon=4,8 eval.episodes_per_task=10 eval.max_steps=200 eval.record_vc=true hydra.sweep.dir=$(DEMO_DIR)/runs $(RUN_ARGS)
 	$(BIN)/vista-report $(DEMO_DIR)/runs
 
 libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA and OpenVLA-8step at 8-4 and 8-8 -> report
@@ -43,7 +43,7 @@ libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA an
 	$(BIN)/vista-demos data=libero_spatial demos.per_task=$(LIBERO_DEMOS) data.path=$(LIBERO_DIR)/store
 	$(BIN)/vista-run -m experiment=vista,openvla_8step data=libero_spatial eval=libero data.path=$(LIBERO_DIR)/store \
 		pipeline.artifacts=$(LIBERO_DIR)/artifacts trainer=$(if $(filter cpu,$(PROFILE)),cpu,gpu) profile=$(PROFILE) logger=csv \
-		eval.execute_horizon=4,8 $(if $(filter cpu,$(PROFILE)),eval.episodes_per_task=10,) hydra.sweep.dir=$(LIBERO_DIR)/runs $(RUN_ARGS)
+		eval.execute_horizon=4,8 eval.record_vc=true $(if $(filter cpu,$(PROFILE)),eval.episodes_per_task=10,) hydra.sweep.dir=$(LIBERO_DIR)/runs $(RUN_ARGS)
 	$(BIN)/vista-report $(LIBERO_DIR)/runs
 
 bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.md

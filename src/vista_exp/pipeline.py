@@ -19,6 +19,7 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -107,6 +108,8 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
     with file_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout)):
         if is_complete(folder):  # another job finished it while this one waited
             return folder, digest, False
+        for stale in root.glob(f".{folder.name}.*.tmp"):  # a killed training's leftovers (the lock is ours)
+            shutil.rmtree(stale, ignore_errors=True)
         L.seed_everything(cfg.seed, workers=True, verbose=False)
         print(f"training {key} ({cfg[key].name}) into {folder}")
         with atomic_path(folder, is_dir=True) as tmp:

@@ -7,21 +7,50 @@ from pathlib import Path
 
 from vista_exp.errors import exit_on_user_error
 from vista_exp.fileio import atomic_path
-from vista_exp.report.tables import collect, method_table_latex, method_table_markdown
+from vista_exp.report import plots
+from vista_exp.report.tables import (
+    collect,
+    gamma_table,
+    libero_table,
+    method_table_latex,
+    method_table_markdown,
+    rhc_table,
+)
 
 
 def write_report(root: str | Path, out: str | Path | None = None) -> Path:
+    """report.md, report.tex and the PNG figures for every vista-run result below `root`."""
     results = collect(root)
     out = Path(out or root)
     suites = sorted({r.suite for r in results})
-    md = (f"# Results: {', '.join(suites)}\n\n{len(results)} evaluated jobs under `{root}`. Success rate in %, "
-          "[Wilson 95% interval], (successes/episodes), (difference to OpenVLA-8step).\n\n"
-          f"## Methods by receding horizon control\n\n{method_table_markdown(results)}\n")
+    md = [f"# Results: {', '.join(suites)}", "",
+          f"{len(results)} evaluated jobs under `{root}`. Success rate in %, (difference to OpenVLA-8step).", "",
+          "## Methods by receding horizon control", "",
+          "[Wilson 95% interval] (successes/episodes)", "", method_table_markdown(results), ""]
+    tex = ["% Methods by receding horizon control", method_table_latex(results), ""]
+    sections = [("LIBERO (RHC 8-4)", lambda latex: libero_table(results, "8-4", latex)),
+                ("LIBERO (RHC 8-8)", lambda latex: libero_table(results, "8-8", latex)),
+                ("Plan-execute horizon", lambda latex: rhc_table(results, latex)),
+                ("Distillation weight gamma", lambda latex: gamma_table(results, latex))]
+    for title, table in sections:
+        text = table(False)
+        if text:
+            md += [f"## {title}", "", text, ""]
+            tex += [f"% {title}", table(True), ""]
+    md += ["## CALVIN ABC->D", "", "No CALVIN results: the project has no CALVIN simulator or data (see experiments/calvin_table).", ""]
+    figures = [plots.success_rates(results, out / "success_rates.png"), plots.vc_per_token(results, out / "vc_per_token.png"),
+               plots.vc_success_failure(results, out / "vc_success_failure.png"), plots.vc_per_stage(results, out / "vc_per_stage.png")]
+    md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures if f is not None]
+    missing = [name for name, f in zip(("success rates", "VC per token", "VC success vs failure", "VC per stage"), figures) if f is None]
+    if missing:
+        md += ["", f"Not drawn for lack of data: {', '.join(missing)} (VC in rollouts needs eval.record_vc=true; "
+               "per-stage VC needs vc.enabled=true in training)."]
+    text = "\n".join(md) + "\n"
     with atomic_path(out / "report.md") as tmp:
-        tmp.write_text(md)
+        tmp.write_text(text)
     with atomic_path(out / "report.tex") as tmp:
-        tmp.write_text(method_table_latex(results) + "\n")
-    print(md)
+        tmp.write_text("\n".join(tex) + "\n")
+    print(text)
     return out / "report.md"
 
 

@@ -14,6 +14,7 @@ from vista_exp.errors import VistaError
 from vista_exp.fileio import read_json
 
 BASELINE = "openvla_8step"
+LIBERO_COLUMNS = {"libero_spatial": "Spatial", "libero_object": "Object", "libero_goal": "Goal", "libero_10": "Long"}
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,9 @@ class Result:
     success_rate: float
     ci95: tuple[float, float]
     per_task: dict
+    horizon: int = 8
+    episodes_detail: tuple = ()     # per episode: task, seed, success, steps, vc (per query, [M] each) or None
+    stages: tuple = ()              # the pipeline's artifacts: ({"stage", "name", "artifact", ...}, ...)
 
 
 def collect(root: str | os.PathLike) -> list[Result]:
@@ -51,7 +55,8 @@ def collect(root: str | os.PathLike) -> list[Result]:
         k = sum(t["successes"] for t in r["per_task"].values())
         results.append(Result(str(path.parent), s.get("experiment") or "run", r["suite"], r["rhc"], s.get("gamma"),
                               s.get("distill_loss"), s.get("head", "discrete"), k, n, float(variant["success_rate"]),
-                              tuple(variant["ci95"]), r["per_task"]))
+                              tuple(variant["ci95"]), r["per_task"], int(r.get("horizon", 8)),
+                              tuple(e for e in r.get("episodes", []) if not e.get("blind")), tuple(p.get("stages", []))))
     if not results:
         raise VistaError(f"no vista-run results.json below '{root}'", "run `vista-run ...` (it writes results.json into each job folder)")
     return label_variants(results)
@@ -134,3 +139,81 @@ def method_table_latex(results: list[Result]) -> str:
         lines.append(m.replace("_", r"\_") + " & " + " & ".join(row) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines)
+
+
+def _cell(rows: list[Result]) -> tuple[int, int] | None:
+    return _pool(rows) if rows else None
+
+
+def _fmt(rate: float | None, base: float | None) -> str:
+    """"84.8 (+5.2)": success % and, when a baseline is given, the difference to it."""
+    if rate is None:
+        return ""
+    return f"{rate:.1f}" + (f" ({rate - base:+.1f})" if base is not None else "")
+
+
+def libero_rows(results: list[Result], rhc: str) -> tuple[list[str], list[str], dict]:
+    """The LIBERO table at one RHC: methods x (suites present, Mean) -> success %."""
+    libero = [r for r in results if r.suite in LIBERO_COLUMNS and r.rhc == rhc]
+    suites = [s for s in LIBERO_COLUMNS if any(r.suite == s for r in libero)]
+    methods = sorted({r.method for r in libero}, key=lambda m: (m != BASELINE, m))
+    table = {}
+    for m in methods:
+        rates = [_rate(_cell([r for r in libero if r.method == m and r.suite == s])) for s in suites]
+        table[m] = rates + [float(sum(rates) / len(rates)) if rates and None not in rates else None]
+    return methods, [LIBERO_COLUMNS[s] for s in suites] + ["Mean"], table
+
+
+def libero_table(results: list[Result], rhc: str = "8-4", latex: bool = False) -> str | None:
+    """Spatial / Object / Goal / Long / Mean, with deltas against OpenVLA-8step (the paper's LIBERO table)."""
+    methods, columns, table = libero_rows(results, rhc)
+    if not methods:
+        return None
+    base = table.get(BASELINE)
+    rows = []
+    for m in methods:
+        cells = [_fmt(v, None if base is None or m == BASELINE else base[i]) for i, v in enumerate(table[m])]
+        rows.append((m, cells))
+    return _render(["Method", *columns], rows, latex)
+
+
+def rhc_table(results: list[Result], latex: bool = False) -> str | None:
+    """Method x plan-execute horizon over the LIBERO suites (the appendix's RHC table)."""
+    lines = []
+    rhcs = sorted({r.rhc for r in results if r.suite in LIBERO_COLUMNS}, key=lambda x: [-int(v) for v in x.split("-")])
+    for h in rhcs:
+        methods, columns, table = libero_rows(results, h)
+        base = table.get(BASELINE)
+        for m in methods:
+            cells = [_fmt(v, None if base is None or m == BASELINE else base[i]) for i, v in enumerate(table[m])]
+            lines.append((m, [h, *cells]))
+    if not lines:
+        return None
+    return _render(["Method", "Plan-Execute", *columns], lines, latex)
+
+
+def gamma_table(results: list[Result], latex: bool = False) -> str | None:
+    """Plan-execute horizon x gamma for the VISTA runs of one suite (the appendix's gamma table)."""
+    vista = [r for r in results if r.gamma is not None and r.method.startswith("vista")]
+    gammas = sorted({r.gamma for r in vista})
+    if len(gammas) < 2:
+        return None
+    rows = []
+    for suite in sorted({r.suite for r in vista}):
+        for h in sorted({r.rhc for r in vista if r.suite == suite}, key=lambda x: [-int(v) for v in x.split("-")]):
+            cells = [_fmt(_rate(_cell([r for r in vista if r.suite == suite and r.rhc == h and r.gamma == g])), None)
+                     for g in gammas]
+            rows.append((f"{suite} {h}", cells))
+    return _render(["Suite, Plan-Execute", *[f"gamma={g:g}" for g in gammas]], rows, latex)
+
+
+def _render(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
+    if latex:
+        esc = lambda t: t.replace("_", r"\_")  # noqa: E731
+        out = [r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule", " & ".join(map(esc, header)) + r" \\",
+               r"\midrule"]
+        out += [esc(name) + " & " + " & ".join(cells) + r" \\" for name, cells in rows]
+        return "\n".join(out + [r"\bottomrule", r"\end{tabular}"])
+    out = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    out += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows]
+    return "\n".join(out)
