@@ -1,0 +1,72 @@
+"""Visual conditioning cost per frame: one teacher-forced pass per image (clean, noised) over the sampled
+prefix, against the naive per-position recomputation (two full passes for each of the M positions).
+Both include sampling the prefix from the clean-image policy with the KV cache.
+Usage: python benchmarks/visual_conditioning.py [--frames 8] [--size 128]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from common import OUT, compose, machine, write_section
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--frames", type=int, default=8)
+    p.add_argument("--size", type=int, default=128)
+    args = p.parse_args()
+    torch.set_num_threads(2)
+    from vista_exp.data.synthetic import write_synthetic_store
+    from vista_exp.eval.visual_conditioning import (
+        diffusion_noise,
+        fixed_frames,
+        sample_prefix,
+        visual_conditioning,
+        visual_conditioning_stepwise,
+    )
+    from vista_exp.train import setup
+
+    store = OUT / f"store_16x{args.size}"
+    if not (store / "stats.json").exists():
+        write_synthetic_store(store, n_episodes=16, image_size=args.size, seed=0)
+    cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", f"model.image_size={args.size}")
+    torch.manual_seed(0)
+    vla, dm, _ = setup(cfg)
+    dm.setup()
+    vla.eval()
+    frames = fixed_frames(dm.train_set, args.frames)
+    one = {k: v[:1] for k, v in frames.items()}
+    visual_conditioning(vla, one, torch.Generator().manual_seed(0))  # warm-up
+
+    def per_frame(fn) -> float:
+        start = time.perf_counter()
+        for i in range(args.frames):
+            fn({k: v[i:i + 1] for k, v in frames.items()}, torch.Generator().manual_seed(i))
+        return (time.perf_counter() - start) / args.frames
+
+    def naive(batch, gen):
+        tokens = sample_prefix(vla, batch, gen, greedy=False)
+        return visual_conditioning_stepwise(vla, batch, tokens, diffusion_noise(batch["pixel_values"], generator=gen))
+
+    ours = per_frame(lambda b, g: visual_conditioning(vla, b, g))
+    base = per_frame(naive)
+    start = time.perf_counter()
+    visual_conditioning(vla, frames, torch.Generator().manual_seed(0))
+    batched = (time.perf_counter() - start) / args.frames
+    m = vla.n_action_tokens
+    md = [f"## Visual conditioning per frame (`python benchmarks/visual_conditioning.py --size {args.size}`)", "",
+          f"Tiny Llava at {args.size} px, M = {m} action tokens, full-vocabulary KL; {args.frames} frames; {machine()}.", "",
+          "| method | s/frame | speed-up over naive |", "|---|---:|---:|",
+          f"| naive: 2 passes per position ({2 * m} passes) | {base:.3f} | 1.0x |",
+          f"| one teacher-forced pass per image (2 passes), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
+          f"| the same, {args.frames} frames batched | {batched:.3f} | {base / batched:.1f}x |", "",
+          f"Goal: at least 10x. {'Met' if base / ours >= 10 else 'NOT met'} one frame at a time. Both include sampling "
+          f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up."]
+    write_section("visual_conditioning", "\n".join(md) + "\n")
+
+
+if __name__ == "__main__":
+    main()
