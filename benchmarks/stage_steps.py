@@ -1,7 +1,7 @@
 """Stage 1 and Stage 2 step time against an SFT step on the same batch, and resident parameter bytes.
 
 All three steps train the same LoRA adapter (r = 32) on the same Stage 0 weights, timed in one process:
-  - SFT: cross-entropy on the action tokens of the instruction view;
+  - SFT: cross-entropy on the action tokens of the same track batch the DPO step sees;
   - DPO (Stage 1) with prefix sharing (one pass over [prefix, chosen, rejected] with a 4D mask, image
     features shared with the reference pass) and without it (the chosen and rejected sequences as a
     batch of 2B, each pass encoding its images): policy + reference passes, backward, step;
@@ -84,7 +84,7 @@ def main() -> None:
     parity = max((a[k] - b[k]).abs().max().item() for k in a)
     # interleave the timings so that drift on a shared machine hits every variant alike
     results = {name: [] for name in ("sft", "dpo_shared", "dpo_separate", "distill")}
-    fns = {"sft": lambda: vla.loss(plain), "dpo_shared": dpo(shared), "dpo_separate": dpo(separate),
+    fns = {"sft": lambda: vla.loss(tracked), "dpo_shared": dpo(shared), "dpo_separate": dpo(separate),
            "distill": lambda: distill.losses({"plain": plain, "track": tracked})["loss"]}
     for _ in range(3):
         for name, fn in fns.items():
@@ -110,12 +110,16 @@ def main() -> None:
         "",
         "| step | s/step | over SFT |",
         "|---|---:|---:|",
-        f"| SFT (instruction view) | {sec['sft']:.3f} | 1.00x |",
+        f"| SFT on the same track batch | {sec['sft']:.3f} | 1.00x |",
         f"| DPO, prefix sharing + shared image features | {sec['dpo_shared']:.3f} | {sec['dpo_shared'] / sec['sft']:.2f}x |",
         f"| DPO, chosen and rejected as separate sequences | {sec['dpo_separate']:.3f} | {sec['dpo_separate'] / sec['sft']:.2f}x |",
         f"| Distill (student + frozen teacher on the track view) | {sec['distill']:.3f} | {sec['distill'] / sec['sft']:.2f}x |",
         "",
         f"Prefix sharing against separate sequences: largest log-probability difference {parity:.1e} (float32).",
+        "",
+        f"Why DPO costs more than SFT even with sharing: the policy pass runs forward and backward over {prefix + 2 * m} "
+        f"tokens instead of {prefix + m + 1}, and the reference adds a forward pass over them (a different set of "
+        "weights, so nothing past the embeddings and the frozen image features can be shared).",
         "",
         "| resident parameter bytes | MB | over Stage 0 |",
         "|---|---:|---:|",

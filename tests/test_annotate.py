@@ -219,3 +219,21 @@ def test_optional_trackers_say_what_to_install(name, package):
     with pytest.raises(VistaError, match=f"needs the '{package}' package") as err:
         make_tracker(OmegaConf.create(OmegaConf.to_container(cfg.tracker)))
     assert "pip install" in err.value.fix
+
+
+@pytest.mark.slow
+def test_track_data_that_does_not_pair_with_the_episodes_is_refused(oracle_store, tmp_path):
+    import shutil
+
+    from vista_exp.data.store import EpisodeStore
+    from vista_exp.tracking.annotate import run
+    from vista_exp.tracking.store import TrackStore, episode_file
+
+    run(annotate_cfg(oracle_store))
+    tracks = tmp_path / "tracks"
+    shutil.copytree(oracle_store / "tracks" / "lk", tracks)
+    store = EpisodeStore(oracle_store)
+    episode_file(tracks, store.key(1)).unlink()
+    with pytest.raises(VistaError, match="does not pair with the instruction data") as err:
+        TrackStore(tracks, store)
+    assert "vista-annotate" in err.value.fix
