@@ -23,6 +23,22 @@ def bench_store(n_episodes: int = 64, image_size: int = 64) -> Path:
     return path
 
 
+def tiny_stage0(size: int, *overrides: str):
+    """(cfg, vla, datamodule): the cpu profile's tiny Stage 0 model at `size` px over 16 generated episodes, seeded."""
+    from vista_exp.data.synthetic import write_synthetic_store
+    from vista_exp.train import setup
+
+    torch.set_num_threads(2)
+    store = OUT / f"store_16x{size}"
+    if not (store / "stats.json").exists():
+        write_synthetic_store(store, n_episodes=16, image_size=size, seed=0)
+    cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", f"model.image_size={size}", *overrides)
+    torch.manual_seed(0)
+    vla, dm, _ = setup(cfg)
+    dm.setup()
+    return cfg, vla, dm
+
+
 def compose(*overrides: str):
     from conftest import compose_cfg
 

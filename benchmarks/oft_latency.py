@@ -7,8 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-import torch
-from common import OUT, compose, machine, rate, write_section
+from common import ROOT, machine, rate, tiny_stage0, write_section
 from omegaconf import OmegaConf
 
 
@@ -17,23 +16,14 @@ def main() -> None:
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--calls", type=int, default=20)
     args = p.parse_args()
-    torch.set_num_threads(2)
     from vista_exp.data.samples import collate
-    from vista_exp.data.synthetic import write_synthetic_store
     from vista_exp.stages.sft import prompt_part
-    from vista_exp.train import setup
 
-    store = OUT / f"store_16x{args.size}"
-    if not (store / "stats.json").exists():
-        write_synthetic_store(store, n_episodes=16, image_size=args.size, seed=0)
-    cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", f"model.image_size={args.size}")
-    torch.manual_seed(0)
-    vla, dm, _ = setup(cfg)
-    dm.setup()
+    cfg, vla, dm = tiny_stage0(args.size)
     vla.eval()
     batch = prompt_part(collate([dm.train_set[0]], vla.tokenizer.pad_id), vla.n_action_tokens + 1)
     discrete = rate(lambda: vla.predict(batch), args.calls)
-    vla.set_head(OmegaConf.load(str(OUT.parents[1] / "conf" / "head" / "oft.yaml")))
+    vla.set_head(OmegaConf.load(str(ROOT / "conf" / "head" / "oft.yaml")))
     vla.eval()
     oft = rate(lambda: vla.predict(batch), args.calls)
     m = vla.n_action_tokens

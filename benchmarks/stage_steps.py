@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 import torch
-from common import OUT, compose, machine, rate, write_section
+from common import machine, rate, tiny_stage0, write_section
 from omegaconf import OmegaConf
 
 
@@ -28,22 +28,14 @@ def main() -> None:
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--batch", type=int, default=16)
     args = p.parse_args()
-    torch.set_num_threads(2)
     from vista_exp.data.samples import collate
-    from vista_exp.data.synthetic import write_synthetic_store
     from vista_exp.models.lora import next_stage_adapter
     from vista_exp.stages.distill import DistillModule
     from vista_exp.stages.losses import dpo_loss
     from vista_exp.stages.track_dpo import TrackDPOModule
-    from vista_exp.train import prompts, setup
+    from vista_exp.train import prompts
 
-    store = OUT / f"store_16x{args.size}"
-    if not (store / "stats.json").exists():
-        write_synthetic_store(store, n_episodes=16, image_size=args.size, seed=0)
-    cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", f"model.image_size={args.size}")
-    torch.manual_seed(0)
-    vla, dm, _ = setup(cfg)
-    dm.setup()
+    cfg, vla, dm = tiny_stage0(args.size)
     stage0_bytes = param_bytes(vla)
     instruction, track = prompts(cfg)
     builder = vla.sample_builder(False)
@@ -95,10 +87,8 @@ def main() -> None:
     vla.backbone = next_stage_adapter(vla.backbone, lora)  # Stage 2: Stage 1 merged, a new adapter
     stage2_bytes = param_bytes(vla)
     # the same count on a wider LM (1024 wide, 8 layers), where the r = 32 adapter is a smaller share
-    wide_cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", "model.text.hidden_size=1024",
-                       "model.text.intermediate_size=2752", "model.text.num_layers=8", "model.text.num_heads=8",
-                       "model.text.num_kv_heads=8")
-    wide, _, _ = setup(wide_cfg)
+    _, wide, _ = tiny_stage0(args.size, "model.text.hidden_size=1024", "model.text.intermediate_size=2752",
+                             "model.text.num_layers=8", "model.text.num_heads=8", "model.text.num_kv_heads=8")
     wide0 = param_bytes(wide)
     wide.backbone = next_stage_adapter(wide.backbone, lora)
     wide1 = param_bytes(wide)

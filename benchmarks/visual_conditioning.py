@@ -10,7 +10,7 @@ import argparse
 import time
 
 import torch
-from common import OUT, compose, machine, write_section
+from common import machine, tiny_stage0, write_section
 
 
 def main() -> None:
@@ -18,8 +18,6 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=8)
     p.add_argument("--size", type=int, default=128)
     args = p.parse_args()
-    torch.set_num_threads(2)
-    from vista_exp.data.synthetic import write_synthetic_store
     from vista_exp.eval.visual_conditioning import (
         diffusion_noise,
         fixed_frames,
@@ -27,15 +25,8 @@ def main() -> None:
         visual_conditioning,
         visual_conditioning_stepwise,
     )
-    from vista_exp.train import setup
 
-    store = OUT / f"store_16x{args.size}"
-    if not (store / "stats.json").exists():
-        write_synthetic_store(store, n_episodes=16, image_size=args.size, seed=0)
-    cfg = compose("profile=cpu", "logger=csv", f"data.path={store}", f"model.image_size={args.size}")
-    torch.manual_seed(0)
-    vla, dm, _ = setup(cfg)
-    dm.setup()
+    cfg, vla, dm = tiny_stage0(args.size)
     vla.eval()
     frames = fixed_frames(dm.train_set, args.frames)
     one = {k: v[:1] for k, v in frames.items()}
