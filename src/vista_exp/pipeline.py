@@ -114,6 +114,8 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
         print(f"training {key} ({cfg[key].name}) into {folder}")
         with atomic_path(folder, is_dir=True) as tmp:
             summary = train_stage(cfg, cfg[key], tmp, parent=parent / "policy" if parent else None)
+            summary["policy"] = str(folder / "policy")  # where it will be once the folder is renamed
+            write_json(tmp / "train_summary.json", summary)
             write_json(tmp / "record.json", {"hash": digest, "record": record, "summary": summary})
             (tmp / MARKER).write_text(digest + "\n")  # written last: a folder without it is not an artifact
         return folder, digest, True

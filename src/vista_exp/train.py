@@ -47,7 +47,8 @@ def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extr
     callbacks = ([L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []) + list(extra_callbacks or [])
     return L.Trainer(accelerator=t.accelerator, devices=t.devices, precision=t.precision,
                      max_steps=int(max_steps or t.max_steps),
-                     val_check_interval=t.val_check_interval, check_val_every_n_epoch=None,
+                     # a stage shorter than the interval still validates once, at its end
+                     val_check_interval=min(int(t.val_check_interval), int(max_steps or t.max_steps)), check_val_every_n_epoch=None,
                      limit_val_batches=t.limit_val_batches, log_every_n_steps=t.log_every_n_steps,
                      gradient_clip_val=t.gradient_clip_val, enable_checkpointing=t.enable_checkpointing,
                      enable_progress_bar=t.progress_bar != "none", callbacks=callbacks,
