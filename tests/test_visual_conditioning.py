@@ -54,6 +54,7 @@ def test_one_pass_teacher_forcing_equals_stepwise_recomputation(tiny, support):
     vla.eval()
     prompt = prompt_batch(vla, dm)
     tokens = sample_prefix(vla, prompt, torch.Generator().manual_seed(1), greedy=False)
+    assert (tokens >= vla.action_tokenizer.first_id).all()  # an untrained model still draws only action bins
     noisy = diffusion_noise(prompt["pixel_values"], generator=torch.Generator().manual_seed(2))
     slow = visual_conditioning_stepwise(vla, prompt, tokens, noisy, support)
     # the one-pass function draws its own noise: feed it the same tokens and the same noise draw

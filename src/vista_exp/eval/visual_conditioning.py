@@ -62,13 +62,16 @@ def teacher_forced_logits(vla, prompt: dict, tokens: torch.Tensor, pixels: torch
 
 
 def sample_prefix(vla, prompt: dict, generator: torch.Generator | None, greedy: bool) -> torch.Tensor:
-    """[B, M] action tokens decoded from the clean image: sampled at temperature 1 (seeded) or greedy."""
-    saved = vla.temperature
-    vla.temperature = 0.0 if greedy else 1.0
+    """[B, M] action tokens decoded from the clean image: sampled at temperature 1 (seeded) or greedy.
+
+    Drawn over the 256 action bins, the tokens an action chunk is made of: a draw from the whole vocabulary
+    can land on a prompt or image token, which is no action and cannot be teacher-forced after an image."""
+    saved = vla.temperature, vla.decode_support
+    vla.temperature, vla.decode_support = (0.0 if greedy else 1.0), "action_bins"
     try:
         return vla.predict_tokens(prompt, generator)
     finally:
-        vla.temperature = saved
+        vla.temperature, vla.decode_support = saved
 
 
 @torch.no_grad()
