@@ -1,4 +1,7 @@
-"""`make bench`: run every benchmark script here and gather their tables into results.md."""
+"""`make bench`: run every benchmark script here and gather their tables into results.md.
+
+`python benchmarks/run_all.py stage_steps oft_latency` re-runs only the named scripts and gathers the
+sections every script last wrote (benchmarks/out/<name>.md)."""
 
 from __future__ import annotations
 
@@ -12,14 +15,20 @@ HERE = Path(__file__).resolve().parent
 
 def main() -> None:
     scripts = sorted(p for p in HERE.glob("*.py") if p.name not in {"run_all.py", "common.py"})
+    only = set(sys.argv[1:])
+    unknown = only - {p.stem for p in scripts}
+    if unknown:
+        sys.exit(f"no benchmark named {', '.join(sorted(unknown))}; choose from {', '.join(p.stem for p in scripts)}")
     sections, failed = [], []
     for script in scripts:
-        print(f"== {script.name}", flush=True)
-        proc = subprocess.run([sys.executable, str(script)], cwd=HERE)
-        if proc.returncode:
-            failed.append(script.name)
-            continue
-        sections.append((HERE / "out" / f"{script.stem}.md").read_text())
+        section = HERE / "out" / f"{script.stem}.md"
+        if not only or script.stem in only:
+            print(f"== {script.name}", flush=True)
+            if subprocess.run([sys.executable, str(script)], cwd=HERE).returncode:
+                failed.append(script.name)
+                continue
+        if section.exists():
+            sections.append(section.read_text())
     stamp = datetime.datetime.now().isoformat(timespec="minutes")
     text = f"# Benchmarks\n\nWritten by `make bench` on {stamp}. Ratios compare against a naive baseline timed in the same run.\n\n"
     tmp = HERE / ".results.md.tmp"

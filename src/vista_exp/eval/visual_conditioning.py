@@ -5,9 +5,9 @@ destroyed by forward diffusion.
 
 o' is o after K = 999 steps of forward diffusion with a linear beta schedule 1e-5 .. 5e-3 (VCD's noise),
 applied in closed form, o' = sqrt(abar) o + sqrt(1 - abar) eps, to the model-normalized pixel tensor. The
-prefix a_<tau is sampled from the clean-image policy (seeded; greedy as an option). Both distributions
-come from one teacher-forced pass each over [prompt, a_1 .. a_M], with logits only at the M positions:
-never one pass per position. `support="action_bins"` renormalizes both over the 256 bin tokens.
+prefix a_<tau is sampled from the clean-image policy over its action bins (seeded; greedy as an option). Both
+distributions come from one batched teacher-forced pass over [prompt, a_1 .. a_M] (the clean and the noised
+image side by side), with logits only at the M positions: never one pass per position. `support="action_bins"` renormalizes both over the 256 bin tokens.
 """
 
 from __future__ import annotations
@@ -85,8 +85,10 @@ def visual_conditioning(vla, prompt: dict, generator: torch.Generator | None = N
     if tokens is None:
         tokens = sample_prefix(vla, prompt, generator, greedy)
     noisy = diffusion_noise(pixels, steps=steps, generator=generator)
-    clean_lp = _log_probs(vla, teacher_forced_logits(vla, prompt, tokens, pixels), support)
-    noisy_lp = _log_probs(vla, teacher_forced_logits(vla, prompt, tokens, noisy), support)
+    # the clean and the noised image in one batched pass (identical rows compute identically: a blind model scores 0)
+    both = {k: torch.cat([v, v]) for k, v in prompt.items() if k != "pixel_values"}
+    logits = teacher_forced_logits(vla, both, torch.cat([tokens, tokens]), torch.cat([pixels, noisy]))
+    clean_lp, noisy_lp = _log_probs(vla, logits, support).chunk(2)
     return F.kl_div(noisy_lp, clean_lp, log_target=True, reduction="none").sum(-1).clamp(min=0)
 
 

@@ -216,13 +216,13 @@ class VLA(nn.Module):
     # ----- decoding
     def _next_token(self, logits: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """logits [B, V] -> ids [B]; greedy unless temperature > 0."""
-        if self.decode_support == "action_bins":
-            logits = logits.clone()
-            logits[:, : self.action_tokenizer.first_id] = float("-inf")
-        if self.temperature <= 0:
-            return logits.argmax(-1)
-        probs = torch.softmax(logits.float() / self.temperature, dim=-1)
-        return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+        offset = self.action_tokenizer.first_id if self.decode_support == "action_bins" else 0
+        logits = logits[:, offset:].float()
+        if self.temperature > 0:
+            # Gumbel-max: argmax(l/T + G) is an exact draw from softmax(l/T), without multinomial's per-call cost
+            u = torch.rand(logits.shape, generator=generator, device=logits.device).clamp_(1e-20, 1.0)
+            logits = logits / self.temperature - torch.log(-torch.log(u))
+        return logits.argmax(-1) + offset
 
     @torch.no_grad()
     def predict_tokens(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -231,6 +231,7 @@ class VLA(nn.Module):
         batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values.
         """
         core, head = self.llava.model, self.llava.lm_head
+        embed, lm = core.get_input_embeddings(), core.language_model
         mask = batch["attention_mask"]
         pos = position_ids(mask)
         out = core(input_ids=batch["input_ids"], pixel_values=batch["pixel_values"].to(core.vision_tower.dtype),
@@ -238,10 +239,12 @@ class VLA(nn.Module):
         cache, last_pos = out.cache, pos[:, -1:]
         tokens = [self._next_token(head(out.last_hidden_state[:, -1]), generator)]
         ones = mask.new_ones(mask.shape[0], 1)
+        unpadded = bool(mask.all())  # then a one-token step needs no mask at all (transformers skips building one)
         for _ in range(self.n_action_tokens - 1):
             mask, last_pos = torch.cat([mask, ones], 1), last_pos + 1
-            out = core(input_ids=tokens[-1][:, None], attention_mask=mask, position_ids=last_pos,
-                       cache=cache, use_cache=True)
+            # action tokens carry no image: the language model alone, skipping the multimodal wrapper's checks
+            out = lm(inputs_embeds=embed(tokens[-1][:, None]), attention_mask=None if unpadded else mask,
+                     position_ids=last_pos, cache=cache, use_cache=True)
             cache = out.cache
             tokens.append(self._next_token(head(out.last_hidden_state[:, -1]), generator))
         return torch.stack(tokens, 1)
