@@ -52,7 +52,7 @@ def main() -> None:
           f"Tiny Llava at {args.size} px, M = {m} action tokens, full-vocabulary KL; {args.frames} frames; {machine()}.", "",
           "| method | s/frame | speed-up over naive |", "|---|---:|---:|",
           f"| naive: 2 passes per position ({2 * m} passes) | {base:.3f} | 1.0x |",
-          f"| one teacher-forced pass per image (2 passes), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
+          f"| ours: one batched teacher-forced pass (clean + noised), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
           f"| the same, {args.frames} frames batched | {batched:.3f} | {base / batched:.1f}x |", "",
           f"Goal: at least 10x. {'Met' if base / ours >= 10 else 'NOT met'} one frame at a time. Both include sampling "
           f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up."]
