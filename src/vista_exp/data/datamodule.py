@@ -63,6 +63,8 @@ class InstructionDataModule(L.LightningDataModule):
         return FrameDataset(self.store, episodes, self.builder, self.prompt, self.camera)
 
     def setup(self, stage: str | None = None) -> None:
+        if getattr(self, "train_set", None) is not None:  # built once (the VC callback needs it before fit)
+            return
         self.train_set = self.make_dataset(self.train_episodes)
         self.val_set = self.make_dataset(self.val_episodes) if self.val_episodes else None
 
