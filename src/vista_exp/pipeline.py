@@ -124,11 +124,15 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
 def ensure_tracks(cfg: DictConfig) -> None:
     """Annotate the episode store if its track store is missing or incomplete (resumable, locked)."""
     from vista_exp.data.datamodule import open_store
+    from vista_exp.tracking.annotate import TrackSettings, open_output, settings_record
     from vista_exp.tracking.annotate import run as annotate
     from vista_exp.tracking.store import episode_file
 
     store = open_store(cfg.data)
     root = Path(str(cfg.tracks.path))
+    if (root / "meta.json").exists():
+        # tracks made with other settings would train a stage whose hash names these: refuse, as annotate does
+        open_output(root, settings_record(cfg, TrackSettings.from_cfg(cfg.tracks, int(cfg.horizon)), store))
     if (root / "summary.json").exists() and all(episode_file(root, store.key(e)).exists() for e in range(len(store))):
         return
     with file_lock(root.parent / f".{root.name}.lock", float(cfg.pipeline.lock_timeout)):
