@@ -110,9 +110,7 @@ def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
         if batch % 2:
             raise VistaError(f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch per device",
                              f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}")
-        dm = TrackDataModule(store, builder, track, d.camera, batch, tracks, **draw, **common)
-        dm.batch_multiple = 2
-        return dm
+        return TrackDataModule(store, builder, track, d.camera, batch, tracks, **draw, **common)
     if stage.name == "distill":
         return PairedDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
     return CoSFTDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
@@ -161,8 +159,6 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
         tokenizer = build_tokenizer(store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins,
                                     cfg.model.vocab_size)
         vla = build_vla(cfg.model, head, tokenizer, normalizer, cfg.horizon, instruction)
-    if stage.name == "distill" and float(stage.gamma) < 0:
-        raise VistaError(f"stage2.gamma={stage.gamma} is negative", "use gamma >= 0 (the paper: 0.1; 0 gives DPO-then-SFT)")
     dm = build_datamodule(cfg, stage, vla, store)
     return vla, dm, build_module(cfg, stage, vla)
 

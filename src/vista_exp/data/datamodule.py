@@ -57,7 +57,6 @@ class InstructionDataModule(L.LightningDataModule):
         self.val_batch_size = int(val_batch_size or batch_size)
         self.train_episodes, self.val_episodes = split_episodes(len(store), val_fraction, seed)
         self.collate = Collator(builder.tokenizer.pad_id)
-        self.batch_multiple = 1  # Stage 1 sets 2: in-batch pairing needs an even batch
 
     def make_dataset(self, episodes: list[int]) -> Dataset:
         return FrameDataset(self.store, episodes, self.builder, self.prompt, self.camera)
@@ -74,9 +73,6 @@ class InstructionDataModule(L.LightningDataModule):
                           persistent_workers=self.num_workers > 0)
 
     def train_dataloader(self) -> DataLoader:
-        if self.batch_size % self.batch_multiple:
-            raise VistaError(f"data.batch_size={self.batch_size} is not a multiple of {self.batch_multiple}, which this stage needs",
-                             f"set data.batch_size to a multiple of {self.batch_multiple} (in-batch pairing needs an even batch per device)")
         if len(self.train_set) < self.batch_size:
             raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
                              "lower data.batch_size or add episodes")
@@ -112,16 +108,11 @@ class PairedDataModule(TrackDataModule):
         return PairedFrameDataset(plain, super().make_dataset(episodes))
 
 
-class CoSFTDataModule(TrackDataModule):
+class CoSFTDataModule(PairedDataModule):
     """The Co-SFT baseline's data: instruction and track-following samples of the same split, mixed."""
 
-    def __init__(self, store: EpisodeStore, builder: SampleBuilder, instruction: PromptTemplate, track: PromptTemplate,
-                 camera: str | None, batch_size: int, tracks, **kw):
-        super().__init__(store, builder, track, camera, batch_size, tracks, **kw)
-        self.instruction = instruction
-
     def make_dataset(self, episodes: list[int]) -> Dataset:
-        track = super().make_dataset(episodes)
+        track = TrackDataModule.make_dataset(self, episodes)
         mixed = ConcatDataset([FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera), track])
         mixed.empty_frames = track.empty_frames
         return mixed

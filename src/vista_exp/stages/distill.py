@@ -15,7 +15,7 @@ from torchmetrics import MeanMetric
 from vista_exp.errors import VistaError
 from vista_exp.models.vla import VLA
 from vista_exp.stages.base import StageModule, previous_stage
-from vista_exp.stages.losses import DISTILL_LOSSES, distill_loss
+from vista_exp.stages.losses import check_distill_loss, distill_loss
 
 
 class DistillModule(StageModule):
@@ -24,9 +24,7 @@ class DistillModule(StageModule):
         super().__init__(vla, lr, weight_decay, **schedule)
         if gamma < 0:
             raise VistaError(f"stage2.gamma={gamma} is negative", "use gamma >= 0 (the paper: 0.1; 0 gives DPO-then-SFT)")
-        if distill not in DISTILL_LOSSES:
-            raise VistaError(f"unknown distill_loss {distill!r}", f"use distill_loss={' or distill_loss='.join(DISTILL_LOSSES)}")
-        self.gamma, self.distill = float(gamma), distill
+        self.gamma, self.distill = float(gamma), check_distill_loss(distill)
         self.train_sft, self.train_distill = MeanMetric(), MeanMetric()
 
     def teacher_latents(self, track: dict) -> torch.Tensor:

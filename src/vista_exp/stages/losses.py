@@ -55,6 +55,12 @@ def dpo_loss(pi_chosen: torch.Tensor, pi_rejected: torch.Tensor, ref_chosen: tor
     return -F.logsigmoid(chosen - rejected).mean(), chosen.detach(), rejected.detach()
 
 
+def check_distill_loss(kind: str) -> str:
+    if kind not in DISTILL_LOSSES:
+        raise VistaError(f"unknown distill_loss {kind!r}", f"use distill_loss={' or distill_loss='.join(DISTILL_LOSSES)}")
+    return kind
+
+
 def distill_loss(student: torch.Tensor, teacher: torch.Tensor, kind: str = "cosine") -> torch.Tensor:
     """Student and teacher latents [B, M, d] -> scalar.
 
@@ -64,8 +70,6 @@ def distill_loss(student: torch.Tensor, teacher: torch.Tensor, kind: str = "cosi
     if student.shape != teacher.shape:
         raise ValueError(f"student latents {list(student.shape)} and teacher latents {list(teacher.shape)} differ")
     s, t = student.float(), teacher.float()
-    if kind == "cosine":
+    if check_distill_loss(kind) == "cosine":
         return -F.cosine_similarity(s, t, dim=-1).mean()
-    if kind == "l2":
-        return (s - t).norm(dim=-1).mean()
-    raise VistaError(f"unknown distill_loss {kind!r}", f"use distill_loss={' or distill_loss='.join(DISTILL_LOSSES)}")
+    return (s - t).norm(dim=-1).mean()

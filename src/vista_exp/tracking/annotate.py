@@ -29,6 +29,7 @@ from vista_exp.tracking.filters import active_track_mask
 from vista_exp.tracking.overlay import draw_tracks
 from vista_exp.tracking.sampling import frame_tracks
 from vista_exp.tracking.segments import grid_points, segment_for_frame, segments
+from vista_exp.tracking.sim_oracle import require_oracle
 from vista_exp.tracking.store import FORMAT, episode_file, write_episode_tracks
 
 
@@ -192,9 +193,8 @@ def run(cfg: DictConfig) -> dict:
         raise VistaError(f"camera '{cfg.tracks.camera}' is not in the store at '{store.root}'", f"set tracks.camera to one of {store.cameras}")
     tracker_cfg = OmegaConf.to_container(cfg.tracker, resolve=True)
     probe = make_tracker(cfg.tracker)  # fails here, once, if a backend's package or weights are missing
-    if probe.needs_oracle and not store.extra(0, ORACLE_KEYS):
-        raise VistaError(f"tracker=sim_oracle needs simulator state recorded with the demonstrations, and '{store.root}' has none",
-                         "regenerate the demonstrations with `vista-demos demos.oracle=true` (or annotate with tracker=lk)")
+    if probe.needs_oracle:  # once here rather than in every worker
+        require_oracle(store.extra(0, ORACLE_KEYS), f"'{store.root}'")
     root = Path(str(cfg.tracks.path))
     open_output(root, settings_record(cfg, settings, store))
     jobs = [EpisodeJob(str(store.root), e, store.key(e), str(root), cfg.tracks.camera, tracker_cfg, settings)

@@ -48,6 +48,13 @@ def unproject(xy: np.ndarray, depth: np.ndarray, cam: np.ndarray, flip, height: 
     return pc @ rot.T + pos
 
 
+def require_oracle(oracle: dict[str, np.ndarray] | None, where: str = "this store") -> None:
+    """Refuse, with the command that records it, an episode without the oracle arrays."""
+    if oracle is None or any(k not in oracle for k in KEYS):
+        raise VistaError(f"tracker=sim_oracle needs simulator state recorded with the demonstrations, and {where} has none",
+                         "regenerate the demonstrations with `vista-demos demos.oracle=true` (or annotate with tracker=lk)")
+
+
 class SimOracleTracker:
     """Same interface as the other trackers, plus the episode's recorded oracle arrays (sliced like frames)."""
 
@@ -58,10 +65,7 @@ class SimOracleTracker:
 
     def __call__(self, frames: np.ndarray, queries: np.ndarray, oracle: dict[str, np.ndarray] | None = None):
         """frames [T, H, W, 3] uint8, queries [N, 3] (t, x, y) -> tracks [N, T, 2], visibility [N, T]."""
-        missing = [k for k in KEYS if oracle is None or k not in oracle]
-        if missing:
-            raise VistaError("tracker=sim_oracle needs simulator state recorded with the demonstrations, and this store has none",
-                             "regenerate the demonstrations with `vista-demos demos.oracle=true` (or annotate with tracker=lk)")
+        require_oracle(oracle)
         frames, queries = check_inputs(frames, queries)
         T, H, W = frames.shape[:3]
         depth_maps = oracle["oracle_depth"].astype(np.float32)
