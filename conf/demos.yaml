@@ -16,6 +16,9 @@ demos:                          # demonstration generation
   oracle: false                 # also record depth, segmentation and body poses per frame for tracker=sim_oracle (about 2x the store size)
 
 hydra:                          # Hydra's own settings
+  callbacks:                    # Hydra callbacks
+    output_guard:               # on a user error the command removes only what it created (vista_exp/outputs.py)
+      _target_: vista_exp.outputs.OutputGuard
   run:                          # single-run output
     dir: outputs/demos/${now:%Y-%m-%d}/${now:%H-%M-%S}   # this command's log folder
   job:                          # per-job behaviour

@@ -73,16 +73,24 @@ def test_unknown_task_in_demos_is_refused(tmp_path):
         run(demos_cfg(tmp_path / "s", "data.tasks=[fly-v3]"))
 
 
-@pytest.mark.slow
-def test_train_then_eval_cli_writes_results(mw_store, tmp_path):
-    env = {**os.environ, "WANDB_MODE": "offline"}
+@pytest.fixture(scope="module")
+def mw_policy(mw_store, tmp_path_factory) -> Path:
+    """A smoke policy trained through vista-train on the Meta-World store."""
+    run = tmp_path_factory.mktemp("mw_train") / "train"
     train = subprocess.run([str(BIN / "vista-train"), "experiment=metaworld_demo", "profile=smoke", "logger=csv",
                             f"data.path={mw_store}", f"data.tasks={TASKS}", "data.render_size=32",
-                            f"hydra.run.dir={tmp_path / 'train'}"], capture_output=True, text=True, env=env, timeout=300)
+                            f"hydra.run.dir={run}"], capture_output=True, text=True,
+                           env={**os.environ, "WANDB_MODE": "offline"}, timeout=300)
     assert train.returncode == 0, train.stderr[-3000:]
-    info = json.loads((tmp_path / "train" / "policy" / "policy.json").read_text())["data"]
+    return run / "policy"
+
+
+@pytest.mark.slow
+def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
+    env = {**os.environ, "WANDB_MODE": "offline"}
+    info = json.loads((mw_policy / "policy.json").read_text())["data"]
     assert info["suite"] == "metaworld_mt10" and info["tasks"] == ["reach-v3", "drawer-close-v3"]
-    ev = subprocess.run([str(BIN / "vista-eval"), f"policy={tmp_path / 'train' / 'policy'}", "eval.episodes_per_task=1",
+    ev = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.episodes_per_task=1",
                          "eval.max_steps=12", "eval.blind_baseline=true", f"hydra.run.dir={tmp_path / 'eval'}"],
                         capture_output=True, text=True, env=env, timeout=300)
     assert ev.returncode == 0, ev.stderr[-3000:]
@@ -93,6 +101,21 @@ def test_train_then_eval_cli_writes_results(mw_store, tmp_path):
     assert "| **mean** |" in (tmp_path / "eval" / "results.md").read_text()
     assert sorted(p.name for p in (tmp_path / "eval" / "videos").iterdir()) == [
         "drawer-close-v3.mp4", "drawer-close-v3_blind.mp4", "reach-v3.mp4", "reach-v3_blind.mp4"]
-    bad = subprocess.run([str(BIN / "vista-eval"), f"policy={tmp_path / 'train' / 'policy'}", "eval.suite=libero_spatial",
+    bad = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.suite=libero_spatial",
                           f"hydra.run.dir={tmp_path / 'eval2'}"], capture_output=True, text=True, env=env, timeout=300)
     assert bad.returncode == 2 and "takes 7" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [1, 2])
+def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, workers):
+    """The simulator starts only in the workers: a backend they cannot use ends the evaluation at once."""
+    import time
+
+    start = time.monotonic()
+    ev = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.episodes_per_task=2", f"eval.workers={workers}",
+                         f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True, timeout=120,
+                        env={**os.environ, "WANDB_MODE": "offline", "MUJOCO_GL": "glx"})
+    assert ev.returncode == 2 and "MUJOCO_GL='glx' is not an offscreen rendering backend" in ev.stderr, ev.stderr[-2000:]
+    assert "Traceback" not in ev.stderr and time.monotonic() - start < 60
+    assert not (tmp_path / "eval").exists()

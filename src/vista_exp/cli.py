@@ -9,18 +9,23 @@ from typing import Callable
 import hydra
 from omegaconf import DictConfig
 
-from vista_exp.errors import exit_on_user_error
+from vista_exp.errors import VistaError, exit_with
 
 CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
 
 def hydra_command(config_name: str, run: Callable[[DictConfig], object]) -> Callable[[], None]:
     """A console entry point composing conf/<config_name>.yaml; user errors become one message, exit 2
-    (caught inside Hydra's handler, which would otherwise print a traceback)."""
+    (caught inside Hydra's handler, which would otherwise print a traceback), and the job's output folder
+    loses what this command created in it (outputs.OutputGuard, in every command's hydra.callbacks)."""
+    from vista_exp.outputs import discard_job_output
 
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
-    @exit_on_user_error
     def main(cfg: DictConfig) -> None:
-        run(cfg)
+        try:
+            run(cfg)
+        except VistaError as err:
+            discard_job_output()
+            exit_with(err)
 
     return main

@@ -7,7 +7,6 @@ with a recorded seed (never from a suite's fixed evaluation states) and only suc
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,8 @@ from vista_exp.data.store import (
 from vista_exp.envs.rollout import noop_mask, run_expert_episode
 from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
+from vista_exp.outputs import Snapshot
+from vista_exp.workers import map_in_workers
 
 SEEDS_PER_TASK = 100_000
 SEEDS_PER_BLOCK = 1_000
@@ -129,18 +130,22 @@ def run(cfg: DictConfig) -> Path:
     if action_dim != int(cfg.data.action_dim):
         raise VistaError(f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",
                          f"set data.action_dim={action_dim}")
+    before = Snapshot.take(cfg.data.path)
     root = create_store(cfg.data.path, action_dim=action_dim, cameras=["image"], suite=cfg.data.suite,
                         image_size=int(cfg.data.render_size), gripper="env")
-    jobs, skipped = plan_blocks(cfg, root)
-    total = sum(j.n_episodes for j in jobs)
-    print(f"{len(skipped)} shard(s) already written, {len(jobs)} to generate ({total} episodes) into {root}")
-    rows = []
-    if jobs:
-        ctx = mp.get_context("spawn")  # fresh interpreters: GL contexts must not cross fork()
-        with ctx.Pool(min(int(cfg.demos.workers), len(jobs))) as pool, tqdm(total=total, desc="demonstrations", unit="ep") as bar:
-            for row in pool.imap_unordered(generate_block, jobs):
+    try:
+        jobs, skipped = plan_blocks(cfg, root)
+        total = sum(j.n_episodes for j in jobs)
+        print(f"{len(skipped)} shard(s) already written, {len(jobs)} to generate ({total} episodes) into {root}")
+        rows = []
+        with tqdm(total=total, desc="demonstrations", unit="ep", disable=not jobs) as bar:
+            for row in map_in_workers(generate_block, jobs, int(cfg.demos.workers), "demonstration block", [root]):
                 rows.append(row)
                 bar.update(row["kept"])
+    except BaseException:
+        if not EpisodeStore.shard_paths(root):  # a store this run created and could not fill: it goes
+            before.undo()
+        raise  # finished shards stay: a re-run resumes from them
     stats = finalize_store(root)
     table = report_table(rows)
     if rows:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
-from typing import Callable, TypeVar
+from typing import Callable, NoReturn, TypeVar
 
 F = TypeVar("F", bound=Callable)
 
@@ -20,6 +20,11 @@ class VistaError(Exception):
         self.fix = fix
         super().__init__(f"{problem}\n  fix: {fix}")
 
+    def __reduce__(self):
+        # pickle by (problem, fix): the default would call __init__ with the one formatted message, so an error
+        # raised in a worker process could not be rebuilt in the parent (and a multiprocessing pool would hang)
+        return type(self), (self.problem, self.fix)
+
 
 def exit_on_user_error(fn: F) -> F:
     """Turn a VistaError raised by a command into one line on stderr and exit code 2."""
@@ -29,7 +34,12 @@ def exit_on_user_error(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except VistaError as err:
-            print(f"error: {err}", file=sys.stderr)
-            sys.exit(2)
+            exit_with(err)
 
     return wrapper  # type: ignore[return-value]
+
+
+def exit_with(err: VistaError) -> NoReturn:
+    """The one message on stderr, exit code 2."""
+    print(f"error: {err}", file=sys.stderr)
+    sys.exit(2)

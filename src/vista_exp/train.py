@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 
 import lightning as L
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.actions import Normalizer
@@ -192,10 +189,9 @@ def data_info(cfg: DictConfig, store) -> dict:
             "gripper": store.meta.get("gripper", "env"), "store": str(store.root)}
 
 
-def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None, built=None) -> dict:
-    """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary.
-    built: what `setup_stage` returned, when the caller already checked the inputs with it."""
-    vla, dm, module = built or setup_stage(cfg, stage, parent)
+def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None) -> dict:
+    """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary."""
+    vla, dm, module = setup_stage(cfg, stage, parent)
     trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm))
     start = time.perf_counter()
     trainer.fit(module, dm)
@@ -218,16 +214,8 @@ def run(cfg: DictConfig) -> dict:
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
-    try:
-        built = setup_stage(cfg, cfg.stage)
-    except VistaError:
-        # nothing was trained: leave no job folder behind that looks like a run
-        if HydraConfig.initialized() and out.exists():
-            shutil.rmtree(out, ignore_errors=True)
-            with contextlib.suppress(OSError):
-                out.parent.rmdir()  # the date folder, if this run was its only job
-        raise
-    summary = train_stage(cfg, cfg.stage, out, built=built)
+    # a VistaError from here on leaves no job folder behind (cli.hydra_command removes what this run created)
+    summary = train_stage(cfg, cfg.stage, out)
     print(json.dumps(summary["metrics"], indent=1))
     return summary
 

@@ -100,7 +100,12 @@ class EpisodeStore:
         self._pid = os.getpid()
 
     def shards(self) -> list[Path]:
-        return sorted(p for p in self.root.glob(f"*{SHARD_SUFFIX}") if not p.name.startswith("."))
+        return self.shard_paths(self.root)
+
+    @staticmethod
+    def shard_paths(root: str | os.PathLike) -> list[Path]:
+        """The finished shards of the store at root (hidden temporaries of unfinished writes excluded)."""
+        return sorted(p for p in Path(root).glob(f"*{SHARD_SUFFIX}") if not p.name.startswith("."))
 
     def __len__(self) -> int:
         return len(self._index)
@@ -135,14 +140,20 @@ class EpisodeStore:
         if camera not in self.cameras:
             raise VistaError(f"camera '{camera}' is not in the store at '{self.root}'",
                              f"set data.camera to one of {self.cameras}")
-        shard, key = self._index[episode]
-        return self._file(shard)["data"][key]["obs"][camera][t]
+        return self._images(episode, camera, t)
 
     def frames(self, episode: int, camera: str | None = None) -> np.ndarray:
         """All images of one episode [T, H, W, 3] uint8."""
-        camera = camera or self.cameras[0]
+        return self._images(episode, camera or self.cameras[0], ())
+
+    def _images(self, episode: int, camera: str, index) -> np.ndarray:
         shard, key = self._index[episode]
-        return self._file(shard)["data"][key]["obs"][camera][()]
+        try:
+            return self._file(shard)["data"][key]["obs"][camera][index]
+        except (KeyError, OSError) as err:  # h5py reports a missing or unreadable dataset as either
+            raise VistaError(f"episode {key} of '{self.root / shard}' has no readable '{camera}' images ({err})",
+                             "the shard is damaged: delete it and write it again (vista-demos regenerates missing "
+                             "shards; an imported store is re-imported)") from None
 
     def key(self, episode: int) -> str:
         """A name for the episode that survives adding shards: '<shard stem>/<demo key>'."""

@@ -7,7 +7,6 @@ each with its own environment and its own copy of the policy.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from vista_exp.errors import VistaError
+from vista_exp.workers import map_in_workers
 
 
 @dataclass(frozen=True)
@@ -150,22 +150,17 @@ def run_job(job: EvalJob) -> list[EpisodeResult]:
 
 
 def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[EpisodeResult]:
-    """Run evaluation jobs in `workers` spawned processes (GL contexts must not cross fork())."""
+    """Run evaluation jobs in `workers` spawned processes (GL contexts must not cross fork()); a worker's
+    error or death ends the evaluation at once (workers.map_in_workers)."""
     from tqdm import tqdm
 
     results: list[EpisodeResult] = []
     total = sum(len(j.seeds) for j in jobs)
+    video_dirs = sorted({j.video_dir for j in jobs if j.video_dir})
     with tqdm(total=total, desc="evaluation", unit="ep", disable=not progress) as bar:
-        if workers <= 1:
-            for job in jobs:
-                rows = run_job(job)
-                results += rows
-                bar.update(len(rows))
-        else:
-            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-                for rows in pool.imap_unordered(run_job, jobs):
-                    results += rows
-                    bar.update(len(rows))
+        for rows in map_in_workers(run_job, jobs, workers, "evaluation job", video_dirs):
+            results += rows
+            bar.update(len(rows))
     return sorted(results, key=lambda r: (r.blind, r.task, r.seed))
 
 

@@ -10,7 +10,6 @@ whether training skips them or shows the plain image).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from vista_exp.data.store import EpisodeStore
 from vista_exp.envs.oracle import KEYS as ORACLE_KEYS
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.outputs import Snapshot
 from vista_exp.tracking.backends import make_tracker
 from vista_exp.tracking.filters import active_track_mask
 from vista_exp.tracking.overlay import draw_tracks
@@ -31,6 +31,7 @@ from vista_exp.tracking.sampling import frame_tracks
 from vista_exp.tracking.segments import grid_points, segment_for_frame, segments
 from vista_exp.tracking.sim_oracle import require_oracle
 from vista_exp.tracking.store import FORMAT, episode_file, write_episode_tracks
+from vista_exp.workers import map_in_workers
 
 
 @dataclass(frozen=True)
@@ -196,20 +197,20 @@ def run(cfg: DictConfig) -> dict:
     if probe.needs_oracle:  # once here rather than in every worker
         require_oracle(store.extra(0, ORACLE_KEYS), f"'{store.root}'")
     root = Path(str(cfg.tracks.path))
+    before = Snapshot.take(root)
     open_output(root, settings_record(cfg, settings, store))
     jobs = [EpisodeJob(str(store.root), e, store.key(e), str(root), cfg.tracks.camera, tracker_cfg, settings)
             for e in range(len(store)) if not episode_file(root, store.key(e)).exists()]
     print(f"{len(store) - len(jobs)} episode(s) already annotated, {len(jobs)} to track into {root}")
-    if jobs:
-        workers = min(int(cfg.tracks.workers), len(jobs))
-        with tqdm(total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame") as bar:
-            if workers > 1:
-                with mp.get_context("spawn").Pool(workers) as pool:
-                    for row in pool.imap_unordered(annotate_episode, jobs):
-                        bar.update(len(row["count"]))
-            else:
-                for job in jobs:
-                    bar.update(len(annotate_episode(job)["count"]))
+    try:
+        with tqdm(total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame",
+                  disable=not jobs) as bar:
+            for row in map_in_workers(annotate_episode, jobs, int(cfg.tracks.workers), "tracking job", [root]):
+                bar.update(len(row["count"]))
+    except BaseException:
+        if not any(episode_file(root, store.key(e)).exists() for e in range(len(store))):
+            before.undo()  # a track store this run created and could not fill: it goes
+        raise  # finished episodes stay: a re-run resumes from them
     from vista_exp.tracking.store import TrackStore
 
     tracks = TrackStore(root, store)

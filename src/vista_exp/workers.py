@@ -1,0 +1,109 @@
+"""Worker pools that end: a worker's error or death stops the command at once, with the worker's message.
+
+vista-demos, vista-annotate and evaluation fan jobs out to spawned processes (fresh interpreters: GL
+contexts and h5py handles must not cross fork()). concurrent.futures' ProcessPoolExecutor is used rather
+than multiprocessing.Pool because it notices a worker that dies (BrokenProcessPool) instead of waiting
+for its result forever. On any failure the other workers are stopped, and the temporary files that the
+workers left half-written (fileio.atomic_path's hidden `.NAME.*.tmp`) are removed.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import shutil
+import signal
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import TypeVar
+
+from vista_exp.errors import VistaError
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
+
+
+def temp_files(folders: Iterable[str | Path]) -> set[Path]:
+    """The hidden temporaries of atomic writes under `folders` (recursively)."""
+    found: set[Path] = set()
+    for folder in folders:
+        folder = Path(folder)
+        if folder.is_dir():
+            found.update(folder.rglob(TEMP_GLOB))
+    return found
+
+
+def remove_paths(paths: Iterable[Path]) -> None:
+    for path in paths:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+
+
+def exit_description(exitcode: int | None) -> str:
+    """'killed by signal SIGSEGV' / 'exit code 3' for a process's exitcode."""
+    if exitcode is None:
+        return "still running"
+    if exitcode < 0:
+        try:
+            return f"killed by signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+def dead_workers(processes: dict) -> str:
+    """What ended the worker(s) that broke the pool. The executor sends SIGTERM to the survivors itself,
+    so a worker that ended otherwise is the one that died; failing that, every abnormal exit is listed."""
+    codes = [p.exitcode for p in processes.values()]
+    culprits = [c for c in codes if c not in (None, 0, -signal.SIGTERM)] or [c for c in codes if c not in (None, 0)]
+    return ", ".join(sorted({exit_description(c) for c in culprits})) or "its exit status is unknown"
+
+
+def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
+                   temp_dirs: Iterable[str | Path] = ()) -> Iterator[R]:
+    """Yield fn(job) for every job, in completion order, from `workers` spawned processes.
+
+    workers <= 1 runs the jobs in this process, one after the other. `what` names a job in messages
+    ("demonstration block"). `temp_dirs`: folders the workers write into atomically; temporaries that
+    appeared there during the run are removed if it fails. An exception raised by fn propagates as
+    itself (a VistaError keeps its message and fix); a worker killed by a signal becomes a VistaError
+    naming the signal.
+    """
+    temp_dirs = [Path(d) for d in temp_dirs]
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            yield fn(job)
+        return
+    before = temp_files(temp_dirs)
+    executor = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"))
+    # the executor's own pid -> Process table, filled as workers start: their exit codes say how one died
+    processes = executor._processes
+    ok = False
+    try:
+        pending = {executor.submit(fn, job) for job in jobs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    executor.shutdown(wait=True)  # the executor reaps the workers: then their exit codes are known
+                    raise VistaError(f"a worker process died ({dead_workers(processes)}) while running a {what}",
+                                     "the worker's own output above may say why (out of memory, a full disk, a file-size "
+                                     "limit, a crash in a native library); fix that and re-run: finished work is kept") from None
+                yield result
+        ok = True
+    finally:
+        if not ok:
+            # stop now rather than let the other workers finish their jobs (an evaluation job takes minutes)
+            for process in list(processes.values()):
+                if process.exitcode is None:
+                    process.terminate()
+        executor.shutdown(wait=True, cancel_futures=True)
+        if not ok:
+            remove_paths(temp_files(temp_dirs) - before)
