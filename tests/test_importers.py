@@ -144,4 +144,6 @@ def test_failed_import_leaves_nothing(tmp_path):
     (src / "x.tfrecord-00000-of-00001").write_bytes(b"\x10\x00\x00")
     with pytest.raises(VistaError, match="truncated"):
         import_run("rlds", str(src), str(tmp_path / "store"))
+    with pytest.raises(VistaError, match="truncated"):  # nor the folders it would have created above the store
+        import_run("rlds", str(src), str(tmp_path / "new" / "deeper" / "store"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]

@@ -13,6 +13,7 @@ from pathlib import Path
 from vista_exp.data.importers.common import GRIPPER_CONVENTIONS, write_import
 from vista_exp.errors import VistaError, exit_on_user_error
 from vista_exp.fileio import atomic_path
+from vista_exp.outputs import Snapshot
 
 
 def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = True, gripper: str = "env",
@@ -36,9 +37,15 @@ def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = Tr
     else:
         raise VistaError(f"unknown format {fmt!r}", "use libero-hdf5, rlds or lerobot")
     cameras = ["image", "wrist"] if wrist and fmt != "lerobot" else ["image"]
-    # the whole store appears at once: a failed import leaves no partial store behind
-    with atomic_path(out_path, is_dir=True) as tmp:
-        write_import(tmp, episodes, action_dim, cameras, source, drop_noops, gripper, shard_size)
+    # the whole store appears at once: a failed import leaves no partial store behind, nor the folders above it
+    # that it had to create
+    parents = Snapshot.take(out_path.parent)
+    try:
+        with atomic_path(out_path, is_dir=True) as tmp:
+            write_import(tmp, episodes, action_dim, cameras, source, drop_noops, gripper, shard_size)
+    except BaseException:
+        parents.remove_new_ancestors(parents.root)
+        raise
     return out_path
 
 
