@@ -47,7 +47,7 @@ prompt:                         # prompt templates (the paper's appendix)
 hydra:                          # Hydra's own settings
   callbacks:                    # Hydra callbacks
     output_guard:               # on a user error the command removes only what it created (vista_exp/outputs.py)
-      _target_: vista_exp.outputs.OutputGuard
+      _target_: vista_exp.outputs.OutputGuard   # the callback class
   run:                          # single-run output
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}   # a single run's job folder
   sweep:                        # multirun output

@@ -18,7 +18,7 @@ demos:                          # demonstration generation
 hydra:                          # Hydra's own settings
   callbacks:                    # Hydra callbacks
     output_guard:               # on a user error the command removes only what it created (vista_exp/outputs.py)
-      _target_: vista_exp.outputs.OutputGuard
+      _target_: vista_exp.outputs.OutputGuard   # the callback class
   run:                          # single-run output
     dir: outputs/demos/${now:%Y-%m-%d}/${now:%H-%M-%S}   # this command's log folder
   job:                          # per-job behaviour

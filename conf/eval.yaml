@@ -10,7 +10,7 @@ output_dir: ${hydra:runtime.output_dir}   # where results.json, results.md and v
 hydra:                          # Hydra's own settings
   callbacks:                    # Hydra callbacks
     output_guard:               # on a user error the command removes only what it created (vista_exp/outputs.py)
-      _target_: vista_exp.outputs.OutputGuard
+      _target_: vista_exp.outputs.OutputGuard   # the callback class
   run:                          # single-run output
     dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}   # a single evaluation's folder
   sweep:                        # multirun output
