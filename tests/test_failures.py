@@ -160,7 +160,7 @@ def test_demos_worker_killed_by_a_file_size_limit_leaves_no_temporary(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (200 * 1024, 200 * 1024))
 
     start = time.monotonic()
-    proc = subprocess.run([str(BIN / "vista-demos"), *DEMOS[:2], "data.render_size=64", "demos.per_task=2", "demos.block=2",
+    proc = subprocess.run([str(BIN / "vista-demos"), *DEMOS[:1], "data.render_size=64", "demos.per_task=2", "demos.block=2",
                            "demos.workers=2", f"data.path={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'log'}"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=120, env={**ENV, "MUJOCO_GL": "egl"},
                           preexec_fn=limit)

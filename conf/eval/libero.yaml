@@ -3,13 +3,14 @@ suite: null                     # null = the suite the policy was trained on
 tasks: null                     # list of tasks; null = every task of the suite
 episodes_per_task: 50           # episodes per task (initial states 0..49)
 execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")
-max_steps: null                 # null = the suite's limit (spatial 220, object 280, goal 300, libero_10 520, libero_90 400)
+max_steps: null                 # the policy's steps after the wait; null = the suite's limit (spatial 220, object 280, goal 300, libero_10 520, libero_90 400)
 seed_base: 0                    # index of the first initial state
 init_states: true               # reset from the suite's fixed initial states
-wait_steps: 10                  # OpenVLA waits 10 steps for objects to settle
+wait_steps: 10                  # OpenVLA waits 10 steps for objects to settle (not counted in max_steps)
+env_seed: 0                     # OpenVLA seeds each task's simulator once, with 0, before its first reset
 wait_action: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
-render_size: null               # rendered image side; null = the policy's training render size
+render_size: null               # rendered image side; null = the training store's (a different value is an error)
 workers: 2                      # parallel processes, one environment and one policy copy each
 threads: 1                      # torch threads per worker
 video: true                     # write one rollout video per task

@@ -3,13 +3,14 @@ suite: null                     # null = the suite the policy was trained on
 tasks: null                     # list of tasks; null = the policy's training tasks
 episodes_per_task: 10           # episodes per task
 execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")
-max_steps: 500                  # step limit per episode
+max_steps: 500                  # the policy's step budget per episode (after any wait steps)
 seed_base: 1000000000           # first reset seed; demonstration seeds stay below 10^9, so these are held out
 init_states: false              # true = the suite's fixed initial states (LIBERO)
 wait_steps: 0                   # steps of wait_action before the policy acts
+env_seed: null                  # null = every episode seeds its own random reset (seed_base + i)
 wait_action: [0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
-render_size: null               # rendered image side; null = the policy's training render size
+render_size: null               # rendered image side; null = the training store's (a different value is an error)
 workers: 2                      # parallel processes, one environment and one policy copy each
 threads: 1                      # torch threads per worker
 video: true                     # write one rollout video per task

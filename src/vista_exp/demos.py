@@ -132,7 +132,7 @@ def run(cfg: DictConfig) -> Path:
                          f"set data.action_dim={action_dim}")
     before = Snapshot.take(cfg.data.path)
     root = create_store(cfg.data.path, action_dim=action_dim, cameras=["image"], suite=cfg.data.suite,
-                        image_size=int(cfg.data.render_size), gripper="env")
+                        image_size=int(cfg.data.render_size), fast_render=True, gripper="env")
     try:
         jobs, skipped = plan_blocks(cfg, root)
         total = sum(j.n_episodes for j in jobs)

@@ -37,7 +37,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
                          "set eval.suite=<suite> (e.g. metaworld_mt10)")
     trained_tasks = info.get("tasks") if suite == info.get("suite") else None
     tasks = resolve_tasks(suite, e.tasks or trained_tasks)
-    render = int(e.render_size or info.get("render_size") or 128)
+    render = render_size(info, e.render_size)
     env_dim = env_class(suite).action_dim
     stats_dim = len(read_json(policy_dir / "normalizer.json")["mask"])
     check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
@@ -47,11 +47,29 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     gripper = e.gripper or ("openvla" if info.get("gripper") == "openvla" else "env")
     video_dir = str(Path(cfg.output_dir) / "videos") if e.video else None
     seeds = tuple(int(e.seed_base) + i for i in range(int(e.episodes_per_task)))
-    jobs = [EvalJob(str(policy_dir), suite, t, seeds, bool(e.init_states), render, int(e.execute_horizon),
-                    int(e.max_steps) if e.max_steps else None, int(e.wait_steps), tuple(float(x) for x in e.wait_action),
-                    gripper, blind, video_dir, int(e.threads), bool(e.get("record_vc", False)))
+    protocol = {"policy_steps": int(e.max_steps or env_class(suite).default_max_steps(suite)), "wait_steps": int(e.wait_steps),
+                "wait_action": [float(x) for x in e.wait_action], "init_states": bool(e.init_states),
+                "env_seed": None if e.get("env_seed") is None else int(e.env_seed), "render_size": render,
+                # frames as the training store's were rendered; stores from before this was recorded: our fast default
+                "fast_render": bool(info.get("fast_render", True)), "center_crop": bool(info.get("augment", False)),
+                "gripper": gripper}
+    jobs = [EvalJob(str(policy_dir), suite, t, seeds, protocol["init_states"], render, int(e.execute_horizon),
+                    protocol["policy_steps"], protocol["wait_steps"], tuple(protocol["wait_action"]), gripper, blind,
+                    video_dir, int(e.threads), bool(e.get("record_vc", False)), protocol["fast_render"],
+                    protocol["center_crop"], protocol["env_seed"])
             for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
-    return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"]}
+    return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"],
+                  "protocol": protocol}
+
+
+def render_size(info: dict, requested) -> int:
+    """The image size to render at: the training store's (recorded with the policy). eval.render_size may only
+    confirm it; a policy saved without it falls back to eval.render_size or 128."""
+    trained = info.get("render_size")
+    if requested and trained and int(requested) != int(trained):
+        raise VistaError(f"eval.render_size={requested} but the policy was trained on {trained}-px frames",
+                         f"drop eval.render_size (the policy's {trained} px is used), or train on a {requested}-px store")
+    return int(trained or requested or 128)
 
 
 def run(cfg: DictConfig) -> dict:
@@ -66,7 +84,7 @@ def run(cfg: DictConfig) -> dict:
     report = {"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
               "suite": setup["suite"], "execute_horizon": int(e.execute_horizon), "horizon": setup["horizon"],
               "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}", "episodes_per_task": int(e.episodes_per_task),
-              "policy": str(cfg.policy), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
+              "protocol": setup["protocol"], "policy": str(cfg.policy), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
               "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
               "episodes": main["episodes_detail"]}
     write_json(out / "results.json", report)

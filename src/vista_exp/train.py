@@ -132,6 +132,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     if stage.name not in STAGES:
         raise VistaError(f"unknown stage {stage.name!r}", f"use one of: {', '.join(STAGES)}")
     store = open_store(cfg.data)
+    store_render(cfg.data, store)  # a render size that contradicts the store fails here, before any training
     head = stage_head(cfg, stage)
     if stage.name == "track_dpo" and head.name != "discrete":
         raise VistaError(f"Stage 1 scores action-token likelihoods, so it needs the discrete head, not {head.name}",
@@ -182,10 +183,34 @@ def vc_callbacks(cfg: DictConfig, stage: DictConfig, vla, dm) -> list:
                                        cfg.vc.greedy, str(cfg.vc.support))]
 
 
+def task_list(data: DictConfig) -> list[str] | None:
+    """data.tasks as task names (ids resolved against the suite), or None for every task."""
+    if not data.get("tasks"):
+        return None
+    tasks = OmegaConf.to_container(data.tasks)
+    if not data.get("suite"):
+        return [str(t) for t in tasks]
+    from vista_exp.envs import resolve_tasks
+
+    return resolve_tasks(str(data.suite), tasks)
+
+
+def store_render(data: DictConfig, store) -> dict:
+    """How the store's frames were rendered: {"render_size": side in px, "fast_render": bool}. Evaluation renders
+    the same way, so data.render_size may only confirm the store's size."""
+    size = int(store.meta.get("image_size") or store.frame(0).shape[0])
+    if data.get("render_size") and int(data.render_size) != size:
+        raise VistaError(f"data.render_size={data.render_size} but the store at '{store.root}' holds {size}-px frames",
+                         f"set data.render_size={size} (or null), or point data.path at a {data.render_size}-px store")
+    # stores written before this was recorded were rendered by vista-demos, whose default is fast rendering
+    return {"render_size": size, "fast_render": bool(store.meta.get("fast_render", True))}
+
+
 def data_info(cfg: DictConfig, store) -> dict:
-    return {"name": cfg.data.name, "suite": cfg.data.get("suite"),
-            "tasks": OmegaConf.to_container(cfg.data.tasks) if cfg.data.get("tasks") else None,
-            "render_size": cfg.data.get("render_size") or store.meta.get("image_size"),
+    """What evaluation must know about the training data: the suite and tasks, how the frames were rendered,
+    whether training augmented them (then evaluation centre-crops), the gripper convention."""
+    return {"name": cfg.data.name, "suite": cfg.data.get("suite"), "tasks": task_list(cfg.data),
+            **store_render(cfg.data, store), "augment": bool(cfg.data.augment),
             "gripper": store.meta.get("gripper", "env"), "store": str(store.root)}
 
 

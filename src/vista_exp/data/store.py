@@ -229,6 +229,12 @@ def create_store(root: str | os.PathLike, action_dim: int, cameras: list[str], *
     return root
 
 
+def update_meta(root: str | os.PathLike, **meta) -> None:
+    """Add keys to a store's meta.json (atomically)."""
+    path = Path(root) / "meta.json"
+    write_json(path, {**read_json(path), **meta})
+
+
 def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode] | list[Episode],
                 compression: str | None = "lzf") -> Path:
     """Write episodes into <root>/<shard>.hdf5 atomically; return its path.

@@ -27,9 +27,10 @@ def env_class(suite: str) -> type[SimEnv]:
     raise unknown_suite(suite)
 
 
-def make_env(suite: str, task: str, image_size: int = 128, **kw) -> SimEnv:
-    """An environment for `task` of `suite` rendering [image_size, image_size, 3] images."""
-    return env_class(suite)(suite, task, image_size=image_size, **kw)
+def make_env(suite: str, task: str | int, image_size: int = 128, **kw) -> SimEnv:
+    """An environment for `task` of `suite` (a name, or its index in the suite as LIBERO numbers them)
+    rendering [image_size, image_size, 3] images."""
+    return env_class(suite)(suite, resolve_tasks(suite, [task])[0], image_size=image_size, **kw)
 
 
 def task_names(suite: str) -> list[str]:
@@ -42,13 +43,24 @@ def task_names(suite: str) -> list[str]:
     return libero_env.task_names(suite)
 
 
+def task_name(names: list[str], task) -> str | None:
+    """A task given by name or by its index in the suite -> its name; None if the suite has no such task."""
+    if (isinstance(task, int) and not isinstance(task, bool)) or str(task).isdigit():
+        return names[int(task)] if 0 <= int(task) < len(names) else None
+    return task if task in names else None
+
+
 def resolve_tasks(suite: str, tasks) -> list[str]:
-    """`tasks` (None or empty = every task of the suite), checked against the suite's task names."""
+    """`tasks` (None or empty = every task of the suite) as names, checked against the suite's tasks.
+    Each entry is a task name or the task's index in the suite (LIBERO's task ids: `data.tasks=[0,3]`)."""
     names = task_names(suite)
-    chosen = list(tasks) if tasks else names
-    unknown = sorted(set(chosen) - set(names))
+    given = list(tasks) if tasks else names
+    chosen = [task_name(names, t) for t in given]
+    unknown = [str(t) for t, name in zip(given, chosen) if name is None]
     if unknown:
-        raise VistaError(f"unknown task(s) {unknown} for {suite}", f"use tasks of the suite: {', '.join(names)}")
+        raise VistaError(f"unknown task(s) {unknown} for {suite}",
+                         f"use task names or ids 0..{len(names) - 1} of the suite: "
+                         + ", ".join(f"{i} {n}" for i, n in enumerate(names)))
     return chosen
 
 

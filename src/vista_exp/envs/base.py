@@ -64,7 +64,14 @@ class SimEnv:
     action_dim: int
     max_steps: int
 
+    @classmethod
+    def default_max_steps(cls, suite: str) -> int:
+        """The suite's step limit per episode (the policy's budget under the evaluation protocol)."""
+        raise NotImplementedError
+
     def reset(self, seed: int | None = None, init_state=None) -> dict:
+        """seed: seeds this reset (a fresh random scene); None keeps the environment's random stream going.
+        init_state: a fixed initial state to restore (LIBERO's evaluation states)."""
         raise NotImplementedError
 
     def step(self, action) -> tuple[dict, bool, bool, dict]:

@@ -52,7 +52,9 @@ class LiberoEnv(SimEnv):
     action_dim = 7
 
     def __init__(self, suite: str, task: str, image_size: int = 128, wrist: bool = False, max_steps: int | None = None,
-                 fast_render: bool = True):
+                 fast_render: bool = True, seed: int | None = None):
+        """seed: seeds the simulator once, at creation, as OpenVLA's evaluation does for each task (0); the
+        first reset then rebuilds the scene from that seed, and later resets continue its random stream."""
         ensure_gl_backend()
         bench = _benchmark(suite)
         names = [bench.get_task(i).name for i in range(bench.n_tasks)]
@@ -84,8 +86,15 @@ class LiberoEnv(SimEnv):
             if "EGL" in repr(err) or "OSMesa" in repr(err) or "GL" in type(err).__name__:
                 raise render_backend_error(err) from err
             raise
+        if seed is not None:
+            self._env.seed(int(seed))
+        self._built = False  # the first reset rebuilds the scene, so its fixture layout follows the seed
         self._steps = 0
         self._raw: dict = {}
+
+    @classmethod
+    def default_max_steps(cls, suite: str) -> int:
+        return MAX_STEPS[suite]
 
     def _apply_render_settings(self) -> None:
         if self.fast_render:
@@ -125,9 +134,11 @@ class LiberoEnv(SimEnv):
         """A fixed initial state restores every joint, so a cheap soft reset suffices; a fresh random scene
         needs the model rebuilt (a soft reset leaves objects placed on fixtures floating or falling)."""
         inner = self._env.env
-        inner.hard_reset = init_state is None
-        self._env.seed(0 if seed is None else int(seed))
+        inner.hard_reset = init_state is None or not self._built
+        if seed is not None:
+            self._env.seed(int(seed))
         raw = self._env.reset()
+        self._built = True
         if inner.hard_reset:
             self._apply_render_settings()  # the rebuilt model and render context have the defaults again
             raw = self._env.env._get_observations(force_update=True)

@@ -100,6 +100,10 @@ class MetaWorldEnv(SimEnv):
             obs[f"image_{cam}"] = self._render(cam)
         return obs
 
+    @classmethod
+    def default_max_steps(cls, suite: str) -> int:
+        return 500
+
     def reset(self, seed: int | None = None, init_state=None) -> dict:
         import metaworld
 

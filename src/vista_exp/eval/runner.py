@@ -26,7 +26,7 @@ class EvalJob:
     init_states: bool               # reset from the suite's fixed initial states (index = seed)
     render_size: int
     execute_horizon: int
-    max_steps: int | None
+    max_steps: int                  # the policy's step budget, counted after the wait (OpenVLA: the suite's limit)
     wait_steps: int
     wait_action: tuple[float, ...]
     gripper: str                    # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
@@ -34,6 +34,9 @@ class EvalJob:
     video_dir: str | None
     threads: int
     record_vc: bool = False         # visual conditioning [M] at every policy query (Figure 3's success/failure split)
+    fast_render: bool = True        # no shadows / multisampling: as the training store's frames were rendered
+    center_crop: bool = False       # OpenVLA's evaluation crop, for a policy trained with image augmentation
+    env_seed: int | None = None     # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
 
 
 @dataclass
@@ -59,12 +62,12 @@ class RecedingHorizonPolicy:
     """Queries the policy for a chunk and replays its first `execute_horizon` actions."""
 
     def __init__(self, policy, instruction: str, execute_horizon: int, blank: np.ndarray | None = None,
-                 record_vc: bool = False, seed: int = 0):
+                 record_vc: bool = False, seed: int = 0, center_crop: bool = False):
         if not 1 <= execute_horizon <= policy.horizon:
             raise VistaError(f"eval.execute_horizon={execute_horizon} is outside 1..{policy.horizon} (the policy's chunk)",
                              f"use a value from 1 to {policy.horizon} (the paper: {policy.horizon} or 4)")
         self.policy, self.instruction, self.k, self.blank = policy, instruction, execute_horizon, blank
-        self.record_vc, self.seed = record_vc, seed
+        self.record_vc, self.seed, self.center_crop = record_vc, seed, center_crop
         self.queue: list[np.ndarray] = []
         self.queries = 0
         self.vc: list[list[float]] = []
@@ -84,9 +87,18 @@ class RecedingHorizonPolicy:
         generator = torch.Generator().manual_seed(self.seed * 100_003 + len(self.vc))
         return visual_conditioning(self.policy, batch, generator)[0].tolist()
 
+    def view(self, image: np.ndarray) -> np.ndarray:
+        """What the policy sees: with center_crop, OpenVLA's evaluation crop at the model's input size (resize
+        first, then crop the central sqrt(0.9) of each side and resize back, as OpenVLA's eval script does)."""
+        if not self.center_crop:
+            return image
+        from vista_exp.data.augment import center_crop, resize
+
+        return center_crop(resize(image, self.policy.spec.image_size))
+
     def __call__(self, obs: dict) -> np.ndarray:
         if not self.queue:
-            image = obs["image"] if self.blank is None else self.blank
+            image = self.view(obs["image"] if self.blank is None else self.blank)
             chunk = self.policy.act([image], [self.instruction])[0]
             self.queries += 1
             if self.record_vc:
@@ -100,14 +112,17 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
     from vista_exp.eval.video import write_video
 
     blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
-    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind)
+    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind,
+                                center_crop=job.center_crop)
     init = env.init_states() if job.init_states else None
     results = []
     for i, seed in enumerate(job.seeds):
         policy_s = sim_s = 0.0
         t0 = time.perf_counter()
-        obs = env.reset(seed=seed, init_state=None if init is None else init[seed])
-        for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol)
+        # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
+        obs = env.reset(seed=None if init is not None and job.env_seed is not None else seed,
+                        init_state=None if init is None else init[seed])
+        for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
             obs, _, _, _ = env.step(np.asarray(job.wait_action))
         sim_s += time.perf_counter() - t0
         rhc.reset(seed)
@@ -133,6 +148,15 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
     return results
 
 
+def env_options(job: EvalJob) -> dict:
+    """make_env keywords for a job: the step limit counts the wait steps too, so the policy gets its whole
+    budget after them (OpenVLA: `while t < max_steps + num_steps_wait`)."""
+    options = {"max_steps": job.max_steps + job.wait_steps, "fast_render": job.fast_render}
+    if job.env_seed is not None:
+        options["seed"] = job.env_seed
+    return options
+
+
 def run_job(job: EvalJob) -> list[EpisodeResult]:
     """Worker: load the policy and an environment, run the job's episodes."""
     import torch
@@ -142,7 +166,7 @@ def run_job(job: EvalJob) -> list[EpisodeResult]:
 
     torch.set_num_threads(job.threads)
     policy = load_policy(job.policy)
-    env = make_env(job.suite, job.task, image_size=job.render_size, **({"max_steps": job.max_steps} if job.max_steps else {}))
+    env = make_env(job.suite, job.task, image_size=job.render_size, **env_options(job))
     try:
         return rollout_episodes(env, policy, job)
     finally:

@@ -7,7 +7,7 @@ from typing import Iterable
 
 import numpy as np
 
-from vista_exp.data.store import Episode, create_store, finalize_store, write_shard
+from vista_exp.data.store import Episode, create_store, finalize_store, update_meta, write_shard
 from vista_exp.envs.rollout import noop_mask
 
 GRIPPER_CONVENTIONS = ("env", "openvla")
@@ -33,13 +33,21 @@ def finish_episode(ep: Episode, drop_noops: bool, gripper: str) -> Episode:
 
 def write_import(out: str | Path, episodes: Iterable[Episode], action_dim: int, cameras: list[str], source: str,
                  drop_noops: bool, gripper: str, shard_size: int = 50, **meta) -> Path:
-    """Write episodes into a new store at `out`, `shard_size` episodes per shard, then its statistics."""
+    """Write episodes into a new store at `out`, `shard_size` episodes per shard, then its statistics.
+
+    The store records the frames' size and that they were rendered elsewhere (fast_render false: OpenVLA's
+    and LIBERO's data are rendered with LIBERO's defaults, shadows and multisampling on), so evaluation
+    renders the same way. meta: more keys for meta.json (an importer's `fast_render` overrides this one)."""
+    meta = {"fast_render": False, **meta}
     root = create_store(out, action_dim=action_dim, cameras=cameras, source=source, gripper=gripper, **meta)
-    batch, index = [], 0
+    batch, index, size = [], 0, None
     for ep in episodes:
         ep = finish_episode(ep, drop_noops, gripper)
         if len(ep) == 0:
             continue
+        if size is None:
+            size = int(ep.images[cameras[0]].shape[1])
+            update_meta(root, image_size=size)
         batch.append(ep)
         if len(batch) == shard_size:
             write_shard(root, f"{source}_{index:05d}", batch)
