@@ -172,3 +172,29 @@ def test_stage1_without_a_stage0_policy_says_which_command_makes_one(cfg):
     with pytest.raises(VistaError, match="none was given") as err:
         setup_stage(cfg, cfg.stage1)
     assert "vista-run" in err.value.fix and "vista-train stage=sft" in err.value.fix
+
+
+def test_stage1_validation_pairs_join_different_frames(tiny, store_path, tmp_path):
+    """In dataset order, in-batch pairs would be neighbouring frames of one episode (nearly the same chunk)."""
+    from hydra import compose, initialize_config_dir
+
+    from conftest import CONF, compose_cfg
+    from vista_exp.data.datamodule import open_store
+    from vista_exp.tracking.annotate import run as annotate
+    from vista_exp.train import build_datamodule
+
+    tracks = tmp_path / "tracks"
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        annotate(compose(config_name="annotate", overrides=["data=synthetic", f"data.path={store_path}", "tracks.workers=1",
+                                                            f"tracks.path={tracks}", "tracks.segment_length=8",
+                                                            "tracks.segment_stride=4", "tracks.previews=0"]))
+    cfg = compose_cfg("profile=smoke", f"data.path={store_path}", f"tracks.path={tracks}", "output_dir=/tmp/x",
+                      "stage=track_dpo", "data.val_fraction=0.5")
+    dm = build_datamodule(cfg, cfg.stage, tiny[0], open_store(cfg.data))
+    dm.setup()
+    order = list(dm.val_dataloader().sampler)
+    assert order == list(dm.val_dataloader().sampler)  # the same pairs at every validation
+    assert sorted(order) == list(range(len(dm.val_set))) and order != sorted(order)
+    pairs = list(zip(order[0::2], order[1::2]))
+    neighbours = sum(abs(a - b) == 1 for a, b in pairs)
+    assert neighbours <= len(pairs) // 4, f"{neighbours} of {len(pairs)} validation pairs are neighbouring frames"

@@ -55,6 +55,7 @@ class InstructionDataModule(L.LightningDataModule):
         self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
         self.batch_size, self.num_workers = int(batch_size), int(num_workers)
         self.val_batch_size = int(val_batch_size or batch_size)
+        self.seed = int(seed)
         self.train_episodes, self.val_episodes = split_episodes(len(store), val_fraction, seed)
         self.collate = Collator(builder.tokenizer.pad_id)
 
@@ -67,8 +68,9 @@ class InstructionDataModule(L.LightningDataModule):
         self.train_set = self.make_dataset(self.train_episodes)
         self.val_set = self.make_dataset(self.val_episodes) if self.val_episodes else None
 
-    def _loader(self, dataset: Dataset, batch_size: int, train: bool) -> DataLoader:
-        return DataLoader(dataset, batch_size=batch_size, shuffle=train, drop_last=train,
+    def _loader(self, dataset: Dataset, batch_size: int, train: bool, order: list[int] | None = None) -> DataLoader:
+        """order: a fixed sampling order for validation (None = the dataset's own order)."""
+        return DataLoader(dataset, batch_size=batch_size, shuffle=train, drop_last=train, sampler=order,
                           num_workers=self.num_workers, collate_fn=self.collate,
                           persistent_workers=self.num_workers > 0)
 
@@ -93,6 +95,15 @@ class TrackDataModule(InstructionDataModule):
     def make_dataset(self, episodes: list[int]) -> Dataset:
         return TrackFrameDataset(self.store, episodes, self.builder, self.prompt, self.tracks, self.camera,
                                  self.on_empty, self.line_width, self.arrow_tip)
+
+    def val_dataloader(self):
+        """Validation in a shuffled order, fixed by the seed: in-batch pairs then join frames of different moments
+        and episodes, as in training (in dataset order they would pair neighbouring frames of one episode,
+        whose chunks nearly agree, and the reward accuracy would mean little)."""
+        if self.val_set is None:
+            return []
+        order = np.random.default_rng(self.seed).permutation(len(self.val_set)).tolist()
+        return self._loader(self.val_set, self.val_batch_size, train=False, order=order)
 
 
 class PairedDataModule(TrackDataModule):
