@@ -25,9 +25,9 @@ def demos_cfg(path, *extra):
 
 def annotate_cfg(path, *extra):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        # Meta-World's arm moves under 2 px a step at 128 px: the paper's threshold would keep nothing here
-        return compose(config_name="annotate", overrides=[f"data.path={path}", "tracks.filters.min_mean_disp=0.5",
-                                                          "tracks.workers=1", "tracks.previews=2", *extra])
+        # the paper's thresholds, scaled from 256 px to these 128-px frames (1 px and 5 px)
+        return compose(config_name="annotate", overrides=[f"data.path={path}", "tracks.workers=1", "tracks.previews=2",
+                                                          *extra])
 
 
 @pytest.fixture(scope="module")

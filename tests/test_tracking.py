@@ -178,3 +178,27 @@ def test_drawing_changes_pixels_only_near_the_tracks():
     near = np.min([distance_to_polyline(changed, line) for line in tracks], 0)
     # antialiased line of width w plus the arrowhead (tip 0.3 of the last segment, ~4 px here)
     assert near.max() <= width + 4.5
+
+
+@pytest.mark.parametrize("size,active", [(256, False), (128, True)])
+def test_filter_thresholds_scale_with_the_frame_size(size, active):
+    """A point moving 1.5 px a step is static at 256 px (the paper's 2 px), but the same motion seen in a
+    128-px frame passes the 1 px that 2 px at 256 scales to; a 7 px step is a jump at 128 px (10 px -> 5 px)."""
+    from conftest import compose_cfg
+    from vista_exp.tracking.annotate import TrackSettings, annotate_frames
+
+    T = 8
+
+    def tracker(frames, queries, oracle=None):  # fixed tracks for the grid's first two points, the rest static
+        n = len(frames)
+        tracks = np.repeat(queries[:, None, 1:], n, 1).astype(np.float64)
+        tracks[0] = np.stack([10 + 1.5 * np.arange(n), np.full(n, 10.0)], -1)  # steady, 1.5 px a step
+        tracks[1] = tracks[0]
+        tracks[1, n // 2:, 0] += 7.0                                            # the same, with one 8.5 px step
+        return tracks, np.ones(tracks.shape[:2], bool)
+
+    cfg = compose_cfg("output_dir=/tmp/x", "tracks.segment_length=8", "tracks.segment_stride=4")
+    s = TrackSettings.from_cfg(cfg.tracks, 8)
+    assert s.pixel_thresholds(128) == (1.0, 5.0) and s.pixel_thresholds(256) == (2.0, 10.0)
+    out = annotate_frames(np.zeros((T, size, size, 3), np.uint8), tracker, s, np.random.default_rng(0))
+    assert out["active"][0] == int(active)  # the steady point only: the jumpy one fails at 128 px, moves too little at 256

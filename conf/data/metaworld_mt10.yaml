@@ -12,4 +12,3 @@ batch_size: 8                   # samples per training step (per device)
 val_batch_size: 8               # samples per validation step
 num_workers: 2                  # DataLoader worker processes
 augment: false                  # OpenVLA's image augmentation (random crop 0.9 area, colour jitter)
-track_min_mean_disp: 0.5        # px: Meta-World's arm moves under 2 px a step at 128 px, so the paper's 2 px would keep almost no track

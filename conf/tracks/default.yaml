@@ -8,8 +8,9 @@ grid: 30                        # query grid side on each segment's first frame 
 length: null                    # L: future frames per drawn track; null = the horizon H
 n_tracks: 16                    # n: active tracks sampled per frame (fewer when fewer are active)
 seed: 0                         # seeds the per-episode track sampling
-filters:                        # active-track filters over the tracked segment (pixels at the stored resolution)
-  min_mean_disp: ${oc.select:data.track_min_mean_disp,2.0}   # px: drop points whose mean frame-to-frame displacement is lower (the paper: 2; a dataset may set its own)
+filters:                        # active-track filters over the tracked segment, in pixels of a reference_size frame
+  reference_size: 256           # px: the frame side the thresholds are stated for (the paper's 256-px LIBERO frames); scaled to the store's frames
+  min_mean_disp: 2.0            # px: drop points whose mean frame-to-frame displacement is lower (the paper: 2)
   min_moving_frac: 0.25         # drop points moving more than min_mean_disp px in fewer than this share of steps
   max_jump: 10.0                # px: drop points with any single step longer (tracking errors)
   norm: l1                      # displacement norm: l1 (the paper's "L1 moving distance") or l2

@@ -49,19 +49,30 @@ class TrackSettings:
     max_jump: float
     norm: str
     seed: int
+    reference_size: int = 256   # px: the frame side min_mean_disp and max_jump are stated for
+
+    def pixel_thresholds(self, width: int) -> tuple[float, float]:
+        """(min_mean_disp, max_jump) in pixels of a frame `width` px wide: the paper's 2 px and 10 px hold at
+        256 px, so a 128-px frame uses 1 px and 5 px (the same motion, measured at half the resolution)."""
+        scale = width / self.reference_size
+        return self.min_mean_disp * scale, self.max_jump * scale
 
     @classmethod
     def from_cfg(cls, tracks: DictConfig, horizon: int) -> "TrackSettings":
         f = tracks.filters
         s = cls(None if tracks.segment_length is None else int(tracks.segment_length), int(tracks.segment_stride),
                 int(tracks.max_whole_episode), int(tracks.grid), int(tracks.length or horizon), int(tracks.n_tracks),
-                float(f.min_mean_disp), float(f.min_moving_frac), float(f.max_jump), str(f.norm), int(tracks.seed))
+                float(f.min_mean_disp), float(f.min_moving_frac), float(f.max_jump), str(f.norm), int(tracks.seed),
+                int(f.reference_size))
         if s.n_tracks > s.grid ** 2:
             raise VistaError(f"tracks.n_tracks={s.n_tracks} is larger than the {s.grid}x{s.grid} grid's N={s.grid ** 2} points",
                              f"set tracks.n_tracks <= {s.grid ** 2} or a larger tracks.grid")
         if s.segment_length is not None and not 0 < s.segment_stride <= s.segment_length:
             raise VistaError(f"tracks.segment_stride={s.segment_stride} must be in (0, segment_length={s.segment_length}]",
                              "the paper's LIBERO setting is segment_length=32 segment_stride=16")
+        if s.reference_size < 1:
+            raise VistaError(f"tracks.filters.reference_size={s.reference_size} must be a frame side in pixels",
+                             "use the paper's 256")
         if s.length < 1 or s.n_tracks < 1:
             raise VistaError(f"tracks.length={s.length} and tracks.n_tracks={s.n_tracks} must be >= 1", "use the paper's L=H and n=16")
         return s
@@ -83,6 +94,7 @@ def annotate_frames(frames: np.ndarray, tracker, s: TrackSettings, rng: np.rando
     out = {"points": np.zeros((T, s.n_tracks, s.length, 2), np.float32), "visible": np.zeros((T, s.n_tracks, s.length), bool),
            "count": np.zeros(T, np.int16), "active": np.zeros(T, np.int16)}
     grid = grid_points(H, W, s.grid)
+    min_disp, max_jump = s.pixel_thresholds(W)
     queries = np.concatenate([np.zeros((len(grid), 1), np.float32), grid], 1)
     for start, end in segments(T, s.segment_length, stride):
         served = [t for t in range(start, min(start + stride, T)) if segment_for_frame(t, T, s.segment_length, stride)[0] == start]
@@ -90,7 +102,7 @@ def annotate_frames(frames: np.ndarray, tracker, s: TrackSettings, rng: np.rando
             continue
         seg_oracle = {k: v[start:end] for k, v in oracle.items()} if oracle else None
         tracks, visible = tracker(frames[start:end], queries, seg_oracle)
-        active = active_track_mask(tracks, visible, s.min_mean_disp, s.min_moving_frac, s.max_jump, s.norm)
+        active = active_track_mask(tracks, visible, min_disp, s.min_moving_frac, max_jump, s.norm)
         for t in served:
             pts, vis = frame_tracks(tracks, visible, active, start, t, s.length, s.n_tracks, rng)
             k, ell = pts.shape[:2]
