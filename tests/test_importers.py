@@ -147,3 +147,62 @@ def test_failed_import_leaves_nothing(tmp_path):
     with pytest.raises(VistaError, match="truncated"):  # nor the folders it would have created above the store
         import_run("rlds", str(src), str(tmp_path / "new" / "deeper" / "store"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad"]
+
+
+def write_libero_demo_file(path, env, demos):
+    """LIBERO's original layout: per demo its actions, flattened MuJoCo states and raw (upside-down) frames."""
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["problem_info"] = json.dumps({"language_instruction": env.instruction})
+        for i, (states, frames_, actions) in enumerate(demos):
+            g = data.create_group(f"demo_{i}")
+            g.create_dataset("actions", data=actions)
+            g.create_dataset("states", data=states)
+            g.create_group("obs").create_dataset("agentview_rgb", data=frames_[:, ::-1, ::-1])
+
+
+@pytest.mark.slow
+def test_libero_replay_keeps_a_successful_demo_and_drops_a_perturbed_one(tmp_path):
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from vista_exp.data.importers.libero_hdf5 import Replay
+    from vista_exp.envs import make_env, make_expert
+
+    with make_env("libero_spatial", 0, image_size=32, seed=0) as env:  # record a demonstration the way LIBERO stores it
+        obs = env.reset(seed=0)
+        states, images, actions = [env.sim_state()], [], []
+        for _ in range(10):  # the settling steps the replay takes too
+            obs, _, _, _ = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
+        expert = make_expert(env)
+        expert.reset()
+        success = False
+        while not success and len(actions) < env.max_steps:
+            a = np.asarray(expert(obs), np.float32)
+            images.append(obs["image"])
+            actions.append(a)
+            obs, success, _, _ = env.step(a)
+            states.append(env.sim_state())
+        assert success, "the scripted expert failed: no demonstration to replay"
+        task = env.task
+    actions = np.stack(actions)
+    with_noop = np.insert(actions, 5, np.r_[np.zeros(6), actions[4, 6]], axis=0)  # a no-op the replay must skip
+    perturbed = actions.copy()
+    perturbed[:, :3] *= -1.0  # every move reversed: the bowl is never reached
+    src = tmp_path / "libero_spatial"
+    src.mkdir()
+    frames_ = np.stack(images)
+    write_libero_demo_file(src / f"{task}_demo.hdf5", env, [
+        (np.stack(states), np.insert(frames_, 5, frames_[4], axis=0), with_noop),
+        (np.stack(states), frames_, perturbed)])
+    out = import_run("libero-hdf5", str(src), str(tmp_path / "replayed"), replay=Replay(image_size=32))
+    store = EpisodeStore(out)
+    assert len(store) == 1 and store.meta["verified"] and not store.meta["fast_render"] and store.meta["image_size"] == 32
+    from vista_exp.envs.rollout import noop_mask
+
+    noops = int(noop_mask(with_noop).sum() + noop_mask(perturbed).sum())  # the expert pauses too (grasping)
+    assert store.meta["replay"]["tasks"][task] == {"kept": 1, "dropped": 1, "noops_dropped": noops}
+    np.testing.assert_array_equal(store.actions(0), with_noop[~noop_mask(with_noop)])
+    assert store.frames(0).shape == (len(store.actions(0)), 32, 32, 3)
+    plain = EpisodeStore(import_run("libero-hdf5", str(src), str(tmp_path / "as_is")))
+    assert len(plain) == 2 and plain.meta["verified"] is False

@@ -125,6 +125,10 @@ class LiberoEnv(SimEnv):
         # robosuite renders into whichever GL context is current; another renderer (the oracle's) switches it
         self._env.env.sim._render_context_offscreen.gl_ctx.make_current()
 
+    def sim_state(self) -> np.ndarray:
+        """The flattened MuJoCo state [D] (what LIBERO's demonstration files store as `states`)."""
+        return np.asarray(self._env.env.sim.get_state().flatten())
+
     @property
     def raw_obs(self) -> dict:
         """The simulator's own observation dict, privileged object poses included."""

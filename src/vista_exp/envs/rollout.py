@@ -28,11 +28,15 @@ def is_noop(action: np.ndarray, prev_action: np.ndarray | None) -> bool:
 
 
 def noop_mask(actions: np.ndarray) -> np.ndarray:
-    """bool [T]: True where the step is a no-op by OpenVLA's rule (compared with the previous step)."""
-    keep = np.ones(len(actions), bool)
+    """bool [T]: True where the step is a no-op by OpenVLA's rule, compared with the last step kept (as
+    OpenVLA's LIBERO regeneration does: a dropped step is never the reference for the next one)."""
+    noop = np.zeros(len(actions), bool)
+    last = None
     for t in range(len(actions)):
-        keep[t] = not is_noop(actions[t], actions[t - 1] if t else None)
-    return ~keep
+        noop[t] = is_noop(actions[t], last)
+        if not noop[t]:
+            last = actions[t]
+    return noop
 
 
 def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None,
