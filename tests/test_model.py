@@ -97,7 +97,7 @@ def test_lora_trains_and_saves_only_the_adapter(tiny, batch, tmp_path, cfg):
     vla, _ = tiny
     from conftest import compose_cfg
 
-    model_cfg = compose_cfg("profile=smoke", "model/lora=lm_r32", "output_dir=x").model
+    model_cfg = compose_cfg("profile=smoke", "model/lora=lm_only", "output_dir=x").model
     torch.manual_seed(0)
     lvla = build_vla(model_cfg, cfg.head, vla.tokenizer, vla.normalizer, vla.horizon, vla.prompt)
     trainable = [n for n, p in lvla.named_parameters() if p.requires_grad]

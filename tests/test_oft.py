@@ -4,7 +4,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-OFT = OmegaConf.create({"name": "oft", "n_bins": 256, "placeholder": "zero", "mlp": "residual", "hidden": None})
+OFT = OmegaConf.create({"name": "oft", "n_bins": 256, "placeholder": "zero", "mlp": "residual", "hidden": None,
+                        "attention": "openvla_oft"})
+CAUSAL_PREFIX = OmegaConf.merge(OFT, {"attention": "causal_prefix"})
 
 
 @pytest.fixture
@@ -14,8 +16,9 @@ def oft(tiny):
     return vla, dm
 
 
-def test_the_action_block_is_bidirectional_and_the_prefix_causal(oft, batch):
+def test_causal_prefix_the_action_block_is_bidirectional_and_the_prefix_causal(oft, batch):
     vla, _ = oft
+    vla.set_head(CAUSAL_PREFIX)
     vla.eval()
     lm = vla.llava.model.language_model
     m = vla.n_action_tokens
@@ -37,6 +40,40 @@ def test_the_action_block_is_bidirectional_and_the_prefix_causal(oft, batch):
     assert torch.equal(changed[:, :first], base[:, :first])  # the prefix never sees the action block
     keep = mask[:, :-m].bool()
     torch.testing.assert_close(base[:, :first][keep], causal[keep], atol=1e-5, rtol=0)  # and is the causal run's
+
+
+def test_openvla_oft_mask_is_bidirectional_over_every_unpadded_position(oft):
+    vla, _ = oft
+    m = vla.n_action_tokens
+    pad = torch.tensor([[0, 0] + [1] * (3 + m + 1), [1] * (5 + m + 1)])  # two left pads; prefix, M placeholders, stop
+    allowed = vla.oft_mask(pad, torch.float32)[:, 0] == 0
+    n = pad.shape[1]
+    assert allowed[1].all()  # every position, the prefix included, sees every other
+    assert allowed[0, :, 2:].all() and not allowed[0, 2:, :2].any()  # nobody attends to the padding
+    assert torch.equal(allowed[0, :2, :2], torch.eye(2, dtype=torch.bool))  # padded rows see only themselves
+    assert allowed.shape == (2, n, n)
+
+
+def test_openvla_oft_reads_the_position_before_each_placeholder(oft, batch):
+    vla, _ = oft
+    vla.eval()
+    m = vla.n_action_tokens
+    ids, mask = batch["input_ids"], batch["attention_mask"]  # [prefix, M action tokens, stop]
+    lm = vla.llava.model.language_model
+    with torch.no_grad():
+        hidden = vla.oft_hidden(ids, mask, batch["pixel_values"])
+
+        def bump_last(module, args, kwargs):
+            kwargs["inputs_embeds"] = kwargs["inputs_embeds"].clone()
+            kwargs["inputs_embeds"][:, -2] += 1.0  # change only the last placeholder (the stop token follows it)
+            return args, kwargs
+
+        handle = lm.register_forward_pre_hook(bump_last, with_kwargs=True)
+        changed = vla.oft_hidden(ids, mask, batch["pixel_values"])
+        handle.remove()
+        latents = vla.oft_latents(batch)
+    torch.testing.assert_close(latents, hidden[:, -(m + 2):-2])  # last prompt token .. the (M-1)th placeholder
+    assert (changed[:, 0] - hidden[:, 0]).abs().max() > 1e-4  # even the first prefix position sees the placeholders
 
 
 def test_oft_loss_falls_on_an_overfit_batch(oft, batch):

@@ -4,3 +4,4 @@ n_bins: 256                     # action bins kept in the vocabulary (the discre
 placeholder: zero               # action-position input embeddings: zero (OpenVLA-OFT's default) or learned (one shared vector)
 mlp: residual                   # residual = OpenVLA-OFT's L1 head (LN, Linear, ReLU, 2 residual blocks, LN, Linear); mlp4 = the paper's "4-layer MLP"
 hidden: null                    # MLP width; null = the LM's hidden size
+attention: openvla_oft          # openvla_oft = OpenVLA-OFT's code: all positions bidirectional over [prefix, placeholders, stop], latents at the position before each placeholder; causal_prefix = causal prompt, bidirectional action block, latents at the placeholders

@@ -1,7 +1,7 @@
 # A tiny random Llava (SigLIP tower + Llama LM) built from config: runs the whole pipeline on a CPU.
 defaults:                       # this file first, then the optional adapter from model/lora/
   - _self_
-  - lora: null                  # null = full fine-tuning (random backbone); lm_r32 = the paper's LoRA (r=32) on the LM
+  - lora: null                  # null = full fine-tuning (random backbone); all_linear = the paper's LoRA (r=32) on every linear layer; lm_only = on the LM
 
 name: tiny                      # backbone builder in vista_exp.models.backbones
 image_size: 64                  # input side in pixels; must be a multiple of vision.patch_size

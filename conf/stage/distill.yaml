@@ -1,7 +1,7 @@
 # Stage 2: instruction-following SFT with latent distillation from the frozen Stage 1 teacher.
 defaults:                       # starts from the Stage 0 settings
   - sft                         # lr, schedule, batch and step keys
-  - /model/lora@lora: lm_r32    # the student's new adapter on the merged Stage 1 weights
+  - /model/lora@lora: all_linear   # the student's new adapter on the merged Stage 1 weights (lm_only: the LM alone)
   - _self_                      # then the overrides below
 name: distill                   # stage type
 lr: 5e-4                        # Adam learning rate, constant (the paper: 5e-4)

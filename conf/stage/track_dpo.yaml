@@ -1,7 +1,7 @@
 # Stage 1: DPO on the track-following task with in-batch preference pairs; the reference is the Stage 0 model.
 defaults:                       # starts from the Stage 0 settings
   - sft                         # schedule, batch and step keys
-  - /model/lora@lora: lm_r32    # the adapter this stage trains (always LoRA, r = 32, on the Stage 0 weights)
+  - /model/lora@lora: all_linear   # the adapter this stage trains (always LoRA, r = 32, on the Stage 0 weights; lm_only: the LM alone)
   - _self_                      # then the overrides below
 name: track_dpo                 # stage type
 lr: 1e-5                        # Adam learning rate, constant (the paper: 1e-5)

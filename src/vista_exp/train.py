@@ -154,8 +154,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     else:
         instruction, track = prompts(cfg)
         normalizer = Normalizer(store.stats(), list(cfg.data.action_norm_mask))
-        tokenizer = build_tokenizer(store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins,
-                                    cfg.model.vocab_size)
+        tokenizer = build_tokenizer(cfg.model, store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins)
         vla = build_vla(cfg.model, head, tokenizer, normalizer, cfg.horizon, instruction)
     dm = build_datamodule(cfg, stage, vla, store)
     return vla, dm, build_module(cfg, stage, vla)

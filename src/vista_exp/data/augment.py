@@ -12,9 +12,15 @@ import cv2
 import numpy as np
 
 
-def resize(img: np.ndarray, size: int) -> np.ndarray:
+def resize(img: np.ndarray, size: int, method: str = "area") -> np.ndarray:
+    """[H, W, 3] uint8 -> [size, size, 3]. area: OpenCV's area (down) / bilinear (up); bicubic: PIL's antialiased
+    bicubic, what OpenVLA's "resize-naive" image transform does."""
     if img.shape[0] == size and img.shape[1] == size:
         return img
+    if method == "bicubic":
+        from PIL import Image
+
+        return np.asarray(Image.fromarray(img).resize((size, size), Image.Resampling.BICUBIC))
     interp = cv2.INTER_AREA if img.shape[0] > size else cv2.INTER_LINEAR
     return cv2.resize(img, (size, size), interpolation=interp)
 

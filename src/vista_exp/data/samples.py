@@ -44,14 +44,16 @@ class SampleBuilder:
     horizon: int
     image_size: int
     n_image_tokens: int
-    pixel_mean: tuple[float, float, float]
-    pixel_std: tuple[float, float, float]
+    pixel_mean: tuple[float, ...]   # 3 per view; several views (Prismatic: 2) stack the same image, each normalized its own way
+    pixel_std: tuple[float, ...]
     augment: bool = False
+    resize: str = "area"            # how frames reach image_size: area (OpenCV) or bicubic (PIL, antialiased, as OpenVLA)
 
     def __post_init__(self):
         self._prefix_cache: dict[tuple[str, str, str], list[int]] = {}
         self._mean = np.asarray(self.pixel_mean, np.float32) * 255.0
         self._inv_std = 1.0 / (np.asarray(self.pixel_std, np.float32) * 255.0)
+        self._views = len(self._mean) // 3
 
     @property
     def action_dim(self) -> int:
@@ -68,11 +70,11 @@ class SampleBuilder:
         return ids
 
     def pixels(self, image: np.ndarray, rng: np.random.Generator | None = None) -> torch.Tensor:
-        """[H, W, 3] uint8 -> [3, S, S] float32, normalized for the backbone."""
-        img = resize(image, self.image_size)
+        """[H, W, 3] uint8 -> [3 * views, S, S] float32, normalized for the backbone."""
+        img = resize(image, self.image_size, self.resize)
         if self.augment and rng is not None:
             img = openvla_augment(img, rng)
-        x = (img.astype(np.float32) - self._mean) * self._inv_std
+        x = (np.tile(img.astype(np.float32), (1, 1, self._views)) - self._mean) * self._inv_std
         return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
 
     def prompt_only(self, image: np.ndarray, task: str, prompt: PromptTemplate) -> dict[str, torch.Tensor]:

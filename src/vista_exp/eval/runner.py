@@ -94,7 +94,7 @@ class RecedingHorizonPolicy:
             return image
         from vista_exp.data.augment import center_crop, resize
 
-        return center_crop(resize(image, self.policy.spec.image_size))
+        return center_crop(resize(image, self.policy.spec.image_size, self.policy.spec.resize))
 
     def __call__(self, obs: dict) -> np.ndarray:
         if not self.queue:

@@ -1,8 +1,10 @@
 """Backbones: transformers' LlavaForConditionalGeneration (a vision tower + projector + causal LM).
 
 `tiny` is built from config with random weights (a small SigLIP tower and a small Llama) so that
-the whole pipeline runs on a CPU. Every backbone declares how many image tokens it produces and
-how its pixels are normalized, which is all the sample code needs to know about it.
+the whole pipeline runs on a CPU. `prismatic` is OpenVLA's architecture (models/prismatic.py): the
+released OpenVLA-7B from `model.path` (`model=openvla_7b`), or the same code at toy size
+(`model=prismatic_tiny`, random or from a tiny snapshot). Every backbone declares how many image tokens
+it produces and how its pixels are resized and normalized, which is all the sample code needs to know.
 """
 
 from __future__ import annotations
@@ -26,8 +28,9 @@ class BackboneSpec:
 
     image_size: int
     n_image_tokens: int
-    pixel_mean: tuple[float, float, float]
-    pixel_std: tuple[float, float, float]
+    pixel_mean: tuple[float, ...]   # 3 values per view: Prismatic feeds two views (DINOv2's, SigLIP's) as 6 channels
+    pixel_std: tuple[float, ...]
+    resize: str = "area"            # area (OpenCV) | bicubic (PIL, antialiased: OpenVLA's "resize-naive")
 
 
 def tiny_spec(cfg: DictConfig) -> BackboneSpec:
@@ -57,8 +60,52 @@ def build_tiny_llava(cfg: DictConfig, vocab_size: int, pad_id: int, bos_id: int,
     return LlavaForConditionalGeneration(config), spec
 
 
+def torch_dtype(name: str):
+    """model.dtype: auto = bfloat16 with CUDA (what OpenVLA trains in), float32 on a CPU."""
+    import torch
+
+    if name == "auto":
+        return torch.bfloat16 if torch.cuda.is_available() else torch.float32
+    if name not in ("float32", "bfloat16", "float16"):
+        raise VistaError(f"model.dtype={name!r} is not a weight dtype", "use auto, float32, bfloat16 or float16")
+    return getattr(torch, name)
+
+
+def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
+    """OpenVLA's Prismatic: loaded from the snapshot at model.path, or random from the config's tower and LM sizes."""
+    from vista_exp.models.prismatic import DINO_MEAN, DINO_STD, SIGLIP_MEAN, SIGLIP_STD, build_llava, vit_spec
+
+    attn = str(cfg.attn_implementation)
+    if cfg.get("path"):
+        from pathlib import Path
+
+        from vista_exp.models.checkpoint import load_released, read_config
+
+        size = int((read_config(Path(str(cfg.path))).get("image_sizes") or [224])[0])
+        if int(cfg.image_size) != size:
+            raise VistaError(f"model.image_size={cfg.image_size} but the checkpoint at '{cfg.path}' takes {size}-px images",
+                             f"set model.image_size={size}")
+        model = load_released(str(cfg.path), tokenizer.image_id, torch_dtype(str(cfg.dtype)), attn=attn)
+    else:
+        size, t = int(cfg.image_size), cfg.text
+        featurizer, fused = vit_spec(cfg.vision.featurizer, size), vit_spec(cfg.vision.fused_featurizer, size)
+        for name, s in (("featurizer", featurizer), ("fused_featurizer", fused)):
+            if size % s.patch:
+                raise VistaError(f"model.image_size={size} is not a multiple of the {name}'s patch size {s.patch}",
+                                 f"use an image size divisible by {s.patch}")
+        text = LlamaConfig(vocab_size=tokenizer.vocab_size, hidden_size=t.hidden_size, intermediate_size=t.intermediate_size,
+                           num_hidden_layers=t.num_layers, num_attention_heads=t.num_heads, num_key_value_heads=t.num_kv_heads,
+                           max_position_embeddings=t.max_positions, pad_token_id=tokenizer.pad_id, bos_token_id=tokenizer.bos_id,
+                           eos_token_id=tokenizer.eos_id, rms_norm_eps=1e-6, tie_word_embeddings=False)
+        model = build_llava(featurizer, fused, text, tokenizer.image_id, attn)
+    patches = model.model.vision_tower.featurizer.spec.patches
+    return model, BackboneSpec(size, patches, DINO_MEAN + SIGLIP_MEAN, DINO_STD + SIGLIP_STD, resize="bicubic")
+
+
 def build_backbone(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
     if cfg.name == "tiny":
         return build_tiny_llava(cfg, tokenizer.vocab_size, tokenizer.pad_id, tokenizer.bos_id,
                                 tokenizer.eos_id, tokenizer.image_id)
-    raise VistaError(f"unknown backbone model.name={cfg.name!r}", "use model=tiny")
+    if cfg.name == "prismatic":
+        return build_prismatic(cfg, tokenizer)
+    raise VistaError(f"unknown backbone model.name={cfg.name!r}", "use model=tiny, prismatic_tiny or openvla_7b")

@@ -1,32 +1,68 @@
-"""LoRA adapters through peft (r=32, alpha=min(r, 16), dropout 0, every linear layer of the LM)."""
+"""LoRA adapters through peft, as OpenVLA applies them: r = 32, alpha = min(r, 16), dropout 0, gaussian init.
+
+`target_modules` is a regex over module names (`model/lora=lm_only`: the LM's linear layers) or
+`all_linear` (`model/lora=all_linear`, OpenVLA's setting): every nn.Linear of the whole VLA, the vision
+towers, projector, LM and lm_head, except the modules that never run (the Prismatic towers' last block
+and pool head, the tiny SigLIP tower's pooling head), which would be trainable parameters without a
+gradient. Merging an adapter into its parent happens in float32 and is cast back (merging in bf16 is
+known to destroy most of a fine-tuned OpenVLA's success).
+"""
 
 from __future__ import annotations
 
+import torch
 from omegaconf import DictConfig
 from peft import LoraConfig, PeftModel, get_peft_model
 from torch import nn
 
+ALL_LINEAR = "all_linear"
 
-def lora_config(cfg: DictConfig) -> LoraConfig:
+
+def never_run(model: nn.Module) -> list[str]:
+    """Name prefixes of modules that are in the model but never in its forward pass."""
+    from vista_exp.models.prismatic import unused_prefixes
+
+    prefixes = unused_prefixes(model)
+    for name, module in model.named_modules():
+        if name.endswith("vision_tower") and hasattr(module, "head") and hasattr(module, "post_layernorm"):
+            prefixes += [f"{name}.head.", f"{name}.post_layernorm."]  # transformers' SigLIP: the pool head is unused
+    return prefixes
+
+
+def target_modules(model: nn.Module, spec: str) -> list[str] | str:
+    """peft's target_modules for `spec`: the regex itself, or the explicit all_linear list."""
+    if spec != ALL_LINEAR:
+        return spec
+    skip = never_run(model)
+    return [name for name, module in model.named_modules()
+            if isinstance(module, nn.Linear) and not any((name + ".").startswith(p) for p in skip)]
+
+
+def lora_config(cfg: DictConfig, model: nn.Module) -> LoraConfig:
     return LoraConfig(r=int(cfg.r), lora_alpha=int(cfg.alpha), lora_dropout=float(cfg.dropout),
-                      target_modules=str(cfg.target_modules), bias="none")
+                      target_modules=target_modules(model, str(cfg.target_modules)), bias="none",
+                      init_lora_weights="gaussian")
 
 
 def apply_lora(model: nn.Module, cfg: DictConfig | None) -> nn.Module:
-    """Wrap `model` with a fresh adapter (only the adapter trains); None leaves every weight trainable."""
+    """Wrap `model` with a fresh adapter (only the adapter trains); None trains every weight that runs."""
     if cfg is None:
-        for p in model.parameters():
-            p.requires_grad_(True)
+        skip = never_run(model)
+        for name, p in model.named_parameters():
+            p.requires_grad_(not any(name.startswith(s) for s in skip))
         return model
-    return get_peft_model(model, lora_config(cfg))
+    return get_peft_model(model, lora_config(cfg, model))
 
 
 def merge_adapter(model: nn.Module) -> nn.Module:
-    """Fold a peft adapter into its base weights (in the weights' own dtype: keep them float32, a low-precision
-    merge is known to hurt); a model without an adapter is returned as it is."""
-    if isinstance(model, PeftModel):
+    """Fold a peft adapter into its base weights in float32, then cast back to the weights' dtype; a model
+    without an adapter is returned as it is."""
+    if not isinstance(model, PeftModel):
+        return model
+    dtype = next(model.parameters()).dtype
+    if dtype == torch.float32:
         return model.merge_and_unload()
-    return model
+    return model.float().merge_and_unload().to(dtype)
 
 
 def next_stage_adapter(model: nn.Module, cfg: DictConfig) -> PeftModel:
@@ -37,4 +73,4 @@ def next_stage_adapter(model: nn.Module, cfg: DictConfig) -> PeftModel:
     base = merge_adapter(model)
     for p in base.parameters():
         p.requires_grad_(False)
-    return get_peft_model(base, lora_config(cfg))
+    return get_peft_model(base, lora_config(cfg, base))

@@ -27,11 +27,23 @@ from vista_exp.models.vla import VLA
 FORMAT = "vista-policy"
 
 
-def build_tokenizer(instructions: list[str], prompts: list[PromptTemplate], horizon: int, n_bins: int,
-                    vocab_size: int | None = None) -> WordTokenizer:
-    """Word vocabulary from every prompt the model will see (each template x each instruction)."""
+def build_tokenizer(model_cfg: DictConfig, instructions: list[str], prompts: list[PromptTemplate], horizon: int,
+                    n_bins: int):
+    """A released checkpoint's own tokenizer (model.path), or a word vocabulary from every prompt the model will
+    see (each template x each instruction) for a backbone trained from scratch."""
+    if model_cfg.get("path"):
+        from vista_exp.models.hf_tokenizer import HFTokenizer
+
+        return HFTokenizer.from_folder(str(model_cfg.path), n_bins)
     texts = [p.render(task, horizon) for p in prompts for task in instructions]
-    return WordTokenizer.from_texts(texts, n_action_bins=n_bins, vocab_size=vocab_size)
+    return WordTokenizer.from_texts(texts, n_action_bins=n_bins, vocab_size=model_cfg.get("vocab_size"))
+
+
+def load_tokenizer(folder: Path):
+    """The tokenizer a policy folder saved (its own files, whichever kind)."""
+    from vista_exp.models.hf_tokenizer import META, HFTokenizer
+
+    return HFTokenizer.load(folder) if (folder / META).exists() else WordTokenizer.load(folder)
 
 
 def build_vla(model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokenizer, normalizer: Normalizer,
@@ -90,7 +102,7 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
             vla.set_head(OmegaConf.create(meta["head"]))
     else:
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
-        vla = build_vla(model_cfg, head_cfg, WordTokenizer.load(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
+        vla = build_vla(model_cfg, head_cfg, load_tokenizer(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
                         meta["horizon"], PromptTemplate(**meta["prompt"]))
     state = load_file(str(path / "model.safetensors"))
     expected = set(trained_state(vla))

@@ -9,8 +9,13 @@ token, never over the whole sequence: the full-vocabulary projection of every im
 position is the dominant cost of a naive implementation and is never needed.
 
 With `head=oft` the M action positions hold placeholders (zero input embeddings by default, or one
-learned embedding), attend to the whole prefix and to each other through a float additive 4D mask
-(the prefix stays causal), and one forward pass gives the M latents that the MLP head regresses.
+learned embedding) and one forward pass gives the M latents that the MLP head regresses. Two attention
+layouts (`head.attention`), each a float additive 4D mask:
+  - openvla_oft (OpenVLA-OFT's own code): [prefix, M placeholders, stop token], every position attends to
+    every other in both directions, and the latents are read at the position before each placeholder (the
+    last prompt token and the first M-1 placeholders), where a causal LM would predict the action token;
+  - causal_prefix: [prefix, M placeholders], the prefix stays causal, the action block sees the prefix and
+    itself in both directions, and the latents are read at the placeholders.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from vista_exp.models.heads import OFTActionHead
 
 HEADS = ("discrete", "oft")
 PLACEHOLDERS = ("zero", "learned")
+OFT_ATTENTION = ("openvla_oft", "causal_prefix")
 
 
 @dataclass
@@ -60,6 +66,7 @@ class VLA(nn.Module):
         self.head_name = "discrete"
         self.action_head: nn.Module | None = None
         self.placeholder: nn.Parameter | None = None
+        self.oft_attention = "openvla_oft"
 
     def set_head(self, cfg) -> None:
         """Switch to the head a config names; `oft` adds a fresh MLP head (and a learned placeholder if chosen)."""
@@ -72,6 +79,11 @@ class VLA(nn.Module):
             return
         if str(cfg.placeholder) not in PLACEHOLDERS:
             raise ValueError(f"head.placeholder must be one of {PLACEHOLDERS}, not {cfg.placeholder!r}")
+        # policies saved before the layout was a choice used the causal prefix
+        attention = str(cfg.get("attention", "causal_prefix"))
+        if attention not in OFT_ATTENTION:
+            raise ValueError(f"head.attention must be one of {OFT_ATTENTION}, not {attention!r}")
+        self.oft_attention = attention
         d = self.llava.config.text_config.hidden_size
         device = next(self.backbone.parameters()).device
         self.action_head = OFTActionHead(d, self.action_dim, cfg.get("hidden"), str(cfg.mlp)).to(device)
@@ -95,7 +107,7 @@ class VLA(nn.Module):
     def sample_builder(self, augment: bool = False) -> SampleBuilder:
         s = self.spec
         return SampleBuilder(self.tokenizer, self.action_tokenizer, self.normalizer, self.horizon,
-                             s.image_size, s.n_image_tokens, s.pixel_mean, s.pixel_std, augment)
+                             s.image_size, s.n_image_tokens, s.pixel_mean, s.pixel_std, augment, s.resize)
 
     # ----- forward passes
     def vision_trains(self) -> bool:
@@ -155,36 +167,56 @@ class VLA(nn.Module):
         return self.discrete_latents(batch) if self.head_name == "discrete" else self.oft_latents(batch)
 
     # ----- the OFT head
+    @property
+    def oft_trailing(self) -> int:
+        """Tokens after the M placeholders: OpenVLA-OFT keeps the stop token there (it is in every training
+        sequence, and with bidirectional attention every position sees it)."""
+        return 1 if self.oft_attention == "openvla_oft" else 0
+
     def oft_mask(self, attention_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-        """[B, L] padding mask whose last M positions are placeholders -> float additive [B, 1, L, L]:
-        causal over the prefix, the action block sees the whole prefix and itself in both directions."""
+        """[B, L] padding mask of [prefix, M placeholders, trailing] -> float additive [B, 1, L, L]: all
+        non-padded positions in both directions (openvla_oft), or a causal prefix with a bidirectional action
+        block that sees the whole prefix (causal_prefix)."""
         b, length = attention_mask.shape
         q = torch.arange(length, device=attention_mask.device)
-        action = q >= length - self.n_action_tokens
-        allowed = (q[None, :] <= q[:, None]) | (action[:, None] & action[None, :])
+        if self.oft_attention == "openvla_oft":
+            allowed = torch.ones(length, length, dtype=torch.bool, device=q.device)
+        else:
+            action = q >= length - self.n_action_tokens
+            allowed = (q[None, :] <= q[:, None]) | (action[:, None] & action[None, :])
         allowed = allowed[None] & attention_mask.bool()[:, None, :]
         allowed |= torch.eye(length, dtype=torch.bool, device=q.device)[None]  # padded rows see themselves
         mask = torch.zeros(b, 1, length, length, dtype=dtype, device=q.device)
         return mask.masked_fill_(~allowed[:, None], torch.finfo(dtype).min)
 
     def oft_hidden(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, pixel_values: torch.Tensor) -> torch.Tensor:
-        """One pass over [prefix, M placeholders] (the last M of input_ids [B, L]) -> hidden [B, L, d]."""
+        """One pass over input_ids [B, L] = [prefix, M placeholders, `oft_trailing` tokens] -> hidden [B, L, d]
+        (the placeholders' ids are not read: their input embeddings are zero or the learned vector)."""
         core = self.llava.model
         embeds = core.get_input_embeddings()(input_ids)
         image = self.image_features(pixel_values)
         feats = torch.cat(list(image.pooler_output), 0).to(embeds.dtype)
         embeds = embeds.masked_scatter((input_ids == self.llava.config.image_token_id)[..., None], feats)
-        m = self.n_action_tokens
-        fill = torch.zeros_like(embeds[:, -m:]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, -m:])
-        embeds = torch.cat([embeds[:, :-m], fill], 1)
+        m, end = self.n_action_tokens, embeds.shape[1] - self.oft_trailing
+        fill = torch.zeros_like(embeds[:, end - m:end]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, end - m:end])
+        embeds = torch.cat([embeds[:, :end - m], fill, embeds[:, end:]], 1)
         out = core.language_model(inputs_embeds=embeds, attention_mask=self.oft_mask(attention_mask, embeds.dtype),
                                   position_ids=position_ids(attention_mask))
         return out.last_hidden_state
 
+    def oft_read(self, hidden: torch.Tensor) -> torch.Tensor:
+        """hidden [B, L, d] of oft_hidden -> the M latents [B, M, d]: at the position before each placeholder
+        (openvla_oft), or at the placeholders (causal_prefix)."""
+        m, end = self.n_action_tokens, hidden.shape[1] - self.oft_trailing
+        shift = 1 if self.oft_attention == "openvla_oft" else 0
+        return hidden[:, end - m - shift:end - shift]
+
     def oft_latents(self, batch: dict) -> torch.Tensor:
-        """[B, M, d] at the placeholders of a training batch (its action tokens and stop token are not read)."""
-        ids, mask = batch["input_ids"][:, :-1], batch["attention_mask"][:, :-1]
-        return self.oft_hidden(ids, mask, batch["pixel_values"])[:, -self.n_action_tokens:]
+        """[B, M, d] from a training batch [prefix, M action tokens, stop]: the action tokens become placeholders
+        (their ids are not read), the stop token stays only where the layout keeps it."""
+        cut = batch["input_ids"].shape[1] - 1 + self.oft_trailing
+        ids, mask = batch["input_ids"][:, :cut], batch["attention_mask"][:, :cut]
+        return self.oft_read(self.oft_hidden(ids, mask, batch["pixel_values"]))
 
     def oft_loss(self, latents: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """L1 between the head's output on latents [B, M, d] and normalized actions [B, H, D]."""
@@ -261,10 +293,13 @@ class VLA(nn.Module):
         if self.head_name == "discrete":
             return self.tokens_to_actions(self.predict_tokens(batch, generator), normalized=True)
         ids, mask = batch["input_ids"], batch["attention_mask"]
-        m = self.n_action_tokens
-        ids = torch.cat([ids, ids.new_full((ids.shape[0], m), self.tokenizer.pad_id)], 1)  # ids unused: placeholders
-        mask = torch.cat([mask, mask.new_ones(mask.shape[0], m)], 1)
-        latents = self.oft_hidden(ids, mask, batch["pixel_values"])[:, -m:]
+        b, m = ids.shape[0], self.n_action_tokens
+        tail = [ids.new_full((b, m), self.tokenizer.pad_id)]  # placeholder ids are never read
+        if self.oft_trailing:
+            tail.append(ids.new_full((b, 1), self.tokenizer.eos_id))
+        ids = torch.cat([ids, *tail], 1)
+        mask = torch.cat([mask, mask.new_ones(b, m + self.oft_trailing)], 1)
+        latents = self.oft_read(self.oft_hidden(ids, mask, batch["pixel_values"]))
         return self.action_head(latents).clamp(-1, 1)
 
     @torch.no_grad()

@@ -1,4 +1,4 @@
-# LoRA on every linear layer of the language model (OpenVLA / the paper: r = 32, alpha = min(r, 16)).
+# LoRA on the language model only (r = 32, alpha = min(r, 16)): the vision tower and projector stay frozen.
 r: 32                           # adapter rank
 alpha: 16                       # scaling numerator (scale = alpha / r)
 dropout: 0.0                    # dropout on the adapter input
