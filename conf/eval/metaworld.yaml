@@ -15,4 +15,5 @@ workers: 2                      # parallel processes, one environment and one po
 threads: 1                      # torch threads per worker
 video: true                     # write one rollout video per task
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame
+unnorm_key: null                # a released OpenVLA snapshot as policy: its statistics key; null = <suite> or <suite>_no_noops
 record_vc: false                # also record visual conditioning at every policy query (success vs failure, Figure 3)

@@ -9,7 +9,7 @@ from omegaconf import DictConfig
 from vista_exp.cli import hydra_command
 from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
-from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.fileio import atomic_path, write_json
 
 
 def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
@@ -25,12 +25,12 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     from vista_exp.envs import env_class, resolve_tasks
 
+    from vista_exp.models.policy import policy_info
+
     policy_dir = Path(str(cfg.policy))
-    if not (policy_dir / "policy.json").exists():
-        raise VistaError(f"no policy at '{policy_dir}'", "set policy= to the policy/ folder of a training job")
-    meta = read_json(policy_dir / "policy.json")
-    info = meta.get("data", {})
     e = cfg.eval
+    meta = policy_info(policy_dir, e.get("unnorm_key"), e.suite)
+    info = meta.get("data", {})
     suite = e.suite or info.get("suite")
     if not suite:
         raise VistaError("the policy was not trained on simulator data and eval.suite is not set",
@@ -39,7 +39,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     tasks = resolve_tasks(suite, e.tasks or trained_tasks)
     render = render_size(info, e.render_size)
     env_dim = env_class(suite).action_dim
-    stats_dim = len(read_json(policy_dir / "normalizer.json")["mask"])
+    stats_dim = len(meta["normalizer"]["mask"])
     check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
     if len(e.wait_action) != env_dim:
         raise VistaError(f"eval.wait_action has {len(e.wait_action)} entries but {suite} takes {env_dim}",
@@ -56,7 +56,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     jobs = [EvalJob(str(policy_dir), suite, t, seeds, protocol["init_states"], render, int(e.execute_horizon),
                     protocol["policy_steps"], protocol["wait_steps"], tuple(protocol["wait_action"]), gripper, blind,
                     video_dir, int(e.threads), bool(e.get("record_vc", False)), protocol["fast_render"],
-                    protocol["center_crop"], protocol["env_seed"])
+                    protocol["center_crop"], protocol["env_seed"], meta.get("unnorm_key"))
             for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
     return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"],
                   "protocol": protocol}

@@ -108,3 +108,17 @@ class Normalizer:
     @classmethod
     def from_dict(cls, d: dict) -> "Normalizer":
         return cls(ActionStats(**d["stats"]), d["mask"])
+
+    @classmethod
+    def from_openvla(cls, statistics: dict, unnorm_key: str) -> "Normalizer":
+        """OpenVLA's dataset_statistics.json entry `unnorm_key` ({"action": {q01, q99, min, max, mean, std, mask},
+        "num_transitions", "num_trajectories"}), e.g. libero_spatial_no_noops of a LIBERO fine-tuned release."""
+        if unnorm_key not in statistics:
+            raise VistaError(f"unnorm_key {unnorm_key!r} is not in the checkpoint's dataset statistics",
+                             f"use one of: {', '.join(sorted(statistics)) or '(none: the checkpoint has no statistics)'}")
+        entry = statistics[unnorm_key]
+        a = entry["action"]
+        stats = ActionStats(q01=list(a["q01"]), q99=list(a["q99"]), min=list(a["min"]), max=list(a["max"]),
+                            mean=list(a["mean"]), std=list(a["std"]), num_transitions=int(entry.get("num_transitions", 0)),
+                            num_episodes=int(entry.get("num_trajectories", 0)))
+        return cls(stats, [bool(m) for m in a.get("mask", [True] * (len(a["q01"]) - 1) + [False])])

@@ -37,6 +37,7 @@ class EvalJob:
     fast_render: bool = True        # no shadows / multisampling: as the training store's frames were rendered
     center_crop: bool = False       # OpenVLA's evaluation crop, for a policy trained with image augmentation
     env_seed: int | None = None     # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
+    unnorm_key: str | None = None   # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
 
 
 @dataclass
@@ -165,7 +166,7 @@ def run_job(job: EvalJob) -> list[EpisodeResult]:
     from vista_exp.models import load_policy
 
     torch.set_num_threads(job.threads)
-    policy = load_policy(job.policy)
+    policy = load_policy(job.policy, unnorm_key=job.unnorm_key)
     env = make_env(job.suite, job.task, image_size=job.render_size, **env_options(job))
     try:
         return rollout_episodes(env, policy, job)

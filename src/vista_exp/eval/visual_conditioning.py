@@ -47,7 +47,8 @@ def _check(vla) -> None:
 
 def _log_probs(vla, logits: torch.Tensor, support: str) -> torch.Tensor:
     if support == "action_bins":
-        logits = logits[..., vla.action_tokenizer.first_id:]
+        # the bins only: a padded embedding (OpenVLA's 32064 rows) has rows past the last bin (32000..32063)
+        logits = logits[..., vla.action_tokenizer.first_id:vla.action_tokenizer.vocab_size]
     return torch.log_softmax(logits.float(), dim=-1)
 
 

@@ -81,7 +81,11 @@ def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGene
 
         from vista_exp.models.checkpoint import load_released, read_config
 
-        size = int((read_config(Path(str(cfg.path))).get("image_sizes") or [224])[0])
+        config = read_config(Path(str(cfg.path)))
+        size, rows = int((config.get("image_sizes") or [224])[0]), int((config.get("text_config") or {}).get("vocab_size", 32000))
+        if tokenizer.image_id >= rows:
+            raise VistaError(f"the tokenizer has {tokenizer.image_id} tokens but the checkpoint's embedding only {rows} rows",
+                             "use the tokenizer files that came with the snapshot's weights")
         if int(cfg.image_size) != size:
             raise VistaError(f"model.image_size={cfg.image_size} but the checkpoint at '{cfg.path}' takes {size}-px images",
                              f"set model.image_size={size}")

@@ -162,7 +162,8 @@ def load_released(path: str | os.PathLike, image_token_id: int, dtype: torch.dty
 def reset_buffers(model: nn.Module, device) -> None:
     """Recompute the buffers that are derived, not stored (the rotary frequencies): to_empty left them unset."""
     lm = model.model.language_model
-    lm.rotary_emb = type(lm.rotary_emb)(config=lm.config, device=device)
+    with torch.device(device):
+        lm.rotary_emb = type(lm.rotary_emb)(config=lm.config)
 
 
 def released_state(model: nn.Module) -> dict[str, torch.Tensor]:

@@ -39,13 +39,14 @@ class HFTokenizer:
 
     @classmethod
     def from_folder(cls, path: str | os.PathLike, n_action_bins: int = 256, embedding_rows: int | None = None) -> "HFTokenizer":
-        from transformers import AutoTokenizer
+        from transformers import AutoTokenizer, LlamaConfig
 
         path = Path(path)
         if not any((path / f).exists() for f in ("tokenizer.json", "tokenizer.model")):
             raise VistaError(f"'{path}' has no tokenizer (tokenizer.json or tokenizer.model)",
                              "download the snapshot's tokenizer files into the same folder")
-        tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
+        # config: the snapshot's config.json is OpenVLA's, which transformers does not know; its LM is Llama
+        tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True, config=LlamaConfig())
         meta = read_json(path / META) if (path / META).exists() else {}
         # Llama's base vocabulary: what the tokenizer holds before the tokens added on top (OpenVLA's <PAD>)
         return cls(tok, meta.get("vocab_size", tok.vocab_size), meta.get("n_action_bins", n_action_bins), embedding_rows)

@@ -86,9 +86,78 @@ def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: D
     return folder
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu") -> VLA:
-    """Restore a policy saved by `save_policy`, in eval mode."""
+# OpenVLA's single-action prompt, which its released fine-tuned checkpoints were trained with
+OPENVLA_PROMPT = PromptTemplate("What action should the robot take to {task}?", "In: {prompt}\nOut: ")
+
+
+def is_snapshot(path: Path) -> bool:
+    """A released OpenVLA snapshot folder (config.json and weights, no policy.json of ours)."""
+    return not (path / "policy.json").exists() and (path / "config.json").exists()
+
+
+def default_unnorm_key(statistics: dict, suite: str | None) -> str:
+    """OpenVLA's choice: the suite's name, or its `_no_noops` variant (the LIBERO releases' keys)."""
+    for key in ([suite, f"{suite}_no_noops"] if suite else []):
+        if key in statistics:
+            return key
+    if len(statistics) == 1:
+        return next(iter(statistics))
+    from vista_exp.errors import VistaError
+
+    raise VistaError(f"the checkpoint's dataset statistics hold {sorted(statistics)}; which one un-normalizes the actions "
+                     "is not clear", "set eval.unnorm_key to one of them")
+
+
+def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
+    """What a released snapshot is as a policy (the fields of our policy.json): OpenVLA's H = 1 discrete head, its
+    prompt, the statistics under unnorm_key, LIBERO frames rendered at 256 px with LIBERO's settings, the
+    augmentation its LIBERO releases trained with (so evaluation centre-crops) and OpenVLA's gripper convention."""
+    from vista_exp.models.checkpoint import dataset_statistics, read_config
+
+    config = read_config(path)
+    statistics = dataset_statistics(path)
+    key = unnorm_key or default_unnorm_key(statistics, suite)
+    normalizer = Normalizer.from_openvla(statistics, key)
+    data_suite = key.removesuffix("_no_noops")
+    return {"format": "openvla-snapshot", "horizon": 1, "action_dim": normalizer.action_dim, "unnorm_key": key,
+            "model": {"name": "prismatic", "path": str(path), "dtype": "auto",
+                      "image_size": int((config.get("image_sizes") or [224])[0]), "attn_implementation": "sdpa", "lora": None},
+            "head": {"name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
+            "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper},
+            "normalizer": normalizer.to_dict(),
+            "data": {"suite": data_suite if data_suite.startswith("libero") else None, "render_size": 256,
+                     "fast_render": False, "augment": True, "gripper": "openvla"}}
+
+
+def policy_info(path: str | Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
+    """policy.json of a trained policy (with its normalizer), or the same fields for a released snapshot."""
     path = Path(path)
+    if is_snapshot(path):
+        return snapshot_info(path, unnorm_key, suite)
+    if not (path / "policy.json").exists():
+        raise VistaError(f"no policy at '{path}'", "set policy= to the policy/ folder of a training job, or to a released "
+                         "OpenVLA snapshot folder")
+    return {**read_json(path / "policy.json"), "normalizer": read_json(path / "normalizer.json")}
+
+
+def load_snapshot_policy(path: Path, unnorm_key: str | None = None, suite: str | None = None,
+                         device: str | torch.device = "cpu") -> VLA:
+    """A released OpenVLA snapshot as a policy (evaluation of OpenVLA's own checkpoints with our runner)."""
+    from vista_exp.models.hf_tokenizer import HFTokenizer
+
+    info = snapshot_info(path, unnorm_key, suite)
+    vla = build_vla(OmegaConf.create(info["model"]), OmegaConf.create(info["head"]), HFTokenizer.from_folder(path),
+                    Normalizer.from_dict(info["normalizer"]), info["horizon"], PromptTemplate(**info["prompt"]))
+    vla.data_info = info["data"]
+    return vla.to(device).eval()
+
+
+def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key: str | None = None,
+                suite: str | None = None) -> VLA:
+    """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode."""
+    path = Path(path)
+    if is_snapshot(path):
+        return load_snapshot_policy(path, unnorm_key, suite, device)
     if not (path / "policy.json").exists():
         raise VistaError(f"no policy at '{path}' (missing policy.json)", "pass the folder a training run saved its policy to")
     meta = read_json(path / "policy.json")

@@ -249,7 +249,9 @@ class VLA(nn.Module):
     def _next_token(self, logits: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """logits [B, V] -> ids [B]; greedy unless temperature > 0."""
         offset = self.action_tokenizer.first_id if self.decode_support == "action_bins" else 0
-        logits = logits[:, offset:].float()
+        # action_bins: exactly the 256 bin ids (a padded embedding has rows past them, e.g. OpenVLA's 32000..32063)
+        end = self.action_tokenizer.vocab_size if self.decode_support == "action_bins" else logits.shape[-1]
+        logits = logits[:, offset:end].float()
         if self.temperature > 0:
             # Gumbel-max: argmax(l/T + G) is an exact draw from softmax(l/T), without multinomial's per-call cost
             u = torch.rand(logits.shape, generator=generator, device=logits.device).clamp_(1e-20, 1.0)
