@@ -251,3 +251,28 @@ def test_bad_snapshots_get_one_clear_message(snapshot, tmp_path, case):
               "architecture": "not OpenVLA's fused DINOv2 \\+ SigLIP", "tokenizer size": "embedding only 64 rows"}[case]
     with pytest.raises(VistaError, match=needle):
         build_backbone(snapshot_cfg(folder).model, HFTokenizer.from_folder(snapshot))
+
+
+def test_parity_with_openvlas_reference_stack(tmp_path):
+    """Towers, projector and LM against timm 0.9.16 + transformers 4.40.1 (tests/fixtures/make_prismatic_parity.py),
+    loaded through the real key mapping: every output to 1e-5."""
+    from safetensors import safe_open
+
+    with safe_open(str(FIXTURES / "prismatic_parity.safetensors"), "pt") as f:
+        config = json.loads(f.metadata()["config"])
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    folder = tmp_path / "reference"
+    folder.mkdir()
+    save_file({k: v for k, v in tensors.items() if not k.startswith(("inputs.", "outputs."))}, str(folder / "model.safetensors"))
+    (folder / "config.json").write_text(json.dumps(config))
+    image_id = 401  # a padded embedding row, as OpenVLA's 32001
+    model = load_released(folder, image_id).eval()
+    pixels, ids = tensors["inputs.pixel_values"], tensors["inputs.input_ids"]
+    tower = model.model.vision_tower
+    with torch.no_grad():
+        torch.testing.assert_close(tower.featurizer(pixels[:, :3]), tensors["outputs.featurizer"], rtol=0, atol=1e-5)
+        torch.testing.assert_close(tower.fused_featurizer(pixels[:, 3:]), tensors["outputs.fused_featurizer"], rtol=0, atol=1e-5)
+        n = tower.featurizer.spec.patches
+        ours = torch.cat([ids[:, :1], torch.full((len(ids), n), image_id), ids[:, 1:]], 1)  # patches right after <s>
+        logits = model(input_ids=ours, pixel_values=pixels, attention_mask=torch.ones_like(ours)).logits
+    torch.testing.assert_close(logits, tensors["outputs.logits"], rtol=0, atol=1e-5)

@@ -90,7 +90,7 @@ def tower_specs(config: dict, path: Path) -> tuple[ViTSpec, ViTSpec]:
 
 
 def text_config(config: dict) -> LlamaConfig:
-    text = {k: v for k, v in (config.get("text_config") or {}).items() if k not in ("model_type", "architectures", "torch_dtype")}
+    text = {k: v for k, v in (config.get("text_config") or {}).items() if k not in ("model_type", "architectures", "torch_dtype", "tie_word_embeddings")}
     # the released config keeps Llama's defaults (Llama-2 7B: 4096 wide, 32 layers, rms_norm_eps 1e-6)
     return LlamaConfig(**text, tie_word_embeddings=False)
 
