@@ -276,3 +276,34 @@ def test_parity_with_openvlas_reference_stack(tmp_path):
         ours = torch.cat([ids[:, :1], torch.full((len(ids), n), image_id), ids[:, 1:]], 1)  # patches right after <s>
         logits = model(input_ids=ours, pixel_values=pixels, attention_mask=torch.ones_like(ours)).logits
     torch.testing.assert_close(logits, tensors["outputs.logits"], rtol=0, atol=1e-5)
+
+
+def test_memory_estimate_counts_the_adapter_exactly_and_the_activations_closely(store_path):
+    from vista_exp.data.samples import collate
+    from vista_exp.models.memory import estimate, saved_activation_bytes
+    from vista_exp.train import setup
+
+    torch.manual_seed(0)
+    plain = setup(compose_cfg("profile=smoke", "model=prismatic_tiny", f"data.path={store_path}", "output_dir=/tmp/x"))[0].llava
+    cfg = compose_cfg("profile=smoke", "model=prismatic_tiny", "model/lora=all_linear", f"data.path={store_path}", "output_dir=/tmp/x")
+    vla, dm, _ = setup(cfg)
+    dm.setup()
+    vla.train()
+    batch = collate([dm.train_set[i] for i in range(4)], vla.tokenizer.pad_id)
+    e = estimate(plain, "sft", 4, batch["input_ids"].shape[1], cfg.model.lora, torch.float32)
+    adapter = sum(p.numel() for n, p in vla.backbone.named_parameters() if "lora_" in n) * 4
+    assert e.adapter == adapter and e.parameters == sum(p.numel() for p in plain.parameters()) * 4
+    assert e.gradients == adapter and e.optimizer == 2 * adapter
+    measured = saved_activation_bytes(lambda: vla.loss(batch))
+    assert 0.7 < e.activations / measured < 1.3, (e.activations, measured)
+
+
+def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([str(Path(sys.executable).parent / "vista-train"), "profile=smoke", "model=prismatic_tiny",
+                           f"data.path={store_path}", "data.batch_size=400000", "logger=csv", f"hydra.run.dir={tmp_path / 'run'}"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "per device" in proc.stderr and "lower the per-device batch" in proc.stderr
+    assert not (tmp_path / "run").exists()

@@ -213,9 +213,37 @@ def data_info(cfg: DictConfig, store) -> dict:
             "gripper": store.meta.get("gripper", "env"), "store": str(store.root)}
 
 
+def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
+    """Print the stage's memory estimate per device and refuse a run that cannot fit the device (models/memory.py)."""
+    import psutil
+
+    from vista_exp.models.memory import GB, estimate
+
+    dm.setup()
+    sample = dm.train_set[0]
+    sample = sample if "input_ids" in sample else sample["plain"]
+    lora = stage.get("lora") if stage.name in NEEDS_PARENT else cfg.model.get("lora")
+    base = vla.llava
+    weights = next(base.parameters()).dtype
+    precision = str(cfg.trainer.precision)
+    activations = torch.bfloat16 if "bf16" in precision else torch.float16 if "16" in precision else weights
+    e = estimate(base, stage.name, stage_batch_size(cfg, stage), len(sample["input_ids"]), lora, weights, activations)
+    if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
+        where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
+    else:
+        where, capacity = "this machine's RAM", psutil.virtual_memory().total
+    print(f"{stage.name}: {e.summary()}; {where} has {capacity / GB:.1f} GiB")
+    if e.total > capacity:
+        raise VistaError(f"{stage.name} needs about {e.total / GB:.1f} GiB per device ({e.activations / GB:.1f} GiB of it "
+                         f"activations at batch {stage_batch_size(cfg, stage)}), more than the {capacity / GB:.1f} GiB of {where}",
+                         "lower the per-device batch (stage.batch_size / data.batch_size), train LoRA instead of every weight "
+                         "(model/lora=all_linear), or use bf16 (trainer.precision=bf16-mixed, model.dtype=bfloat16)")
+
+
 def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None) -> dict:
     """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary."""
     vla, dm, module = setup_stage(cfg, stage, parent)
+    check_memory(cfg, stage, vla, dm)
     trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm))
     start = time.perf_counter()
     trainer.fit(module, dm)

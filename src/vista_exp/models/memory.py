@@ -1,0 +1,127 @@
+"""Memory per device of a training stage, from the model's shapes alone (a meta-device model: no weights needed).
+
+    parameters   every parameter of the model in its dtype (for LoRA: the frozen base)
+    adapter      the LoRA adapter's parameters in float32 (0 when the whole model trains)
+    gradients    one float32 gradient per trainable parameter
+    optimizer    Adam's two float32 moments per trainable parameter
+    activations  what backward keeps: per sequence token and decoder layer, the tensors a pre-norm Llama block
+                 with LoRA saves, plus the vision towers' per patch and block when they train, times the
+                 forward passes the stage makes (Stage 1: policy and reference over chosen and rejected
+                 chunks; Stage 2: student and teacher; the reference and teacher keep nothing for backward)
+
+The activation coefficients are counted per layer from what each op saves (see `layer_activation_bytes`);
+`benchmarks/openvla_memory.py` compares them with the bytes actually saved on prismatic_tiny.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+GB = 2**30
+
+
+@dataclass
+class MemoryEstimate:
+    parameters: int
+    adapter: int
+    gradients: int
+    optimizer: int
+    activations: int
+
+    @property
+    def total(self) -> int:
+        return self.parameters + self.adapter + self.gradients + self.optimizer + self.activations
+
+    def summary(self) -> str:
+        parts = ", ".join(f"{k} {v / GB:.2f}" for k, v in self.__dict__.items())
+        return f"estimated memory per device: {self.total / GB:.2f} GiB ({parts} GiB)"
+
+
+def lora_parameter_count(model: nn.Module, lora_cfg) -> int:
+    """Adapter parameters LoRA adds: r * (in + out) per targeted nn.Linear."""
+    from vista_exp.models.lora import target_modules
+
+    targets = target_modules(model, str(lora_cfg.target_modules))
+    match = (lambda n: n in set(targets)) if isinstance(targets, list) else (lambda n: re.fullmatch(targets, n) is not None)
+    r = int(lora_cfg.r)
+    return sum(r * (m.in_features + m.out_features) for n, m in model.named_modules() if isinstance(m, nn.Linear) and match(n))
+
+
+def trainable_parameter_count(model: nn.Module, lora_cfg) -> int:
+    """The adapter's size (counted in place when the model already carries it), or every parameter that runs."""
+    if lora_cfg is not None:
+        present = sum(p.numel() for n, p in model.named_parameters() if "lora_" in n)
+        return present or lora_parameter_count(model, lora_cfg)
+    from vista_exp.models.lora import never_run
+
+    skip = never_run(model)
+    return sum(p.numel() for n, p in model.named_parameters() if not any(n.startswith(s) for s in skip))
+
+
+def layer_activation_bytes(hidden: int, ffn: int, heads_dim: int, lora_rank: int, dtype_bytes: int) -> int:
+    """Bytes one decoder layer keeps for backward per token: the residual input, both RMSNorm outputs (plus
+    their float32 1/rms), q, k, v after the projections, q and k after rotary, the attention output and its
+    logsumexp, the MLP's gate, up, SiLU(gate) and product, and for each of the 7 LoRA'd projections the
+    rank-r intermediate. `heads_dim`: the k/v width (grouped-query attention: fewer than hidden)."""
+    per_token = (3 * hidden + 2 * hidden + 2 * heads_dim + 2 * hidden + 2 * heads_dim + hidden) + 4 * ffn + 7 * lora_rank
+    return per_token * dtype_bytes + 2 * 4  # the two norms' float32 1/rms
+
+
+def vit_block_activation_bytes(dim: int, mlp: int, lora_rank: int, dtype_bytes: int) -> int:
+    """A ViT block per token: both LayerNorm inputs and outputs, qkv, the attention output, fc1 and GELU(fc1),
+    and the LoRA intermediates of its 4 linear layers."""
+    return (4 * dim + 3 * dim + dim + 2 * mlp + 4 * lora_rank) * dtype_bytes
+
+
+def activation_bytes(model: nn.Module, batch: int, seq_len: int, dtype_bytes: int, lora_rank: int,
+                     vision_trains: bool, passes: int = 1) -> int:
+    """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`."""
+    lm = model.model.language_model
+    cfg = lm.config
+    kv = cfg.hidden_size // cfg.num_attention_heads * cfg.num_key_value_heads
+    total = cfg.num_hidden_layers * layer_activation_bytes(cfg.hidden_size, cfg.intermediate_size, kv, lora_rank, dtype_bytes)
+    total = total * seq_len
+    tower = model.model.vision_tower
+    if vision_trains and hasattr(tower, "featurizer"):
+        for vit in (tower.featurizer, tower.fused_featurizer):
+            s = vit.spec
+            total += (s.depth - 1) * (s.patches + s.prefix_tokens) * vit_block_activation_bytes(s.dim, s.mlp, lora_rank, dtype_bytes)
+    return total * batch * passes
+
+
+# trained forward passes per step, as the stages make them (the frozen reference / teacher keep nothing)
+STAGE_PASSES = {"sft": 1, "co_sft": 1, "track_dpo": 2, "distill": 1}
+
+
+def estimate(model: nn.Module, stage: str, batch: int, seq_len: int, lora_cfg, weight_dtype: torch.dtype,
+             activation_dtype: torch.dtype | None = None) -> MemoryEstimate:
+    """The memory one device needs to train `stage` on `model` (a meta-device model is enough): batch sequences
+    of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same)."""
+    weight_bytes = torch.tensor([], dtype=weight_dtype).element_size()
+    act_bytes = torch.tensor([], dtype=activation_dtype or weight_dtype).element_size()
+    n_train = trainable_parameter_count(model, lora_cfg)
+    lora = lora_cfg is not None
+    vision = not lora or str(lora_cfg.target_modules) == "all_linear"
+    base = sum(p.numel() for n, p in model.named_parameters() if "lora_" not in n)
+    return MemoryEstimate(parameters=base * weight_bytes,
+                          adapter=n_train * 4 if lora else 0, gradients=n_train * 4, optimizer=2 * n_train * 4,
+                          activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0,
+                                                       vision, STAGE_PASSES[stage]))
+
+
+def saved_activation_bytes(fn) -> int:
+    """Bytes of the distinct tensors autograd saves for backward while fn() runs (the measured counterpart)."""
+    seen: dict[tuple, int] = {}
+
+    def pack(t: torch.Tensor):
+        key = (t.untyped_storage().data_ptr(), t.storage_offset(), tuple(t.shape), t.dtype)
+        seen[key] = t.numel() * t.element_size()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        fn()
+    return sum(seen.values())
