@@ -307,3 +307,17 @@ def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "per device" in proc.stderr and "lower the per-device batch" in proc.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_vista_eval_plans_a_released_snapshot_with_openvlas_libero_protocol(snapshot):
+    from hydra import compose, initialize_config_dir
+
+    from conftest import CONF
+    from vista_exp.evaluate import plan
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=["eval=libero", f"policy={snapshot}", "output_dir=/tmp/x", "eval.tasks=[0]"])
+    jobs, setup = plan(cfg)
+    assert setup["suite"] == "libero_spatial" and setup["horizon"] == 1
+    assert setup["protocol"]["render_size"] == 256 and not setup["protocol"]["fast_render"] and setup["protocol"]["center_crop"]
+    assert jobs[0].gripper == "openvla" and jobs[0].unnorm_key == "libero_spatial_no_noops" and jobs[0].max_steps == 220
