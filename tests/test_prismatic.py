@@ -321,3 +321,11 @@ def test_vista_eval_plans_a_released_snapshot_with_openvlas_libero_protocol(snap
     assert setup["suite"] == "libero_spatial" and setup["horizon"] == 1
     assert setup["protocol"]["render_size"] == 256 and not setup["protocol"]["fast_render"] and setup["protocol"]["center_crop"]
     assert jobs[0].gripper == "openvla" and jobs[0].unnorm_key == "libero_spatial_no_noops" and jobs[0].max_steps == 220
+
+
+def test_openvla_7b_without_a_path_says_where_the_weights_come_from(snapshot):
+    from vista_exp.models.backbones import build_backbone
+    from vista_exp.models.hf_tokenizer import HFTokenizer
+
+    with pytest.raises(VistaError, match="model.path is not set"):
+        build_backbone(compose_cfg("model=openvla_7b", "output_dir=/tmp/x").model, HFTokenizer.from_folder(snapshot))
