@@ -329,3 +329,14 @@ def test_openvla_7b_without_a_path_says_where_the_weights_come_from(snapshot):
 
     with pytest.raises(VistaError, match="model.path is not set"):
         build_backbone(compose_cfg("model=openvla_7b", "output_dir=/tmp/x").model, HFTokenizer.from_folder(snapshot))
+
+
+def test_a_snapshot_loads_in_bfloat16_too(snapshot):
+    from vista_exp.models.hf_tokenizer import HFTokenizer
+
+    tok = HFTokenizer.from_folder(snapshot)
+    model = load_released(snapshot, tok.image_id, torch.bfloat16)
+    assert {p.dtype for p in model.parameters()} == {torch.bfloat16}
+    logits = forward_logits(model.float(), tok.image_id)  # the bf16 weights, computed in float32 for comparison
+    reference = forward_logits(load_released(snapshot, tok.image_id), tok.image_id)
+    assert torch.isfinite(logits).all() and (logits - reference).abs().max() < 0.05 * reference.abs().max()
