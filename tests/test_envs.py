@@ -103,7 +103,10 @@ def test_bad_render_backend_names_the_choices(monkeypatch):
 
 def test_noop_rule_and_openvla_gripper():
     a = np.array([[0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, 1], [0.1, 0, 0, 0, 0, 0, 1]], float)
-    assert noop_mask(a).tolist() == [True, True, False, False]
+    # OpenVLA's regeneration compares with the last kept step: before one is kept, every motionless step is a no-op
+    assert noop_mask(a).tolist() == [True, True, True, False]
+    b = np.array([[0.1, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, -1], [0, 0, 0, 0, 0, 0, 1]], float)
+    assert noop_mask(b).tolist() == [False, True, True, False]  # the gripper closing is kept
     np.testing.assert_array_equal(openvla_gripper(np.array([[0.0] * 6 + [1.0], [0.0] * 6 + [0.0]]))[:, -1], [-1, 1])
 
 
