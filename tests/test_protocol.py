@@ -85,7 +85,7 @@ class RecordingPolicy:
     horizon = 8
 
     def __init__(self, size):
-        self.spec = type("Spec", (), {"image_size": size})()
+        self.spec = type("Spec", (), {"image_size": size, "resize": "area"})()
         self.seen = []
 
     def act(self, images, instructions):
