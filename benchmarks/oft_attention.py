@@ -1,12 +1,15 @@
 """OFT attention layouts on the same data, steps and seeds: OpenVLA-OFT's (all positions bidirectional, latents
 at the position before each placeholder) against the causal prefix with a bidirectional action block.
 Reports validation L1 of the one-pass prediction (normalized actions) and training time per step.
+Each finished run is kept in benchmarks/out/oft_attention/<layout>_<seed>_<steps>.json, so a killed
+benchmark resumes where it stopped.
 Usage: python benchmarks/oft_attention.py [--steps 300] [--seeds 0 1 2] [--size 64]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 
@@ -20,6 +23,18 @@ LAYOUTS = ("openvla_oft", "causal_prefix")
 
 def train_one(attention: str, seed: int, steps: int, size: int) -> tuple[float, float]:
     """(validation action L1, seconds per training step) of an OFT policy trained from a seeded tiny model."""
+    done = OUT / "oft_attention" / f"{attention}_{seed}_{steps}_{size}.json"
+    if done.exists():
+        return tuple(json.loads(done.read_text()))  # type: ignore[return-value]
+    result = run_one(attention, seed, steps, size)
+    done.parent.mkdir(parents=True, exist_ok=True)
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result))
+    tmp.replace(done)
+    return result
+
+
+def run_one(attention: str, seed: int, steps: int, size: int) -> tuple[float, float]:
     from vista_exp.stages import SFTModule
     from vista_exp.train import build_trainer
 

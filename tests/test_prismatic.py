@@ -310,9 +310,9 @@ def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
 
 
 def test_vista_eval_plans_a_released_snapshot_with_openvlas_libero_protocol(snapshot):
+    from conftest import CONF
     from hydra import compose, initialize_config_dir
 
-    from conftest import CONF
     from vista_exp.evaluate import plan
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

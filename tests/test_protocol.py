@@ -45,9 +45,8 @@ def saved_policy(tiny, tmp_path, **data):
 
 
 def eval_cfg(policy, *overrides):
-    from hydra import compose, initialize_config_dir
-
     from conftest import CONF
+    from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="eval", overrides=["eval=libero", f"policy={policy}", "output_dir=/tmp/x", *overrides])

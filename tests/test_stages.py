@@ -176,9 +176,9 @@ def test_stage1_without_a_stage0_policy_says_which_command_makes_one(cfg):
 
 def test_stage1_validation_pairs_join_different_frames(tiny, store_path, tmp_path):
     """In dataset order, in-batch pairs would be neighbouring frames of one episode (nearly the same chunk)."""
+    from conftest import CONF, compose_cfg
     from hydra import compose, initialize_config_dir
 
-    from conftest import CONF, compose_cfg
     from vista_exp.data.datamodule import open_store
     from vista_exp.tracking.annotate import run as annotate
     from vista_exp.train import build_datamodule

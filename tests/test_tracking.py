@@ -185,6 +185,7 @@ def test_filter_thresholds_scale_with_the_frame_size(size, active):
     """A point moving 1.5 px a step is static at 256 px (the paper's 2 px), but the same motion seen in a
     128-px frame passes the 1 px that 2 px at 256 scales to; a 7 px step is a jump at 128 px (10 px -> 5 px)."""
     from conftest import compose_cfg
+
     from vista_exp.tracking.annotate import TrackSettings, annotate_frames
 
     T = 8

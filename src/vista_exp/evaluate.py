@@ -24,7 +24,6 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
 
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     from vista_exp.envs import env_class, resolve_tasks
-
     from vista_exp.models.policy import policy_info
 
     policy_dir = Path(str(cfg.policy))
