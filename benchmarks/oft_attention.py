@@ -3,7 +3,7 @@ at the position before each placeholder) against the causal prefix with a bidire
 Reports validation L1 of the one-pass prediction (normalized actions) and training time per step.
 Each finished run is kept in benchmarks/out/oft_attention/<layout>_<seed>_<steps>.json, so a killed
 benchmark resumes where it stopped.
-Usage: python benchmarks/oft_attention.py [--steps 300] [--seeds 0 1 2] [--size 64]
+Usage: python benchmarks/oft_attention.py [--steps 300] [--seeds 0 1] [--size 64]
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def run_one(attention: str, seed: int, steps: int, size: int) -> tuple[float, fl
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--size", type=int, default=64)
     args = p.parse_args()
     torch.set_num_threads(2)
