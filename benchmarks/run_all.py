@@ -6,11 +6,23 @@ sections every script last wrote (benchmarks/out/<name>.md)."""
 from __future__ import annotations
 
 import datetime
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+
+
+def previous_sections(results: Path) -> dict[str, str]:
+    """The sections of an existing results.md, by the script their heading names (`benchmarks/<name>.py`)."""
+    found: dict[str, str] = {}
+    if results.exists():
+        for part in results.read_text().split("\n## ")[1:]:
+            match = re.search(r"benchmarks/(\w+)\.py", part.splitlines()[0])
+            if match:
+                found[match.group(1)] = "## " + part.rstrip("\n") + "\n"
+    return found
 
 
 def main() -> None:
@@ -20,6 +32,7 @@ def main() -> None:
     if unknown:
         sys.exit(f"no benchmark named {', '.join(sorted(unknown))}; choose from {', '.join(p.stem for p in scripts)}")
     sections, failed = [], []
+    previous = previous_sections(HERE / "results.md")
     for script in scripts:
         section = HERE / "out" / f"{script.stem}.md"
         if not only or script.stem in only:
@@ -29,6 +42,8 @@ def main() -> None:
                 continue
         if section.exists():
             sections.append(section.read_text())
+        elif script.stem in previous:  # not run here and no fresh output (a new checkout): keep the last figures
+            sections.append(previous[script.stem])
     stamp = datetime.datetime.now().isoformat(timespec="minutes")
     text = f"# Benchmarks\n\nWritten by `make bench` on {stamp}. Ratios compare against a naive baseline timed in the same run.\n\n"
     tmp = HERE / ".results.md.tmp"
