@@ -12,6 +12,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import shutil
 import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -24,6 +25,7 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
+POLL_SECONDS = 0.5    # how often the parent checks that no worker has died
 
 
 def temp_files(folders: Iterable[str | Path]) -> set[Path]:
@@ -56,12 +58,43 @@ def exit_description(exitcode: int | None) -> str:
     return f"exit code {exitcode}"
 
 
-def dead_workers(processes: dict) -> str:
-    """What ended the worker(s) that broke the pool. The executor sends SIGTERM to the survivors itself,
-    so a worker that ended otherwise is the one that died; failing that, every abnormal exit is listed."""
-    codes = [p.exitcode for p in processes.values()]
-    culprits = [c for c in codes if c not in (None, 0, -signal.SIGTERM)] or [c for c in codes if c not in (None, 0)]
+def dead_workers(processes: dict, grace: float = 2.0) -> str:
+    """What ended the worker(s) that broke the pool. A dying worker can close its pipe a moment before its exit
+    status exists, so this waits up to `grace` seconds for one; the executor itself sends SIGTERM to the other
+    workers, so an exit by another cause names the one that died, and only failing that is every abnormal exit
+    listed."""
+    deadline = time.monotonic() + grace
+    while True:
+        codes = [p.exitcode for p in list(processes.values())]
+        culprits = [c for c in codes if c not in (None, 0, -signal.SIGTERM)]
+        if culprits or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    culprits = culprits or [c for c in codes if c not in (None, 0)]
     return ", ".join(sorted({exit_description(c) for c in culprits})) or "its exit status is unknown"
+
+
+def stop_workers(processes: dict, grace: float = 2.0) -> None:
+    """SIGTERM every live worker, then SIGKILL those still alive after `grace` seconds (a worker may have
+    inherited an ignored SIGTERM, or be stuck in native code)."""
+    alive = [p for p in list(processes.values()) if p.exitcode is None]
+    for p in alive:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in alive:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.exitcode is None:
+            p.kill()
+            p.join(grace)
+
+
+def worker_died(processes: dict, what: str) -> VistaError:
+    """The error for a pool whose worker died; the other workers are stopped first."""
+    died = dead_workers(processes)
+    stop_workers(processes)
+    return VistaError(f"a worker process died ({died}) while running a {what}",
+                      "the worker's own output above may say why (out of memory, a full disk, a file-size limit, a crash "
+                      "in a native library); fix that and re-run: finished work is kept")
 
 
 def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
@@ -87,23 +120,21 @@ def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
     try:
         pending = {executor.submit(fn, job) for job in jobs}
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            # a timeout, to look at the workers ourselves: the executor can miss a death for as long as another
+            # worker's job runs (it waits on the process sentinels it knew when it last woke)
+            done, pending = wait(pending, timeout=POLL_SECONDS, return_when=FIRST_COMPLETED)
+            if not done and any(p.exitcode not in (None, 0) for p in list(processes.values())):
+                raise worker_died(processes, what)
             for future in done:
                 try:
                     result = future.result()
                 except BrokenProcessPool:
-                    executor.shutdown(wait=True)  # the executor reaps the workers: then their exit codes are known
-                    raise VistaError(f"a worker process died ({dead_workers(processes)}) while running a {what}",
-                                     "the worker's own output above may say why (out of memory, a full disk, a file-size "
-                                     "limit, a crash in a native library); fix that and re-run: finished work is kept") from None
+                    raise worker_died(processes, what) from None
                 yield result
         ok = True
     finally:
         if not ok:
-            # stop now rather than let the other workers finish their jobs (an evaluation job takes minutes)
-            for process in list(processes.values()):
-                if process.exitcode is None:
-                    process.terminate()
+            stop_workers(processes)  # now, rather than let the other workers finish their jobs (an evaluation job takes minutes)
         executor.shutdown(wait=True, cancel_futures=True)
         if not ok:
             remove_paths(temp_files(temp_dirs) - before)
