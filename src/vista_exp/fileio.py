@@ -32,11 +32,17 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
             shutil.rmtree(final)
         os.replace(tmp, final)
     except BaseException:
-        if tmp.is_dir():
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            tmp.unlink(missing_ok=True)
+        remove_path(tmp)
         raise
+
+
+def remove_path(path: str | os.PathLike) -> None:
+    """Remove a file, a link or a whole folder (a link to a folder is removed, not followed)."""
+    path = Path(path)
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:

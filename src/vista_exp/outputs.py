@@ -14,12 +14,13 @@ that run jobs elsewhere) and hands the snapshot over in `on_job_start`.
 from __future__ import annotations
 
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
+
+from vista_exp.fileio import remove_path
 
 DEPTH = 2  # levels of an existing folder recorded: a sweep folder's job folders and their entries
 
@@ -70,12 +71,12 @@ class Snapshot:
         if not target.exists():
             removed = []
         elif self.created(target):
-            shutil.rmtree(target) if target.is_dir() and not target.is_symlink() else target.unlink()
+            remove_path(target)
             removed = [target]
         else:  # it was there: remove only its new entries
             removed = [entry for entry in sorted(target.iterdir()) if self.created(entry)] if target.is_dir() else []
             for entry in removed:
-                shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+                remove_path(entry)
             return removed
         self.remove_new_ancestors(target.parent)
         return removed

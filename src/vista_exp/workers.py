@@ -10,7 +10,6 @@ workers left half-written (fileio.atomic_path's hidden `.NAME.*.tmp`) are remove
 from __future__ import annotations
 
 import multiprocessing as mp
-import shutil
 import signal
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -20,6 +19,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from vista_exp.errors import VistaError
+from vista_exp.fileio import remove_path
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -36,14 +36,6 @@ def temp_files(folders: Iterable[str | Path]) -> set[Path]:
         if folder.is_dir():
             found.update(folder.rglob(TEMP_GLOB))
     return found
-
-
-def remove_paths(paths: Iterable[Path]) -> None:
-    for path in paths:
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
 
 
 def exit_description(exitcode: int | None) -> str:
@@ -137,4 +129,5 @@ def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
             stop_workers(processes)  # now, rather than let the other workers finish their jobs (an evaluation job takes minutes)
         executor.shutdown(wait=True, cancel_futures=True)
         if not ok:
-            remove_paths(temp_files(temp_dirs) - before)
+            for path in temp_files(temp_dirs) - before:
+                remove_path(path)
