@@ -1,7 +1,7 @@
 # vista-exp: `make help` lists the targets.
 TORCH ?= torch==2.13.0
 PYTHON ?= python3
-EXTRAS ?= test,plot,sim,import
+EXTRAS ?= test,plot,sim,import,cluster
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1-8)

@@ -16,8 +16,8 @@ defaults:                       # groups composed into this config, in order (la
   - eval: metaworld             # vista-run's closed-loop evaluation protocol
   - trainer: cpu                # Lightning Trainer settings for the hardware
   - logger: wandb               # where metrics go (wandb offline + csv)
-  - optional experiment: null   # a file in conf/experiment/: what to run (a paper row, an ablation)
-  - profile: cpu                # how big to run it, applied last: smoke (CI, seconds), cpu (minutes)
+  - profile: cpu                # how big to run it: smoke (CI, seconds), cpu (minutes), gpu (one GPU), paper (the appendix)
+  - optional experiment: null   # a file in conf/experiment/: what to run (a paper row, an ablation); its values win over the profile's, the command line's over both
 
 run_name: null                  # how reports name this run (experiment files set it, e.g. vista, openvla_8step)
 seed: 0                         # seeds Python, numpy, torch and DataLoader workers
@@ -28,8 +28,9 @@ output_dir: ${hydra:runtime.output_dir}   # where this job writes its policy, lo
 pipeline:                       # vista-run: the stages chained, each a reusable artifact, then evaluation
   stages: [stage0, stage1, stage2]   # config keys of the stages to chain: VISTA; [stage0] = OpenVLA-8step (or Co-SFT with stage@stage0=co_sft)
   artifacts: ${paths.artifacts}  # artifact store: one folder per (stage, hash of what determines it)
+  train: true                   # false = reuse finished artifacts only (a missing one is an error): evaluation-only jobs, e.g. on CPU nodes
   evaluate: true                # evaluate the last stage's policy in the simulator (results.json in the job folder)
-  lock_timeout: 86400           # s: how long a job waits for another job training the same artifact
+  lock_timeout: 86400           # s: how long a job waits for another job training the same artifact (and ranks > 0 for rank 0)
 
 vc:                             # visual conditioning logged during training (paper section 3.2, Figure 4A)
   enabled: true                 # log the VC curve on a fixed set of frames and save it with the stage

@@ -305,7 +305,7 @@ def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
     proc = subprocess.run([str(Path(sys.executable).parent / "vista-train"), "profile=smoke", "model=prismatic_tiny",
                            f"data.path={store_path}", "data.batch_size=400000", "logger=csv", f"hydra.run.dir={tmp_path / 'run'}"],
                           capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2 and "per device" in proc.stderr and "lower the per-device batch" in proc.stderr
+    assert proc.returncode == 2 and "per device" in proc.stderr and "cap the per-device batch" in proc.stderr
     assert not (tmp_path / "run").exists()
 
 

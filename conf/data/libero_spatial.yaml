@@ -8,7 +8,8 @@ action_dim: 7                   # end-effector delta position (3), delta rotatio
 camera: image                   # agentview, rotated 180 degrees as in OpenVLA's LIBERO data
 action_norm_mask: [true, true, true, true, true, true, false]   # BOUNDS_Q99 per dimension; the gripper (last) is not normalized
 val_fraction: 0.1               # share of episodes (not frames) held out for validation
-batch_size: 8                   # samples per training step (per device)
-val_batch_size: 8               # samples per validation step
+batch_size: 8                   # global batch: samples per optimizer step over all devices and accumulated passes
+max_per_device_batch: null      # most samples one device takes per pass; more are accumulated (null = global batch / devices)
+val_batch_size: 8               # samples per validation pass on each device
 num_workers: 2                  # DataLoader worker processes
 augment: false                  # OpenVLA's image augmentation (random crop 0.9 area, colour jitter)

@@ -7,6 +7,7 @@ name: prismatic                 # backbone builder in vista_exp.models.backbones
 path: null                      # required: the local snapshot folder, openvla/openvla-7b or a fine-tuned release (e.g. openvla-7b-finetuned-libero-spatial)
 dtype: auto                     # bfloat16 with CUDA (as OpenVLA trains), float32 on a CPU
 image_size: 224                 # both towers take 224 px (the checkpoint's image_sizes)
+gradient_checkpointing: false   # recompute each block's activations in the backward (less memory, ~1/3 more compute)
 attn_implementation: sdpa       # the LM's attention kernel (flash_attention_2 where installed)
 vocab_size: null                # unused: the checkpoint's Llama tokenizer decides
 lora: null                      # filled by the model/lora group

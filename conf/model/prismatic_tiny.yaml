@@ -8,6 +8,7 @@ name: prismatic                 # backbone builder in vista_exp.models.backbones
 path: null                      # a snapshot folder in OpenVLA's released layout; null = random weights from the sizes below
 dtype: float32                  # weight dtype when loading a snapshot (auto = bfloat16 with CUDA, float32 without)
 image_size: 32                  # input side in pixels; a multiple of both towers' patch size
+gradient_checkpointing: false   # recompute each block's activations in the backward (less memory, ~1/3 more compute)
 attn_implementation: sdpa       # the LM's attention kernel
 vocab_size: null                # word vocabulary size when path is null; null = smallest multiple of 64 holding the words and bins
 vision:                         # the two towers (timm semantics, see vista_exp/models/vit.py)

@@ -5,6 +5,7 @@ defaults:                       # this file first, then the optional adapter fro
 
 name: tiny                      # backbone builder in vista_exp.models.backbones
 image_size: 64                  # input side in pixels; must be a multiple of vision.patch_size
+gradient_checkpointing: false   # recompute each block's activations in the backward (less memory, ~1/3 more compute)
 attn_implementation: sdpa       # attention kernel; "eager" is about 8x slower on CPU
 pixel_mean: [0.5, 0.5, 0.5]     # per-channel mean in [0, 1] units (SigLIP normalization)
 pixel_std: [0.5, 0.5, 0.5]      # per-channel std in [0, 1] units (SigLIP normalization)

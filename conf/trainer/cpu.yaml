@@ -1,6 +1,8 @@
 # Lightning Trainer on the CPU.
 accelerator: cpu                # device type
-devices: 1                      # number of devices
+devices: 1                      # devices per node (an int, a list of ids, or auto = all visible)
+num_nodes: 1                    # nodes; the world size is devices x num_nodes
+strategy: auto                  # auto (one device) | ddp | ddp_spawn | fsdp (see trainer=ddp, trainer=fsdp)
 precision: 32-true              # numeric precision
 max_steps: 300                  # optimizer steps
 val_check_interval: 100         # validate every this many training steps

@@ -1,6 +1,8 @@
 # Lightning Trainer on one GPU.
 accelerator: gpu                # device type
-devices: 1                      # number of devices
+devices: 1                      # devices per node (an int, a list of ids, or auto = all visible)
+num_nodes: 1                    # nodes; the world size is devices x num_nodes
+strategy: auto                  # auto (one device) | ddp | ddp_spawn | fsdp (see trainer=ddp, trainer=fsdp)
 precision: bf16-mixed           # numeric precision
 max_steps: 60000                # optimizer steps (the paper: 60K for Stage 0 on LIBERO)
 val_check_interval: 2000        # validate every this many training steps

@@ -26,6 +26,9 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
         fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
         os.close(fd)
         tmp = Path(name)
+    # mkdtemp/mkstemp create 0700/0600 whatever the umask: give the result the mode a plain mkdir/open would,
+    # so colleagues sharing an artifact store can read it
+    tmp.chmod((0o777 if is_dir else 0o666) & ~current_umask())
     try:
         yield tmp
         if is_dir and final.exists():
@@ -34,6 +37,13 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
     except BaseException:
         remove_path(tmp)
         raise
+
+
+def current_umask() -> int:
+    """The process umask (reading it needs setting it: set and restore at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def remove_path(path: str | os.PathLike) -> None:

@@ -1,26 +1,27 @@
 """`vista-run experiment=...`: Stage 0 -> Stage 1 -> Stage 2 -> evaluation, with every stage a reusable artifact.
 
 A stage's artifact folder is named by a hash of everything that determines its weights: the stage's
-resolved config, the model, head, data and prompts, the steps and batch size it trains with, the track
-settings it reads, and its parent's hash. So in a sweep
+resolved config, the model, head and prompts, the data's settings and a fingerprint of its content (not
+its path), the steps, the global batch and how it splits (world size, per-device batch, accumulation), the
+track settings it reads, ARTIFACT_VERSION and its parent's hash. So in a sweep
 
     vista-run -m experiment=metaworld_vista stage2.gamma=0.01,0.1,1 distill_loss=cosine,l2 eval.execute_horizon=4,8
 
 Stage 0 and Stage 1 are trained once, Stage 2 once per (gamma, loss), and each of the 12 jobs only
 evaluates. An artifact is trained into a temporary folder whose completion marker is written last, then
-renamed; a file lock makes a parallel job that needs the same artifact wait instead of training it twice.
+renamed; a lock that holds on shared filesystems (locks.py) makes a parallel job that needs the same
+artifact wait instead of training it twice. With several processes per job (DDP/FSDP) rank 0 alone takes
+the lock and decides; the others follow its decisions (distributed.RankChannel) and write nothing.
 Each job writes results.json (with `success_rate`) and pipeline.json into its own Hydra job folder.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import hashlib
 import json
 import os
 import shutil
-import time
+import uuid
 from pathlib import Path
 
 import lightning as L
@@ -28,36 +29,52 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.cli import hydra_command
+from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.locks import shared_lock
 from vista_exp.train import (
     NEEDS_PARENT,
     NEEDS_TRACKS,
-    stage_batch_size,
     stage_head,
+    stage_plan,
     stage_steps,
     train_stage,
 )
 
 MARKER = "COMPLETE"
-NOT_WEIGHTS = {"data": ("num_workers", "val_batch_size", "batch_size"), "tracks": ("workers", "previews")}
-TRAINER_KEYS = ("accelerator", "precision", "gradient_clip_val")
+# bumped whenever the same record would train different weights (2: global batches cut by data/batching.py)
+ARTIFACT_VERSION = 2
+# keys that do not change the weights: where things are, how fast they load, the validation batch
+NOT_WEIGHTS = {"data": ("path", "num_workers", "val_batch_size", "batch_size", "max_per_device_batch"),
+               "tracks": ("path", "workers", "previews"), "model": ("gradient_checkpointing", "path")}
+TRAINER_KEYS = ("accelerator", "precision", "gradient_clip_val", "strategy")
 
 
 def _plain(node) -> object:
     return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
 
 
-def stage_record(cfg: DictConfig, key: str, parent_hash: str | None) -> dict:
-    """Everything that determines the weights of stage `key` (a config key such as stage1)."""
+def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_fingerprint: str | None = None) -> dict:
+    """Everything that determines the weights of stage `key` (a config key such as stage1).
+    data_fingerprint: the store's EpisodeStore.fingerprint() (computed here when not given)."""
+    if data_fingerprint is None:
+        from vista_exp.data.datamodule import open_store
+
+        data_fingerprint = open_store(cfg.data).fingerprint()
     stage = cfg[key]
+    model = {k: v for k, v in _plain(cfg.model).items() if k not in NOT_WEIGHTS["model"]}
+    if cfg.model.get("path"):  # a released checkpoint: its weights are named by where they came from, not where they are
+        model["checkpoint"] = checkpoint_fingerprint(Path(str(cfg.model.path)))
     record = {
+        "version": ARTIFACT_VERSION,
         "stage": {k: v for k, v in _plain(stage).items() if k not in ("parent", "head")},
-        "model": _plain(cfg.model), "head": _plain(stage_head(cfg, stage)), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
+        "model": model, "head": _plain(stage_head(cfg, stage)), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
         "prompt": _plain(cfg.prompt),
         "data": {k: v for k, v in _plain(cfg.data).items() if k not in NOT_WEIGHTS["data"]},
-        "trainer": {k: _plain(cfg.trainer[k]) for k in TRAINER_KEYS},
-        "max_steps": stage_steps(cfg, stage), "batch_size": stage_batch_size(cfg, stage),
+        "data_fingerprint": data_fingerprint,
+        "trainer": {k: _plain(cfg.trainer.get(k)) for k in TRAINER_KEYS},
+        "max_steps": stage_steps(cfg, stage), "batch": stage_plan(cfg, stage).record(),
         "parent": parent_hash,
     }
     if stage.name in NEEDS_TRACKS:
@@ -68,57 +85,70 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None) -> dict:
     return record
 
 
+def checkpoint_fingerprint(folder: Path) -> str:
+    """A released snapshot's identity: its config and the names and sizes of its weight files (hashing 15 GB
+    of weights for every run would cost minutes)."""
+    h = hashlib.sha256()
+    for path in sorted(folder.glob("*")):
+        if path.is_file() and (path.suffix in (".safetensors", ".json", ".model") or path.name.endswith(".index.json")):
+            h.update(f"{path.name}:{path.stat().st_size}".encode())
+            if path.suffix == ".json":
+                h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def record_hash(record: dict) -> str:
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
-
-
-@contextlib.contextmanager
-def file_lock(path: Path, timeout: float):
-    """An exclusive lock on `path` (created if missing); waits up to `timeout` seconds."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        start = time.monotonic()
-        while True:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() - start > timeout:
-                    raise VistaError(f"waited {timeout:.0f} s for the lock {path}", "another job holds it; wait for it, "
-                                     "or remove the lock file if no job is running") from None
-                time.sleep(1.0)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def is_complete(folder: Path) -> bool:
     return (folder / MARKER).exists()
 
 
-def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: str | None) -> tuple[Path, str, bool]:
-    """The artifact of stage `key`: reused if complete, else trained. Returns (folder, hash, trained)."""
-    record = stage_record(cfg, key, parent_hash)
+def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: str | None,
+                 ranks: RankChannel | None = None, data_fingerprint: str | None = None) -> tuple[Path, str, bool]:
+    """The artifact of stage `key`: reused if complete, else trained. Returns (folder, hash, trained).
+    ranks: the channel of a multi-process job (None = one process); only rank 0 locks, decides and writes."""
+    record = stage_record(cfg, key, parent_hash, data_fingerprint)
     digest = record_hash(record)
     root = Path(str(cfg.pipeline.artifacts))
     folder = root / f"{key}-{cfg[key].name}-{digest[:12]}"
-    if is_complete(folder):
-        return folder, digest, False
-    with file_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout)):
-        if is_complete(folder):  # another job finished it while this one waited
+    parent_policy = parent / "policy" if parent else None
+    if ranks is not None and not ranks.is_zero:
+        if ranks.decision(key)["action"] == "reuse":
             return folder, digest, False
+        scratch = ranks.folder / f"rank{ranks.rank}-{key}"  # Lightning's root on this rank; rank 0 writes the files
+        train_stage(cfg, cfg[key], scratch, parent=parent_policy)
+        ranks.wait_for(lambda: is_complete(folder), f"artifact {folder.name}")
+        return folder, digest, True
+    if is_complete(folder):
+        decide(ranks, key, "reuse")
+        return folder, digest, False
+    with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the artifact {folder.name}"):
+        if is_complete(folder):  # another job finished it while this one waited
+            decide(ranks, key, "reuse")
+            return folder, digest, False
+        if not cfg.pipeline.train:
+            raise VistaError(f"{key} ({cfg[key].name}) has no finished artifact {folder.name} in {root}, and pipeline.train=false",
+                             "run the same command with pipeline.train=true (on a training machine) first, "
+                             "or check that this job's settings match the ones that were trained")
         for stale in root.glob(f".{folder.name}.*.tmp"):  # a killed training's leftovers (the lock is ours)
             shutil.rmtree(stale, ignore_errors=True)
+        decide(ranks, key, "train")
         L.seed_everything(cfg.seed, workers=True, verbose=False)
         print(f"training {key} ({cfg[key].name}) into {folder}")
         with atomic_path(folder, is_dir=True) as tmp:
-            summary = train_stage(cfg, cfg[key], tmp, parent=parent / "policy" if parent else None)
+            summary = train_stage(cfg, cfg[key], tmp, parent=parent_policy)
             summary["policy"] = str(folder / "policy")  # where it will be once the folder is renamed
             write_json(tmp / "train_summary.json", summary)
             write_json(tmp / "record.json", {"hash": digest, "record": record, "summary": summary})
             (tmp / MARKER).write_text(digest + "\n")  # written last: a folder without it is not an artifact
         return folder, digest, True
+
+
+def decide(ranks: RankChannel | None, key: str, action: str) -> None:
+    if ranks is not None:
+        ranks.decide(key, {"action": action})
 
 
 def ensure_tracks(cfg: DictConfig) -> None:
@@ -135,7 +165,7 @@ def ensure_tracks(cfg: DictConfig) -> None:
         open_output(root, settings_record(cfg, TrackSettings.from_cfg(cfg.tracks, int(cfg.horizon)), store))
     if (root / "summary.json").exists() and all(episode_file(root, store.key(e)).exists() for e in range(len(store))):
         return
-    with file_lock(root.parent / f".{root.name}.lock", float(cfg.pipeline.lock_timeout)):
+    with shared_lock(root.parent / f".{root.name}.lock", float(cfg.pipeline.lock_timeout), f"the track store {root}"):
         annotate(cfg)
 
 
@@ -156,18 +186,57 @@ def check_stages(cfg: DictConfig) -> list[str]:
     return keys
 
 
+def rank_channel(cfg: DictConfig, job: Path) -> RankChannel | None:
+    """The channel between the processes of a multi-device job, or None when one process runs the pipeline
+    (one device, or ddp_spawn, whose workers exist only inside trainer.fit)."""
+    world = world_size(cfg.trainer)
+    if world == 1 or str(cfg.trainer.get("strategy") or "auto") == "ddp_spawn":
+        return None
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN and not launched_externally():
+        raise VistaError(f"a multirun with {world} devices per job and trainer.strategy={cfg.trainer.get('strategy', 'auto')}: "
+                         "Lightning would re-run the whole command for every extra rank, and so relaunch the sweep in each",
+                         "in a multirun use trainer.strategy=ddp_spawn, or a launcher that starts one task per device "
+                         f"(hydra/launcher=slurm hydra.launcher.tasks_per_node={devices_per_node(cfg.trainer)}); "
+                         "without -m, trainer.strategy=ddp works")
+    rank = rank_from_env(devices_per_node(cfg.trainer))
+    if rank == 0 and not launched_externally():
+        os.environ.setdefault("VISTA_RUN_ID", uuid.uuid4().hex[:12])  # the ranks Lightning starts inherit it
+    return RankChannel(job, rank, world, float(cfg.pipeline.lock_timeout))
+
+
 def run(cfg: DictConfig) -> dict:
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     keys = check_stages(cfg)
     job = Path(str(cfg.output_dir))
-    if any(cfg[k].name in NEEDS_TRACKS for k in keys):
-        ensure_tracks(cfg)
+    ranks = rank_channel(cfg, job)
+    try:
+        return run_stages(cfg, keys, job, ranks)
+    except BaseException as err:
+        if ranks is not None and ranks.is_zero:
+            ranks.abort(str(err) or type(err).__name__)
+        raise
+
+
+def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel | None) -> dict:
+    from vista_exp.data.datamodule import open_store
+
+    zero = ranks is None or ranks.is_zero
+    if zero and any(cfg[k].name in NEEDS_TRACKS for k in keys):
+        ensure_tracks(cfg)  # before rank 0's first decision, which the other ranks wait for
+    fingerprint = open_store(cfg.data).fingerprint()
     parent, parent_hash, steps = None, None, []
     for key in keys:
-        parent, parent_hash, trained = ensure_stage(cfg, key, parent, parent_hash)
+        parent, parent_hash, trained = ensure_stage(cfg, key, parent, parent_hash, ranks, fingerprint)
         steps.append({"stage": key, "name": cfg[key].name, "artifact": str(parent), "hash": parent_hash, "trained": trained})
-        print(f"{key} ({cfg[key].name}): {'trained' if trained else 'reused'} {parent}")
+        if zero:
+            print(f"{key} ({cfg[key].name}): {'trained' if trained else 'reused'} {parent}")
+    if not zero:
+        ranks.done()
+        return {"stages": steps, "rank": ranks.rank}  # rank 0 writes the job's files and evaluates
     info = {"stages": steps, "policy": str(parent / "policy"),
             "settings": {"experiment": cfg.run_name, "horizon": int(cfg.horizon),
                          "head": stage_head(cfg, cfg[keys[-1]]).name,
@@ -175,14 +244,16 @@ def run(cfg: DictConfig) -> dict:
                          "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
                          "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name}}
     write_json(job / "pipeline.json", info)
-    if not cfg.pipeline.evaluate:
-        return info
-    from vista_exp.evaluate import run as evaluate
+    if cfg.pipeline.evaluate:
+        from vista_exp.evaluate import run as evaluate
 
-    report = evaluate(OmegaConf.create({"policy": info["policy"], "eval": _plain(cfg.eval), "output_dir": str(job)}))
-    report.update({"pipeline": info})
-    write_json(job / "results.json", report)
-    return report
+        report = evaluate(OmegaConf.create({"policy": info["policy"], "eval": _plain(cfg.eval), "output_dir": str(job)}))
+        report.update({"pipeline": info})
+        write_json(job / "results.json", report)
+        info = report
+    if ranks is not None:
+        ranks.close(others_started=launched_externally() or any(s["trained"] for s in steps))
+    return info
 
 
 def trained_counts(artifacts: str | os.PathLike) -> dict[str, int]:

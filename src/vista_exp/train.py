@@ -15,6 +15,7 @@ from vista_exp.actions import Normalizer
 from vista_exp.cli import hydra_command
 from vista_exp.data.datamodule import InstructionDataModule, open_store
 from vista_exp.data.prompts import PromptTemplate
+from vista_exp.distributed import BatchPlan, devices_per_node, plan_batch, rank_from_env, world_size
 from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
 from vista_exp.models import build_tokenizer, build_vla, save_policy
@@ -39,10 +40,18 @@ def build_loggers(cfg: DictConfig, out: Path) -> list:
     return loggers
 
 
-def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None) -> L.Trainer:
+def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None,
+                  plan: BatchPlan | None = None, model=None) -> L.Trainer:
+    """plan: the stage's batch plan (its accumulation is passed on); model: what FSDP wraps (trainer.strategy=fsdp)."""
+    from vista_exp.strategies import build_strategy
+
     t = cfg.trainer
     callbacks = ([L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []) + list(extra_callbacks or [])
-    return L.Trainer(accelerator=t.accelerator, devices=t.devices, precision=t.precision,
+    return L.Trainer(accelerator=t.accelerator, devices=t.devices, num_nodes=int(t.get("num_nodes") or 1),
+                     strategy=build_strategy(t, model, bool(cfg.model.get("gradient_checkpointing"))), precision=t.precision,
+                     accumulate_grad_batches=plan.accumulation if plan else 1,
+                     # the global-batch sampler already gives each rank its share (data/batching.py)
+                     use_distributed_sampler=False,
                      max_steps=int(max_steps or t.max_steps),
                      # a stage shorter than the interval still validates once, at its end
                      val_check_interval=min(int(t.val_check_interval), int(max_steps or t.max_steps)), check_val_every_n_epoch=None,
@@ -77,7 +86,19 @@ def stage_steps(cfg: DictConfig, stage: DictConfig) -> int:
 
 
 def stage_batch_size(cfg: DictConfig, stage: DictConfig) -> int:
+    """The stage's global batch (all devices and accumulated passes of one optimizer step together)."""
     return int(stage.batch_size or cfg.data.batch_size)
+
+
+def stage_plan(cfg: DictConfig, stage: DictConfig) -> BatchPlan:
+    """How the stage's global batch splits over trainer.devices x trainer.num_nodes and accumulated passes."""
+    batch = stage_batch_size(cfg, stage)
+    pairs = stage.name == "track_dpo"
+    if pairs and batch % 2:
+        raise VistaError(f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch",
+                         f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}")
+    return plan_batch(batch, world_size(cfg.trainer), cfg.data.get("max_per_device_batch"), even=pairs,
+                      what=f"the {stage.name} batch (stage.batch_size or data.batch_size)")
 
 
 def open_tracks(cfg: DictConfig, store):
@@ -97,16 +118,16 @@ def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
     instruction, track = prompts(cfg)
     builder = vla.sample_builder(bool(cfg.data.augment))
     d = cfg.data
-    common = {"num_workers": d.num_workers, "val_fraction": d.val_fraction, "seed": cfg.seed, "val_batch_size": d.val_batch_size}
-    batch = stage_batch_size(cfg, stage)
+    plan = stage_plan(cfg, stage)
+    common = {"num_workers": d.num_workers, "val_fraction": d.val_fraction, "seed": cfg.seed,
+              "val_batch_size": d.val_batch_size or plan.per_device, "plan": plan,
+              "rank": rank_from_env(devices_per_node(cfg.trainer))}
+    batch = plan.global_batch
     if stage.name == "sft":
         return InstructionDataModule(store, builder, instruction, d.camera, batch, **common)
     tracks = open_tracks(cfg, store)
     draw = {"on_empty": cfg.tracks.on_empty, "line_width": cfg.tracks.line_width, "arrow_tip": cfg.tracks.arrow_tip}
     if stage.name == "track_dpo":
-        if batch % 2:
-            raise VistaError(f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch per device",
-                             f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}")
         return TrackDataModule(store, builder, track, d.camera, batch, tracks, **draw, **common)
     if stage.name == "distill":
         return PairedDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
@@ -126,7 +147,6 @@ def build_module(cfg: DictConfig, stage: DictConfig, vla):
 
 def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = None):
     """(vla, datamodule, module) for one stage; everything that can fail on bad input fails here."""
-    from vista_exp.models.lora import next_stage_adapter
     from vista_exp.models.policy import load_policy
 
     if stage.name not in STAGES:
@@ -147,7 +167,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
             raise VistaError(f"stage {stage.name} needs the previous stage's policy at '{parent}', and there is none",
                              "train the previous stage first (`vista-run` does it) or fix stage.parent")
         vla = load_policy(parent)
-        vla.backbone = next_stage_adapter(vla.backbone, stage.lora)
+        vla.new_adapter(stage.lora)
         if head.name != vla.head_name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
             vla.set_head(head)
         vla.train()
@@ -156,6 +176,11 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
         normalizer = Normalizer(store.stats(), list(cfg.data.action_norm_mask))
         tokenizer = build_tokenizer(cfg.model, store.instructions(), [instruction, track], cfg.horizon, cfg.head.n_bins)
         vla = build_vla(cfg.model, head, tokenizer, normalizer, cfg.horizon, instruction)
+    from vista_exp.models.policy import set_gradient_checkpointing
+
+    # under FSDP the strategy checkpoints the same blocks itself (strategies.py)
+    fsdp = str(cfg.trainer.get("strategy") or "auto") == "fsdp"
+    set_gradient_checkpointing(vla, bool(cfg.model.get("gradient_checkpointing")) and not fsdp)
     dm = build_datamodule(cfg, stage, vla, store)
     return vla, dm, build_module(cfg, stage, vla)
 
@@ -227,7 +252,8 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
     weights = next(base.parameters()).dtype
     precision = str(cfg.trainer.precision)
     activations = torch.bfloat16 if "bf16" in precision else torch.float16 if "16" in precision else weights
-    e = estimate(base, stage.name, stage_batch_size(cfg, stage), len(sample["input_ids"]), lora, weights, activations)
+    per_device = stage_plan(cfg, stage).per_device
+    e = estimate(base, stage.name, per_device, len(sample["input_ids"]), lora, weights, activations)
     if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
         where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
     else:
@@ -235,29 +261,57 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
     print(f"{stage.name}: {e.summary()}; {where} has {capacity / GB:.1f} GiB")
     if e.total > capacity:
         raise VistaError(f"{stage.name} needs about {e.total / GB:.1f} GiB per device ({e.activations / GB:.1f} GiB of it "
-                         f"activations at batch {stage_batch_size(cfg, stage)}), more than the {capacity / GB:.1f} GiB of {where}",
-                         "lower the per-device batch (stage.batch_size / data.batch_size), train LoRA instead of every weight "
+                         f"activations at a per-device batch of {per_device}), more than the {capacity / GB:.1f} GiB of {where}",
+                         "cap the per-device batch (data.max_per_device_batch: the rest is accumulated), add devices, train LoRA instead of every weight "
                          "(model/lora=all_linear), or use bf16 (trainer.precision=bf16-mixed, model.dtype=bfloat16)")
 
 
+def full_weights(trainer: L.Trainer, module: L.LightningModule):
+    """A context in which the module holds its whole weights: FSDP's shards gathered (on rank 0, on the CPU),
+    a no-op under every other strategy."""
+    import contextlib
+
+    from lightning.pytorch.strategies import FSDPStrategy
+
+    if not isinstance(trainer.strategy, FSDPStrategy):
+        return contextlib.nullcontext()
+    from torch.distributed.fsdp import FullyShardedDataParallel
+
+    return FullyShardedDataParallel.summon_full_params(trainer.strategy.model, writeback=False, rank0_only=True,
+                                                       offload_to_cpu=True)
+
+
+def check_finite(vla, stage: DictConfig) -> None:
+    """A stage never saves weights that went NaN or inf (a diverged run must not become a reusable artifact)."""
+    bad = [n for n, p in vla.named_parameters() if p.requires_grad and not torch.isfinite(p).all()]
+    if bad:
+        raise VistaError(f"{stage.name} diverged: {len(bad)} trained tensors hold NaN or inf (e.g. {bad[0]})",
+                         "lower the learning rate or check the loss weights; nothing was saved")
+
+
 def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None) -> dict:
-    """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary."""
+    """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary. Every rank trains;
+    only global rank 0 writes (the others return the same summary without the files)."""
     vla, dm, module = setup_stage(cfg, stage, parent)
     check_memory(cfg, stage, vla, dm)
-    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm))
+    plan = stage_plan(cfg, stage)
+    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm), plan=plan, model=vla)
     start = time.perf_counter()
     trainer.fit(module, dm)
     seconds = time.perf_counter() - start
     lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
-    policy = save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
-                         parent=str(Path(str(parent or stage.parent)).resolve()) if lora is not None else None, adapter=lora)
-    summary = {"stage": stage.name, "policy": str(policy), "steps": trainer.global_step,
-               "train_seconds": round(seconds, 2),
-               "samples_per_second": round(trainer.global_step * stage_batch_size(cfg, stage) / max(seconds, 1e-9), 2),
+    summary = {"stage": stage.name, "policy": str(out / "policy"), "steps": trainer.global_step,
+               "batch": plan.record(), "train_seconds": round(seconds, 2),
+               "samples_per_second": round(trainer.global_step * plan.global_batch / max(seconds, 1e-9), 2),
                "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
     if hasattr(dm.train_set, "empty_frames"):
         summary["frames_without_tracks"] = int(dm.train_set.empty_frames)
-    write_json(out / "train_summary.json", summary)
+    with full_weights(trainer, module):
+        if trainer.is_global_zero:
+            check_finite(vla, stage)
+            save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
+                        parent=str(parent or stage.parent) if lora is not None else None, adapter=lora)
+            write_json(out / "train_summary.json", summary)
     return summary
 
 
@@ -268,7 +322,8 @@ def run(cfg: DictConfig) -> dict:
         torch.set_num_threads(int(cfg.threads))
     # a VistaError from here on leaves no job folder behind (cli.hydra_command removes what this run created)
     summary = train_stage(cfg, cfg.stage, out)
-    print(json.dumps(summary["metrics"], indent=1))
+    if rank_from_env(devices_per_node(cfg.trainer)) == 0:
+        print(json.dumps(summary["metrics"], indent=1))
     return summary
 
 

@@ -9,6 +9,7 @@ import numpy as np
 from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
+from vista_exp.data.batching import GlobalBatchSampler, rank_share
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import (
     Collator,
@@ -19,6 +20,7 @@ from vista_exp.data.samples import (
     split_episodes,
 )
 from vista_exp.data.store import EpisodeStore
+from vista_exp.distributed import BatchPlan
 from vista_exp.errors import VistaError
 
 
@@ -46,14 +48,22 @@ def prompt_from_cfg(cfg: DictConfig) -> PromptTemplate:
 
 
 class InstructionDataModule(L.LightningDataModule):
-    """Instruction-following samples (plain frame + instruction prompt), split by episode."""
+    """Instruction-following samples (plain frame + instruction prompt), split by episode.
+
+    batch_size: the global batch. plan/rank: how it splits over devices and accumulated passes
+    (distributed.plan_batch; None = one device, one pass) and which device this process is: each training
+    batch this process loads holds plan.per_device samples (data/batching.py)."""
 
     def __init__(self, store: EpisodeStore, builder: SampleBuilder, prompt: PromptTemplate, camera: str | None,
                  batch_size: int, num_workers: int = 0, val_fraction: float = 0.1, seed: int = 0,
-                 val_batch_size: int | None = None):
+                 val_batch_size: int | None = None, plan: BatchPlan | None = None, rank: int = 0):
         super().__init__()
         self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
         self.batch_size, self.num_workers = int(batch_size), int(num_workers)
+        self.plan = plan or BatchPlan(self.batch_size, 1, self.batch_size, 1)
+        if self.plan.global_batch != self.batch_size:
+            raise ValueError(f"the batch plan is for a global batch of {self.plan.global_batch}, not {self.batch_size}")
+        self.rank = int(rank)
         self.val_batch_size = int(val_batch_size or batch_size)
         self.seed = int(seed)
         self.train_episodes, self.val_episodes = split_episodes(len(store), val_fraction, seed)
@@ -68,20 +78,38 @@ class InstructionDataModule(L.LightningDataModule):
         self.train_set = self.make_dataset(self.train_episodes)
         self.val_set = self.make_dataset(self.val_episodes) if self.val_episodes else None
 
-    def _loader(self, dataset: Dataset, batch_size: int, train: bool, order: list[int] | None = None) -> DataLoader:
-        """order: a fixed sampling order for validation (None = the dataset's own order)."""
-        return DataLoader(dataset, batch_size=batch_size, shuffle=train, drop_last=train, sampler=order,
-                          num_workers=self.num_workers, collate_fn=self.collate,
-                          persistent_workers=self.num_workers > 0)
+    def _loader(self, dataset: Dataset, **batching) -> DataLoader:
+        return DataLoader(dataset, num_workers=self.num_workers, collate_fn=self.collate,
+                          persistent_workers=self.num_workers > 0, **batching)
 
     def train_dataloader(self) -> DataLoader:
         if len(self.train_set) < self.batch_size:
             raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
                              "lower data.batch_size or add episodes")
-        return self._loader(self.train_set, self.batch_size, train=True)
+        sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed)
+        return self._loader(self.train_set, batch_sampler=sampler)
+
+    def current_rank(self) -> int:
+        """The rank of the process loading: the trainer's when fitting (right under every launcher, ddp_spawn's
+        pickled copies included), else the one given."""
+        trainer = self.trainer
+        if trainer is None:
+            return self.rank
+        if trainer.world_size != self.plan.world:
+            raise VistaError(f"the batch was planned for {self.plan.world} devices but the trainer runs {trainer.world_size}",
+                             "set trainer.devices and trainer.num_nodes to the devices the job really gets")
+        return trainer.global_rank
+
+    def val_order(self) -> list[int]:
+        """The validation frames in the order they are evaluated (the dataset's own order here)."""
+        return list(range(len(self.val_set)))
 
     def val_dataloader(self):
-        return [] if self.val_set is None else self._loader(self.val_set, self.val_batch_size, train=False)
+        """Each device evaluates its share of the validation frames (all of them with one device)."""
+        if self.val_set is None:
+            return []
+        order = rank_share(self.val_order(), self.current_rank(), self.plan.world)
+        return self._loader(self.val_set, batch_size=self.val_batch_size, sampler=order, shuffle=False, drop_last=False)
 
 
 class TrackDataModule(InstructionDataModule):
@@ -96,14 +124,11 @@ class TrackDataModule(InstructionDataModule):
         return TrackFrameDataset(self.store, episodes, self.builder, self.prompt, self.tracks, self.camera,
                                  self.on_empty, self.line_width, self.arrow_tip)
 
-    def val_dataloader(self):
+    def val_order(self) -> list[int]:
         """Validation in a shuffled order, fixed by the seed: in-batch pairs then join frames of different moments
         and episodes, as in training (in dataset order they would pair neighbouring frames of one episode,
         whose chunks nearly agree, and the reward accuracy would mean little)."""
-        if self.val_set is None:
-            return []
-        order = np.random.default_rng(self.seed).permutation(len(self.val_set)).tolist()
-        return self._loader(self.val_set, self.val_batch_size, train=False, order=order)
+        return np.random.default_rng(self.seed).permutation(len(self.val_set)).tolist()
 
 
 class PairedDataModule(TrackDataModule):

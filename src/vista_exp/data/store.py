@@ -13,6 +13,7 @@ behind and parallel writers (one shard each, e.g. one per task or worker) never 
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,6 +126,25 @@ class EpisodeStore:
     def actions(self, episode: int) -> np.ndarray:
         """[T, D] float32 (kept in memory: actions are small)."""
         return self._actions[episode]
+
+    def fingerprint(self) -> str:
+        """A hash of what the store holds, not where it is: the meta (image size, rendering, cameras, gripper),
+        every episode's key, attributes and actions, and the first, middle and last frame of every episode of
+        every camera. Reading every pixel would cost as much as an epoch; changed renders show in those frames
+        and in the recorded image size. A store copied or mounted elsewhere keeps its fingerprint."""
+        import hashlib
+
+        h = hashlib.sha256()
+        h.update(json.dumps({k: v for k, v in self.meta.items() if k not in ("path", "created")}, sort_keys=True,
+                            default=str).encode())
+        for e in range(len(self)):
+            h.update(json.dumps([self._index[e], self._attrs[e]], sort_keys=True, default=str).encode())
+            h.update(np.ascontiguousarray(self._actions[e]).tobytes())
+            T = self._lengths[e]
+            for camera in self.cameras:
+                for t in sorted({0, T // 2, T - 1}):
+                    h.update(np.ascontiguousarray(self.frame(e, t, camera)).tobytes())
+        return h.hexdigest()
 
     def _file(self, shard: str) -> h5py.File:
         # h5py handles must not cross fork(): DataLoader workers reopen their own

@@ -185,6 +185,8 @@ class VisualConditioningCallback(L.Callback):
     def on_fit_end(self, trainer, pl_module) -> None:
         if not self.curves or self.curves[-1]["step"] != trainer.global_step:
             self.curves.append({"step": int(trainer.global_step), "vc": self.measure(pl_module).tolist()})
+        if not trainer.is_global_zero:  # every rank measures the same frames; one writes
+            return
         write_json(Path(trainer.default_root_dir) / "visual_conditioning.json",
                    {"view": self.view, "frames": int(self.frames["input_ids"].shape[0]), "support": self.support,
                     "greedy": self.greedy, "action_dim": pl_module.vla.action_dim, "curves": self.curves})

@@ -73,6 +73,8 @@ def torch_dtype(name: str):
 
 def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
     """OpenVLA's Prismatic: loaded from the snapshot at model.path, or random from the config's tower and LM sizes."""
+    import torch
+
     from vista_exp.models.prismatic import DINO_MEAN, DINO_STD, SIGLIP_MEAN, SIGLIP_STD, build_llava, vit_spec
 
     attn = str(cfg.attn_implementation)
@@ -105,7 +107,13 @@ def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGene
                            num_hidden_layers=t.num_layers, num_attention_heads=t.num_heads, num_key_value_heads=t.num_kv_heads,
                            max_position_embeddings=t.max_positions, pad_token_id=tokenizer.pad_id, bos_token_id=tokenizer.bos_id,
                            eos_token_id=tokenizer.eos_id, rms_norm_eps=1e-6, tie_word_embeddings=False)
-        model = build_llava(featurizer, fused, text, tokenizer.image_id, attn)
+        # random weights are made in the weight dtype directly (a 7B model in float32 first would need twice the memory)
+        previous = torch.get_default_dtype()
+        torch.set_default_dtype(torch_dtype(str(cfg.get("dtype") or "float32")))
+        try:
+            model = build_llava(featurizer, fused, text, tokenizer.image_id, attn)
+        finally:
+            torch.set_default_dtype(previous)
     patches = model.model.vision_tower.featurizer.spec.patches
     return model, BackboneSpec(size, patches, DINO_MEAN + SIGLIP_MEAN, DINO_STD + SIGLIP_STD, resize="bicubic")
 

@@ -10,6 +10,8 @@ known to destroy most of a fine-tuned OpenVLA's success).
 
 from __future__ import annotations
 
+import re
+
 import torch
 from omegaconf import DictConfig
 from peft import LoraConfig, PeftModel, get_peft_model
@@ -29,29 +31,33 @@ def never_run(model: nn.Module) -> list[str]:
     return prefixes
 
 
-def target_modules(model: nn.Module, spec: str) -> list[str] | str:
-    """peft's target_modules for `spec`: the regex itself, or the explicit all_linear list."""
+def target_modules(model: nn.Module, spec: str, unused: tuple[str, ...] = ()) -> list[str] | str:
+    """peft's target_modules for `spec`: the regex itself, or the explicit all_linear list.
+    unused: more module-name prefixes that do not run with the chosen head (the OFT head: "lm_head.")."""
+    skip = never_run(model) + list(unused)
     if spec != ALL_LINEAR:
-        return spec
-    skip = never_run(model)
+        return [name for name, _ in model.named_modules() if re.fullmatch(spec, name)
+                and not any((name + ".").startswith(p) for p in skip)] if unused else spec
     return [name for name, module in model.named_modules()
             if isinstance(module, nn.Linear) and not any((name + ".").startswith(p) for p in skip)]
 
 
-def lora_config(cfg: DictConfig, model: nn.Module) -> LoraConfig:
+def lora_config(cfg: DictConfig, model: nn.Module, unused: tuple[str, ...] = ()) -> LoraConfig:
     return LoraConfig(r=int(cfg.r), lora_alpha=int(cfg.alpha), lora_dropout=float(cfg.dropout),
-                      target_modules=target_modules(model, str(cfg.target_modules)), bias="none",
+                      target_modules=target_modules(model, str(cfg.target_modules), unused), bias="none",
                       init_lora_weights="gaussian")
 
 
-def apply_lora(model: nn.Module, cfg: DictConfig | None) -> nn.Module:
-    """Wrap `model` with a fresh adapter (only the adapter trains); None trains every weight that runs."""
+def apply_lora(model: nn.Module, cfg: DictConfig | None, unused: tuple[str, ...] = ()) -> nn.Module:
+    """Wrap `model` with a fresh adapter (only the adapter trains); None trains every weight that runs.
+    unused: module-name prefixes that never run with the chosen head; they get no adapter and stay frozen (an
+    adapter there would be switched back to trainable by peft whenever the adapter is re-enabled)."""
+    skip = never_run(model) + list(unused)
     if cfg is None:
-        skip = never_run(model)
         for name, p in model.named_parameters():
             p.requires_grad_(not any(name.startswith(s) for s in skip))
         return model
-    return get_peft_model(model, lora_config(cfg, model))
+    return get_peft_model(model, lora_config(cfg, model, unused))
 
 
 def merge_adapter(model: nn.Module) -> nn.Module:
@@ -65,7 +71,7 @@ def merge_adapter(model: nn.Module) -> nn.Module:
     return model.float().merge_and_unload().to(dtype)
 
 
-def next_stage_adapter(model: nn.Module, cfg: DictConfig) -> PeftModel:
+def next_stage_adapter(model: nn.Module, cfg: DictConfig, unused: tuple[str, ...] = ()) -> PeftModel:
     """The previous stage's weights (its adapter merged) with a fresh adapter: the only weights that train.
     With the adapter disabled the model is exactly the previous stage (Stage 1's reference, Stage 2's teacher)."""
     if cfg is None:
@@ -73,4 +79,4 @@ def next_stage_adapter(model: nn.Module, cfg: DictConfig) -> PeftModel:
     base = merge_adapter(model)
     for p in base.parameters():
         p.requires_grad_(False)
-    return get_peft_model(base, lora_config(cfg, base))
+    return get_peft_model(base, lora_config(cfg, base, unused))

@@ -9,6 +9,7 @@ It is written to a temporary folder and renamed, so a half-written policy never 
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import torch
@@ -20,9 +21,9 @@ from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
 from vista_exp.models.backbones import build_backbone
-from vista_exp.models.lora import apply_lora, next_stage_adapter
+from vista_exp.models.lora import apply_lora
 from vista_exp.models.text_tokenizer import WordTokenizer
-from vista_exp.models.vla import VLA
+from vista_exp.models.vla import VLA, unused_for_head
 
 FORMAT = "vista-policy"
 
@@ -49,11 +50,21 @@ def load_tokenizer(folder: Path):
 def build_vla(model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokenizer, normalizer: Normalizer,
               horizon: int, prompt: PromptTemplate) -> VLA:
     backbone, spec = build_backbone(model_cfg, tokenizer)
-    backbone = apply_lora(backbone, model_cfg.get("lora"))
+    backbone = apply_lora(backbone, model_cfg.get("lora"), unused_for_head(str(head_cfg.name)))
     vla = VLA(backbone, spec, tokenizer, normalizer, horizon, prompt, n_bins=int(head_cfg.n_bins),
               decode_support=str(head_cfg.get("decode_support", "full")), temperature=float(head_cfg.get("temperature", 0.0)))
     vla.set_head(head_cfg)
     return vla
+
+
+def set_gradient_checkpointing(vla: VLA, on: bool) -> None:
+    """Recompute each transformer block's activations in the backward instead of storing them (the LM's and
+    the towers' blocks): about a third more compute for a fraction of the activation memory."""
+    base = vla.llava
+    if on:
+        base.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    elif any(getattr(m, "gradient_checkpointing", False) is True for m in base.modules()):
+        base.gradient_checkpointing_disable()
 
 
 def trained_state(vla: VLA) -> dict[str, torch.Tensor]:
@@ -78,7 +89,8 @@ def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: D
             "head": OmegaConf.to_container(head_cfg, resolve=True),
             "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
             "data": data or {},
-            "parent": parent,
+            # relative to this policy folder: the store keeps working when mounted elsewhere or moved whole
+            "parent": os.path.relpath(Path(parent).resolve(), folder.resolve()) if parent else None,
             "adapter": OmegaConf.to_container(adapter, resolve=True) if adapter is not None else None,
         })
         if run_cfg is not None:
@@ -152,21 +164,31 @@ def load_snapshot_policy(path: Path, unnorm_key: str | None = None, suite: str |
     return vla.to(device).eval()
 
 
+def parent_folder(path: Path, meta: dict) -> Path | None:
+    """The folder of the policy this one is an adapter on: stored relative to `path` (absolute in older policies)."""
+    parent = meta.get("parent")
+    return None if not parent else Path(parent) if Path(parent).is_absolute() else (path / parent).resolve()
+
+
 def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key: str | None = None,
-                suite: str | None = None) -> VLA:
+                suite: str | None = None, _chain: tuple[Path, ...] = ()) -> VLA:
     """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode."""
     path = Path(path)
+    if path.resolve() in _chain:
+        raise VistaError(f"the policy at '{path}' is its own ancestor (its policy.json parent chain loops)",
+                         "the policy folders were edited or moved into each other; retrain or restore them")
     if is_snapshot(path):
         return load_snapshot_policy(path, unnorm_key, suite, device)
     if not (path / "policy.json").exists():
         raise VistaError(f"no policy at '{path}' (missing policy.json)", "pass the folder a training run saved its policy to")
     meta = read_json(path / "policy.json")
-    if meta.get("parent"):
-        if not (Path(meta["parent"]) / "policy.json").exists():
-            raise VistaError(f"the policy at '{path}' is an adapter on '{meta['parent']}', which is gone",
+    parent = parent_folder(path, meta)
+    if parent is not None:
+        if not (parent / "policy.json").exists():
+            raise VistaError(f"the policy at '{path}' is an adapter on '{parent}', which is gone",
                              "keep the artifact store the pipeline wrote (or retrain the earlier stages)")
-        vla = load_policy(meta["parent"])
-        vla.backbone = next_stage_adapter(vla.backbone, OmegaConf.create(meta["adapter"]))
+        vla = load_policy(parent, _chain=(*_chain, path.resolve()))
+        vla.new_adapter(OmegaConf.create(meta["adapter"]))
         if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
             vla.set_head(OmegaConf.create(meta["head"]))
     else:
@@ -175,6 +197,8 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
                         meta["horizon"], PromptTemplate(**meta["prompt"]))
     state = load_file(str(path / "model.safetensors"))
     expected = set(trained_state(vla))
+    if vla.head_name != "discrete":  # OFT policies saved before the unused lm_head was frozen stored its untrained adapter
+        state = {k: v for k, v in state.items() if k in expected or ".lm_head." not in k}
     if set(state) != expected:
         raise VistaError(f"the weights in '{path}' do not match its model config "
                          f"({len(set(state) - expected)} unexpected, {len(expected - set(state))} missing tensors)",

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.utils.checkpoint
 import torch.nn.functional as F
 from torch import nn
 
@@ -142,6 +143,8 @@ class ViT(nn.Module):
             self.attn_pool = AttentionPoolHead(s)
         for name in self.unused_names():
             self.get_submodule(name).requires_grad_(False)
+        # transformers' gradient_checkpointing_enable() sets this on every module that has it
+        self.gradient_checkpointing = False
 
     def unused_names(self) -> list[str]:
         """Submodules stored in the checkpoint but never run: the last block, the final norm, the pool head."""
@@ -156,5 +159,8 @@ class ViT(nn.Module):
         else:
             x = torch.cat([*prefix, x], 1) + self.pos_embed
         for block in self.blocks[:-1]:
-            x = block(x)
+            if self.gradient_checkpointing and self.training and torch.is_grad_enabled():
+                x = torch.utils.checkpoint.checkpoint(block, x, use_reentrant=False)  # recomputed in the backward
+            else:
+                x = block(x)
         return x[:, self.spec.prefix_tokens:]

@@ -52,6 +52,11 @@ def position_ids(attention_mask: torch.Tensor) -> torch.Tensor:
     return (attention_mask.long().cumsum(-1) - 1).clamp(min=0)
 
 
+def unused_for_head(head: str) -> tuple[str, ...]:
+    """Module-name prefixes of the backbone that never run with `head` (the OFT head never runs lm_head)."""
+    return () if head == "discrete" else ("lm_head.",)
+
+
 class VLA(nn.Module):
     def __init__(self, backbone: nn.Module, spec: BackboneSpec, tokenizer, normalizer: Normalizer, horizon: int,
                  prompt: PromptTemplate, n_bins: int = 256, decode_support: str = "full", temperature: float = 0.0):
@@ -84,10 +89,24 @@ class VLA(nn.Module):
         if attention not in OFT_ATTENTION:
             raise ValueError(f"head.attention must be one of {OFT_ATTENTION}, not {attention!r}")
         self.oft_attention = attention
+        self.freeze_unused()
         d = self.llava.config.text_config.hidden_size
         device = next(self.backbone.parameters()).device
         self.action_head = OFTActionHead(d, self.action_dim, cfg.get("hidden"), str(cfg.mlp)).to(device)
         self.placeholder = nn.Parameter(torch.zeros(d, device=device)) if cfg.placeholder == "learned" else None
+
+    def new_adapter(self, lora_cfg) -> None:
+        """The next stage's start: the current weights (adapter merged) frozen, a fresh LoRA adapter on top."""
+        from vista_exp.models.lora import next_stage_adapter
+
+        self.backbone = next_stage_adapter(self.backbone, lora_cfg, unused_for_head(self.head_name))
+        self.freeze_unused()
+
+    def freeze_unused(self) -> None:
+        """The OFT head reads hidden states, so the LM's vocabulary projection never runs: it must not train (a
+        trainable parameter without a gradient stops DDP)."""
+        if self.head_name != "discrete":
+            self.llava.lm_head.requires_grad_(False)
 
     # ----- structure
     @property

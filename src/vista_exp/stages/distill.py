@@ -57,4 +57,5 @@ class DistillModule(StageModule):
         parts = self.losses(batch)
         b = len(batch["plain"]["input_ids"])
         for name, value in parts.items():
-            self.log(f"val/{'loss' if name == 'loss' else name + '_loss'}", value, batch_size=b, prog_bar=name == "loss")
+            self.log(f"val/{'loss' if name == 'loss' else name + '_loss'}", value, batch_size=b, prog_bar=name == "loss",
+                     sync_dist=True)  # the mean over every rank's share of the validation frames

@@ -47,7 +47,7 @@ class SFTModule(StageModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         loss, acc = self._step(batch)
         b = len(batch["input_ids"])
-        self.log("val/loss", loss, prog_bar=True, batch_size=b)
+        self.log("val/loss", loss, prog_bar=True, batch_size=b, sync_dist=True)  # over every rank's share
         if acc is not None:
             self.val_acc(acc)
             self.log("val/action_token_acc", self.val_acc, batch_size=b)

@@ -109,7 +109,7 @@ class TrackDPOModule(StageModule):
         lp = self.logprobs(batch)
         loss, chosen, rejected = dpo_loss(lp["pi_chosen"], lp["pi_rejected"], lp["ref_chosen"], lp["ref_rejected"], self.beta)
         b = len(batch["input_ids"])
-        self.log(f"{split}/loss", loss, prog_bar=True, batch_size=b)
+        self.log(f"{split}/loss", loss, prog_bar=True, batch_size=b, sync_dist=split == "val")
         values = {"reward_accuracy": (chosen > rejected).float().mean(), "reward_margin": (chosen - rejected).mean(),
                   "logp_chosen": lp["pi_chosen"].detach().mean(), "logp_rejected": lp["pi_rejected"].detach().mean()}
         for name, value in values.items():

@@ -1,0 +1,60 @@
+"""Global batches cut the same way whatever the number of devices.
+
+Each epoch is one seeded permutation of the training frames, cut into global batches of B. Global batch s
+is split into world x accumulation contiguous blocks of B / (world x accumulation) samples; rank r's k-th
+pass of step s reads block r x accumulation + k. So:
+
+- the samples of one optimizer step are the same for 1, 2 or 8 devices and any accumulation, and with every
+  loss a per-sample mean (all of ours are), averaging the passes' gradients (Lightning) and the ranks'
+  (DDP's all-reduce) gives the one-device gradient of the global batch, to float tolerance;
+- neighbouring samples 2i, 2i+1 of a global batch stay in one block when blocks are even, so Stage 1's
+  in-batch pairs (b, b^1) are the same pairs on any number of devices.
+
+Lightning would otherwise replace the sampler with a DistributedSampler (which deals samples round-robin
+and so changes the pairs); the trainer is built with use_distributed_sampler=False.
+"""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+import torch
+from torch.utils.data import Sampler
+
+from vista_exp.distributed import BatchPlan
+
+
+class GlobalBatchSampler(Sampler[list[int]]):
+    """Yields this rank's per-device batches (lists of dataset indices), `plan.accumulation` per step.
+
+    n: dataset length; the last incomplete global batch of an epoch is dropped (as drop_last=True)."""
+
+    def __init__(self, n: int, plan: BatchPlan, rank: int, seed: int):
+        if not 0 <= rank < plan.world:
+            raise ValueError(f"rank {rank} is outside a world of {plan.world}")
+        self.n, self.plan, self.rank, self.seed = int(n), plan, int(rank), int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Lightning calls this at every epoch start: each epoch draws a fresh permutation."""
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return (self.n // self.plan.global_batch) * self.plan.accumulation
+
+    def __iter__(self) -> Iterator[list[int]]:
+        g = torch.Generator().manual_seed(self.seed + self.epoch)
+        order = torch.randperm(self.n, generator=g).tolist()
+        B, b, k = self.plan.global_batch, self.plan.per_device, self.plan.accumulation
+        for start in range(0, self.n - B + 1, B):
+            for step in range(k):
+                block = start + (self.rank * k + step) * b
+                yield order[block:block + b]
+
+
+def rank_share(indices: list[int], rank: int, world: int) -> list[int]:
+    """Validation: rank r evaluates the r-th of `world` contiguous parts of `indices` (each sample once over all
+    ranks; contiguous, so Stage 1's validation pairs are those of one device except at the parts' edges)."""
+    size, extra = divmod(len(indices), world)
+    start = rank * size + min(rank, extra)
+    return indices[start:start + size + (rank < extra)]

@@ -1,0 +1,278 @@
+"""Past one device: global batches, strategies and launchers composed, config precedence, the shared-filesystem
+lock under concurrent processes, and a 2-process DDP run (gloo) through vista-run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from safetensors.torch import load_file
+
+from conftest import CONF
+
+BIN = Path(sys.executable).parent
+TRAINERS = ("cpu", "gpu", "ddp", "fsdp")
+LAUNCHERS = (None, "joblib", "submitit_local", "submitit_slurm", "slurm", "slurm_cpu", "local_gpu")
+PROFILES = ("smoke", "cpu", "gpu", "paper")
+
+
+# ----- global batches
+
+@pytest.mark.parametrize("world", [1, 2, 8])
+def test_the_papers_global_batches_split_over_1_2_and_8_devices(world):
+    from vista_exp.distributed import plan_batch
+
+    for global_batch, even in ((128, False), (16, True), (96, False)):
+        plan = plan_batch(global_batch, world, even=even)
+        assert plan.per_device * plan.accumulation * world == global_batch
+        assert (plan.per_device, plan.accumulation) == (global_batch // world, 1)
+    capped = plan_batch(128, world, max_per_device=4)
+    assert capped.per_device <= 4 and capped.per_device * capped.accumulation * world == 128
+    assert plan_batch(16, 8, even=True).per_device == 2
+
+
+def test_batches_that_do_not_split_are_refused_with_the_fix():
+    from vista_exp.distributed import plan_batch
+    from vista_exp.errors import VistaError
+
+    with pytest.raises(VistaError, match="does not divide over 8 devices") as err:
+        plan_batch(100, 8)
+    assert "104" in err.value.fix
+    with pytest.raises(VistaError, match="even per-device batch"):
+        plan_batch(16, 16, even=True)  # one sample per device: in-batch pairs would straddle devices
+    with pytest.raises(VistaError, match="even per-device batch"):
+        plan_batch(12, 2, max_per_device=1, even=True)  # passes of one sample cannot hold a pair
+    assert plan_batch(12, 2, max_per_device=2, even=True).accumulation == 3  # 6 per device: 3 passes of 2
+
+
+def test_every_device_count_and_accumulation_sees_the_same_global_batches_and_pairs():
+    from vista_exp.data.batching import GlobalBatchSampler
+    from vista_exp.distributed import BatchPlan
+
+    n, seed = 70, 3
+    one = list(GlobalBatchSampler(n, BatchPlan(16, 1, 16, 1), 0, seed))
+    for world, acc in ((2, 1), (4, 2), (8, 1)):
+        plan = BatchPlan(16, world, 16 // world // acc, acc)
+        ranks = [list(GlobalBatchSampler(n, plan, r, seed)) for r in range(world)]
+        assert all(len(r) == len(one) * acc for r in ranks)
+        for step, batch in enumerate(one):
+            parts = [b for r in ranks for b in r[step * acc:(step + 1) * acc]]
+            assert sorted(i for p in parts for i in p) == sorted(batch)
+            pairs = {tuple(p[i:i + 2]) for p in parts for i in range(0, len(p), 2)}
+            assert pairs == {tuple(batch[i:i + 2]) for i in range(0, 16, 2)}  # Stage 1's (b, b^1) pairs
+    sampler = GlobalBatchSampler(n, BatchPlan(16, 1, 16, 1), 0, seed)
+    sampler.set_epoch(1)
+    assert list(sampler) != one  # each epoch draws a new order
+
+
+# ----- composition and precedence
+
+def compose_job(*overrides: str, hydra_config: bool = False):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra_config)
+
+
+@pytest.mark.parametrize("trainer", TRAINERS)
+def test_every_trainer_launcher_and_profile_composes(trainer):
+    from omegaconf import OmegaConf
+
+    from vista_exp.distributed import world_size
+    from vista_exp.strategies import STRATEGIES
+    from vista_exp.train import stage_plan
+
+    for launcher in LAUNCHERS:
+        for profile in PROFILES:
+            args = [f"trainer={trainer}", f"profile={profile}", "data=libero_spatial"]
+            if launcher:
+                args.append(f"hydra/launcher={launcher}")
+            cfg = compose_job(*args, hydra_config=True)
+            assert cfg.trainer.strategy in STRATEGIES and int(cfg.trainer.num_nodes) == 1
+            if launcher:
+                assert "_target_" in cfg.hydra.launcher, (launcher, OmegaConf.to_yaml(cfg.hydra.launcher))
+            for key in ("stage0", "stage1", "stage2"):
+                plan = stage_plan(cfg, cfg[key])
+                assert plan.world == world_size(cfg.trainer) and plan.per_device * plan.accumulation * plan.world == plan.global_batch
+    slurm = compose_job("hydra/launcher=slurm", hydra_config=True).hydra.launcher
+    for key in ("partition", "account", "nodes", "gpus_per_node", "timeout_min", "max_num_timeout", "tasks_per_node"):
+        assert key in slurm
+
+
+def test_the_paper_profile_is_the_appendix_per_suite():
+    expected = {"libero_spatial": (60000, 20000), "libero_object": (60000, 30000), "libero_goal": (60000, 20000),
+                "libero_10": (80000, 30000)}
+    for suite, (stage0, stage2) in expected.items():
+        cfg = compose_job("profile=paper", f"data={suite}")
+        assert (cfg.stage0.max_steps, cfg.stage1.max_steps, cfg.stage2.max_steps) == (stage0, 60000, stage2)
+        assert (cfg.data.batch_size, cfg.stage1.batch_size, cfg.stage2.batch_size) == (128, 16, 96)
+        assert (cfg.stage0.lr, cfg.stage1.lr, cfg.stage2.lr) == (5e-4, 1e-5, 5e-4)
+        assert {cfg[k].schedule for k in ("stage0", "stage1", "stage2")} == {"constant"}
+        assert cfg.data.val_fraction == 0 and cfg.data.render_size == 256 and cfg.model.image_size == 224
+
+
+def test_experiment_values_win_over_the_profile_and_the_command_line_over_both(tmp_path):
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "experiment" / "lr_ablation.yaml").write_text(textwrap.dedent("""\
+        # @package _global_
+        stage1:
+          lr: 3e-5
+          max_steps: 77
+        """))
+    search = f"hydra.searchpath=[file://{tmp_path}]"
+    cfg = compose_job("profile=paper", "experiment=lr_ablation", search)
+    assert (cfg.stage1.lr, cfg.stage1.max_steps, cfg.stage1.batch_size) == (3e-5, 77, 16)  # the rest stays the profile's
+    cfg = compose_job("profile=paper", "experiment=lr_ablation", search, "stage1.lr=1e-6")
+    assert cfg.stage1.lr == 1e-6
+
+
+def test_the_artifact_hash_changes_with_the_world_size_and_the_data_not_its_path(store_path, tmp_path):
+    import shutil
+
+    from vista_exp.pipeline import record_hash, stage_record
+
+    base = ("profile=smoke", f"data.path={store_path}")
+    one = record_hash(stage_record(compose_job(*base), "stage0", None))
+    assert record_hash(stage_record(compose_job(*base, "trainer.devices=2"), "stage0", None)) != one
+    assert record_hash(stage_record(compose_job(*base, "data.max_per_device_batch=2"), "stage0", None)) != one
+    copy = shutil.copytree(store_path, tmp_path / "elsewhere")
+    assert record_hash(stage_record(compose_job("profile=smoke", f"data.path={copy}"), "stage0", None)) == one
+    from vista_exp.data.synthetic import write_synthetic_store
+
+    other = write_synthetic_store(tmp_path / "other", n_episodes=6, image_size=32, seed=1)
+    assert record_hash(stage_record(compose_job("profile=smoke", f"data.path={other}"), "stage0", None)) != one
+
+
+# ----- no parameter trains without a gradient
+
+@pytest.mark.parametrize("model,head", [("tiny", "discrete"), ("tiny", "oft"), ("prismatic_tiny", "discrete")])
+def test_every_trainable_parameter_gets_a_gradient_in_every_stage(store_path, tmp_path, model, head):
+    from vista_exp.train import build_datamodule, build_module, setup_stage
+
+    cfg = compose_job("profile=smoke", f"data.path={store_path}", f"model={model}", f"head={head}", "trainer.progress_bar=none",
+                      f"tracks.path={tmp_path}/tracks", "tracks.segment_length=8", "tracks.segment_stride=4",
+                      f"output_dir={tmp_path}")
+    from vista_exp.pipeline import ensure_tracks
+
+    ensure_tracks(cfg)
+    torch.manual_seed(0)
+    vla, dm, module = setup_stage(cfg, cfg.stage0)
+    for key in ("stage0", "stage1", "stage2"):
+        if key == "stage1" and head != "discrete":
+            continue
+        if key != "stage0":  # what setup_stage does with a parent policy, on the model in memory
+            vla.new_adapter(cfg[key].lora)
+            vla.train()
+            dm, module = build_datamodule(cfg, cfg[key], vla, dm.store), build_module(cfg, cfg[key], vla)
+        data, stage = dm, module
+        data.setup()
+        stage.zero_grad(set_to_none=True)
+        batch = next(iter(data.train_dataloader()))
+        stage.training_step(batch, 0).backward()
+        missing = [n for n, p in stage.named_parameters() if p.requires_grad and p.grad is None]
+        assert not missing, f"{key}: {len(missing)} trainable tensors without a gradient, e.g. {missing[:3]}"
+
+
+# ----- the shared-filesystem lock
+
+LOCK_HOLDER = textwrap.dedent("""\
+    import sys, time
+    from vista_exp.locks import shared_lock
+    with shared_lock(sys.argv[1], 60, "the test artifact"):
+        print("held", flush=True)
+        time.sleep(float(sys.argv[2]))
+    """)
+
+
+def test_a_killed_holders_lock_is_taken_over_and_a_waiter_names_the_holder(tmp_path):
+    from vista_exp.locks import shared_lock
+
+    lock = tmp_path / "store" / ".artifact.lock"
+    holder = subprocess.Popen([sys.executable, "-c", LOCK_HOLDER, str(lock), "2"], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    waiter = subprocess.run([sys.executable, "-c", LOCK_HOLDER, str(lock), "0"], capture_output=True, text=True, timeout=60)
+    assert waiter.returncode == 0 and f"pid {holder.pid} on" in waiter.stdout  # it waited, said for whom, then got it
+    holder.wait(timeout=30)
+    killed = subprocess.Popen([sys.executable, "-c", LOCK_HOLDER, str(lock), "600"], stdout=subprocess.PIPE, text=True)
+    assert killed.stdout.readline().strip() == "held"
+    os.kill(killed.pid, signal.SIGKILL)
+    killed.wait()
+    start = time.monotonic()
+    with shared_lock(lock, 30, "the test artifact"):
+        assert time.monotonic() - start < 10  # the dead holder's claim is taken over, not waited out
+    assert not (lock.parent / (lock.name + ".owner.json")).exists()
+
+
+def smoke_run(store, artifacts, out, *args, env=None):
+    cmd = [str(BIN / "vista-run"), "profile=smoke", f"data.path={store}", "logger=csv", "trainer.progress_bar=none",
+           "vc.enabled=false", "pipeline.evaluate=false", f"pipeline.artifacts={artifacts}", f"hydra.run.dir={out}", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+@pytest.mark.slow
+def test_two_jobs_needing_one_artifact_train_it_once(store_path, tmp_path):
+    from vista_exp.pipeline import trained_counts
+
+    artifacts = tmp_path / "artifacts"
+    jobs = [smoke_run(store_path, artifacts, tmp_path / f"job{i}", "pipeline.stages=[stage0]") for i in range(2)]
+    outs = [job.communicate(timeout=600) for job in jobs]
+    assert all(job.returncode == 0 for job in jobs), [o[1][-2000:] for o in outs]
+    assert trained_counts(artifacts) == {"stage0": 1}
+    said = "".join(o[0] for o in outs)
+    assert said.count("stage0 (sft): trained") == 1 and said.count("stage0 (sft): reused") == 1
+    folder = next(artifacts.glob("stage0-*"))
+    assert (folder / "COMPLETE").stat().st_mode & 0o777 == 0o666 & ~current_umask()
+    assert folder.stat().st_mode & 0o777 == 0o777 & ~current_umask()
+
+
+def current_umask() -> int:
+    from vista_exp.fileio import current_umask
+
+    return current_umask()
+
+
+# ----- DDP on the CPU through vista-run
+
+@pytest.mark.slow
+def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_path, tmp_path):
+    """2 processes (gloo) through vista-run at the global batch of 4: Stage 0 and Stage 1 train once, rank 0
+    alone writes, and Stage 0's weights equal a one-process run's at the same global batch."""
+    from vista_exp.pipeline import trained_counts
+
+    stages = ["pipeline.stages=[stage0,stage1]", "data.batch_size=4", f"tracks.path={tmp_path}/tracks",
+              "tracks.segment_length=8", "tracks.segment_stride=4"]
+    ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *stages, "trainer.devices=2", "trainer.strategy=ddp")
+    out, err = ddp.communicate(timeout=900)
+    assert ddp.returncode == 0, err[-3000:]
+    one = smoke_run(store_path, tmp_path / "one", tmp_path / "job_one", *stages)
+    out1, err1 = one.communicate(timeout=900)
+    assert one.returncode == 0, err1[-3000:]
+    assert trained_counts(tmp_path / "ddp") == {"stage0": 1, "stage1": 1}
+    assert out.count("stage0 (sft): trained") == 1  # printed by rank 0 only
+    assert not (tmp_path / "job_ddp" / ".ranks").exists() and (tmp_path / "job_ddp" / "pipeline.json").exists()
+    ddp_folder, one_folder = (next((tmp_path / d).glob("stage0-*")) for d in ("ddp", "one"))
+    assert ddp_folder.name != one_folder.name  # the world size is part of the hash
+    record = json.loads((ddp_folder / "record.json").read_text())
+    assert record["record"]["batch"] == {"global_batch": 4, "world": 2, "per_device": 2, "accumulation": 1}
+    a, b = (load_file(str(f / "policy" / "model.safetensors")) for f in (ddp_folder, one_folder))
+    assert set(a) == set(b)
+    worst = max((a[k] - b[k]).abs().max().item() for k in a)
+    assert worst < 1e-4, worst
+    seconds = {name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in
+               (("ddp", ddp_folder), ("one", one_folder))}
+    print(f"Stage 0, 6 steps at global batch 4: 2 processes {seconds['ddp']:.2f} s, 1 process {seconds['one']:.2f} s")
+
+
+def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):
+    proc = subprocess.run([str(BIN / "vista-run"), "-m", "profile=smoke", f"data.path={store_path}", "trainer.devices=2",
+                           "trainer.strategy=ddp", f"hydra.sweep.dir={tmp_path}/sweep", f"pipeline.artifacts={tmp_path}/a"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "ddp_spawn" in proc.stderr and "relaunch the sweep" in proc.stderr
+    assert not (tmp_path / "a").exists()
