@@ -276,3 +276,19 @@ def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "ddp_spawn" in proc.stderr and "relaunch the sweep" in proc.stderr
     assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.slow
+def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_path, tmp_path):
+    """In a multirun, ddp_spawn's workers live inside trainer.fit: the sweep is not relaunched, and the weights
+    rank 0 trained come back to the job's process, which saves them."""
+    common = ["profile=smoke", f"data.path={store_path}", "logger=csv", "trainer.progress_bar=none",
+              "vc.enabled=false", "pipeline.evaluate=false", "pipeline.stages=[stage0]", "data.batch_size=4"]
+    spawn = subprocess.run([str(BIN / "vista-run"), "-m", *common, "trainer.devices=2", "trainer.strategy=ddp_spawn", f"pipeline.artifacts={tmp_path}/spawn",
+                            f"hydra.sweep.dir={tmp_path}/sweep", "seed=0"], capture_output=True, text=True, timeout=600)
+    assert spawn.returncode == 0, spawn.stderr[-3000:]
+    one = subprocess.run([str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
+                         capture_output=True, text=True, timeout=600)
+    assert one.returncode == 0, one.stderr[-3000:]
+    a, b = (load_file(str(next((tmp_path / d).glob("stage0-*")) / "policy" / "model.safetensors")) for d in ("spawn", "one"))
+    assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-4

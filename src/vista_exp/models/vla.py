@@ -95,6 +95,19 @@ class VLA(nn.Module):
         self.action_head = OFTActionHead(d, self.action_dim, cfg.get("hidden"), str(cfg.mlp)).to(device)
         self.placeholder = nn.Parameter(torch.zeros(d, device=device)) if cfg.placeholder == "learned" else None
 
+    def __setstate__(self, state) -> None:
+        """Unpickled in another process (ddp_spawn's workers): transformers registers what each model class can
+        record (hidden states) only in __init__, which unpickling skips, so the Llava's vision features would come
+        back empty; register them again and let the capture hooks be installed afresh."""
+        super().__setstate__(state)
+        from transformers import PreTrainedModel
+        from transformers.utils import output_capturing
+
+        for module in self.modules():
+            if isinstance(module, PreTrainedModel):
+                output_capturing._CAN_RECORD_REGISTRY[module] = module._can_record_outputs
+                module.__dict__.pop("_output_capturing_hooks_installed", None)
+
     def new_adapter(self, lora_cfg) -> None:
         """The next stage's start: the current weights (adapter merged) frozen, a fresh LoRA adapter on top."""
         from vista_exp.models.lora import next_stage_adapter
