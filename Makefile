@@ -14,7 +14,13 @@ export MUJOCO_GL ?= egl
 DEMO_TASKS ?= [reach-v3,drawer-close-v3,button-press-topdown-v3,window-open-v3]
 RUN_ARGS ?=
 
-.PHONY: help install test demo libero-spatial bench clean
+TABLE_DIR ?= outputs/libero_table
+TABLE_DEMOS ?= 50
+# the paper's data is rendered at 256 px (PROFILE=paper); the CPU profile's stores at 128
+LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
+LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
+
+.PHONY: help install test demo libero-spatial libero-table bench clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -45,6 +51,13 @@ libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA an
 		pipeline.artifacts=$(LIBERO_DIR)/artifacts trainer=$(if $(filter cpu,$(PROFILE)),cpu,gpu) profile=$(PROFILE) logger=csv \
 		eval.execute_horizon=4,8 eval.record_vc=true $(if $(filter cpu,$(PROFILE)),eval.episodes_per_task=10,) hydra.sweep.dir=$(LIBERO_DIR)/runs $(RUN_ARGS)
 	$(BIN)/vista-report $(LIBERO_DIR)/runs
+
+libero-table: $(STAMP) ## the paper's LIBERO table: demonstrations of the four suites, then VISTA / OpenVLA-8step / OpenVLA-1step on each at 8-4 -> report
+	for suite in $(LIBERO_SUITES); do $(BIN)/vista-demos data=$$suite data.render_size=$(LIBERO_RENDER) demos.per_task=$(TABLE_DEMOS) || exit 1; done
+	$(BIN)/vista-run -m experiment=vista,openvla_8step,openvla_1step data=$(shell echo $(LIBERO_SUITES) | tr ' ' ',') eval=libero \
+		data.render_size=$(LIBERO_RENDER) eval.execute_horizon=4 pipeline.artifacts=$(TABLE_DIR)/artifacts \
+		trainer=$(if $(filter cpu,$(PROFILE)),cpu,gpu) profile=$(PROFILE) logger=csv hydra.sweep.dir=$(TABLE_DIR)/runs $(RUN_ARGS)
+	$(BIN)/vista-report $(TABLE_DIR)/runs
 
 bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.md
 	$(BIN)/python benchmarks/run_all.py
