@@ -137,7 +137,8 @@ def check_model(name: str, steps: int, max_batch: int, device: str) -> list[dict
     trainer = ["trainer=gpu", "trainer.precision=bf16-mixed"] if device == "cuda" else ["trainer=cpu"]
     overrides = ["profile=gpu", *trainer, f"model={name}", f"data.path={store}", "logger=csv", "vc.enabled=false",
                  "trainer.progress_bar=none", "trainer.limit_val_batches=0", "trainer.enable_checkpointing=false",
-                 "data.val_fraction=0", "data.num_workers=4", f"tracks.path={OUT}/tracks_12x{size}", f"trainer.max_steps={steps}"]
+                 "data.val_fraction=0", "data.num_workers=4", f"tracks.path={OUT}/tracks_12x{size}", "tracks.segment_length=null",
+                 f"trainer.max_steps={steps}"]
     if name == "prismatic_tiny":
         overrides += ["model/lora=all_linear", f"model.image_size={size}", "model.vision.featurizer.patch=14",
                       "model.vision.fused_featurizer.patch=14"]
