@@ -164,7 +164,7 @@ def check_model(name: str, steps: int, max_batch: int, device: str) -> list[dict
 
 
 def table(rows: list[dict], device_name: str, peak: float | None) -> str:
-    lines = [f"## GPU check (`benchmarks/gpu_check.py`)\n", f"{device_name}; LoRA r=32 on every linear layer, bf16-mixed, "
+    lines = ["## GPU check (`benchmarks/gpu_check.py`)\n", f"{device_name}; LoRA r=32 on every linear layer, bf16-mixed, "
              f"{WARMUP} warm-up steps untimed; MFU against {peak / 1e12:.0f} TFLOP/s dense bf16.\n" if peak else
              f"{device_name}; no bf16 peak known for it, so no MFU.\n",
              "| model | stage | per-device batch | step (s) | tokens/s | samples/s | peak memory (GiB) | MFU |",

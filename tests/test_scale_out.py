@@ -14,10 +14,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import CONF
 from hydra import compose, initialize_config_dir
 from safetensors.torch import load_file
-
-from conftest import CONF
 
 BIN = Path(sys.executable).parent
 TRAINERS = ("cpu", "gpu", "ddp", "fsdp")
@@ -265,6 +264,14 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     assert set(a) == set(b)
     worst = max((a[k] - b[k]).abs().max().item() for k in a)
     assert worst < 1e-4, worst
+    # a later stage names its parent relatively: the whole store still loads after a move
+    from vista_exp.models.policy import load_policy
+
+    moved = tmp_path / "moved" / "store"
+    moved.parent.mkdir()
+    (tmp_path / "ddp").rename(moved)
+    assert load_policy(next(moved.glob("stage1-*")) / "policy").head_name == "discrete"
+    ddp_folder = moved / ddp_folder.name
     seconds = {name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in
                (("ddp", ddp_folder), ("one", one_folder))}
     print(f"Stage 0, 6 steps at global batch 4: 2 processes {seconds['ddp']:.2f} s, 1 process {seconds['one']:.2f} s")
@@ -292,3 +299,62 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
     assert one.returncode == 0, one.stderr[-3000:]
     a, b = (load_file(str(next((tmp_path / d).glob("stage0-*")) / "policy" / "model.safetensors")) for d in ("spawn", "one"))
     assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-4
+
+
+def test_ranks_follow_rank_zeros_decisions_and_stop_when_it_fails(tmp_path, monkeypatch):
+    import threading
+
+    from vista_exp.distributed import RankChannel
+    from vista_exp.errors import VistaError
+
+    monkeypatch.setenv("VISTA_RUN_ID", "test")
+    other = RankChannel(tmp_path, 1, 2, timeout=30)  # started before rank 0, as SLURM may start it
+    zero = RankChannel(tmp_path, 0, 2, timeout=30)
+    threading.Timer(0.5, zero.decide, ("stage0", {"action": "reuse"})).start()
+    assert other.decision("stage0") == {"action": "reuse"}
+    threading.Timer(0.5, zero.abort, ("stage1 diverged",)).start()
+    start = time.monotonic()
+    with pytest.raises(VistaError, match="rank 0 stopped: stage1 diverged"):
+        other.decision("stage1")
+    assert time.monotonic() - start < 5
+    zero.folder.joinpath("abort.json").unlink()
+    closing = threading.Timer(0.5, zero.close, (False,))  # the folder goes (rank 0's output guard after a failure)
+    closing.start()
+    with pytest.raises(VistaError, match="removed its decisions"):
+        other.decision("stage2")
+    closing.join()
+    zero = RankChannel(tmp_path, 0, 2, timeout=30)
+    other.done()
+    zero.close(others_started=True)
+    assert not (tmp_path / ".ranks").exists()
+
+
+@pytest.mark.parametrize("model", ["tiny", "prismatic_tiny"])
+def test_gradient_checkpointing_gives_the_same_loss_and_gradients(store_path, tmp_path, model):
+    from vista_exp.models.policy import set_gradient_checkpointing
+    from vista_exp.train import setup_stage
+
+    cfg = compose_job("profile=smoke", f"data.path={store_path}", f"model={model}", f"output_dir={tmp_path}")
+    torch.manual_seed(0)
+    vla, dm, module = setup_stage(cfg, cfg.stage0)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    grads = []
+    for on in (False, True):
+        set_gradient_checkpointing(vla, on)
+        vla.train()
+        vla.zero_grad(set_to_none=True)
+        loss = vla.loss(batch)
+        loss.backward()
+        grads.append((loss.item(), {n: p.grad.clone() for n, p in vla.named_parameters() if p.grad is not None}))
+    (l0, g0), (l1, g1) = grads
+    assert abs(l0 - l1) < 1e-6 and g0.keys() == g1.keys()
+    assert max((g0[k] - g1[k]).abs().max().item() for k in g0) < 1e-5
+
+
+def test_an_evaluation_only_job_refuses_to_train(store_path, tmp_path):
+    proc = subprocess.run([str(BIN / "vista-run"), "profile=smoke", f"data.path={store_path}", "pipeline.stages=[stage0]",
+                           "pipeline.train=false", f"pipeline.artifacts={tmp_path}/a", f"hydra.run.dir={tmp_path}/job"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "pipeline.train=false" in proc.stderr and "pipeline.train=true" in proc.stderr
+    assert not list((tmp_path / "a").glob("stage0-*"))

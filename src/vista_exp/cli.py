@@ -18,6 +18,7 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object]) -> Call
     """A console entry point composing conf/<config_name>.yaml; user errors become one message, exit 2
     (caught inside Hydra's handler, which would otherwise print a traceback), and the job's output folder
     loses what this command created in it (outputs.OutputGuard, in every command's hydra.callbacks)."""
+    from vista_exp.distributed import rank_from_env
     from vista_exp.outputs import discard_job_output
 
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
@@ -25,7 +26,8 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object]) -> Call
         try:
             run(cfg)
         except VistaError as err:
-            discard_job_output()
+            if rank_from_env() == 0:  # ranks > 0 share rank 0's job folder: only rank 0 tidies it
+                discard_job_output()
             exit_with(err)
 
     return main

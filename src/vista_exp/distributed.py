@@ -137,6 +137,7 @@ class RankChannel:
     def __init__(self, job: Path, rank: int, world: int, timeout: float):
         self.folder = Path(job) / ".ranks" / job_run_id()
         self.rank, self.world, self.timeout = int(rank), int(world), float(timeout)
+        self._saw_rank0 = False  # a folder that disappears after rank 0 was seen means rank 0 is gone
         if self.rank == 0:
             self.folder.mkdir(parents=True, exist_ok=True)
             write_json(self.folder / "rank0.json", {"pid": os.getpid(), "host": socket.gethostname()})
@@ -171,9 +172,16 @@ class RankChannel:
             self.folder.parent.rmdir()  # only if no other run's folder is left
 
     def _check_rank0(self) -> None:
-        abort = self.folder / "abort.json"
-        if abort.exists():
-            raise VistaError(f"rank 0 stopped: {read_json(abort)['reason']}", "see rank 0's message above")
+        reason = None
+        with contextlib.suppress(OSError, ValueError, KeyError):
+            reason = read_json(self.folder / "abort.json")["reason"]
+        if reason is not None:
+            raise VistaError(f"rank 0 stopped: {reason}", "see rank 0's message above")
+        if not (self.folder / "rank0.json").exists():
+            if self._saw_rank0:  # rank 0 removed the folder: it failed (the output guard tidies up), or it ended
+                raise VistaError("rank 0 stopped and removed its decisions", "see rank 0's message above")
+            return  # rank 0 has not started yet (ranks launched together by SLURM or torchrun)
+        self._saw_rank0 = True
         with contextlib.suppress(OSError, ValueError, KeyError):
             zero = read_json(self.folder / "rank0.json")
             if zero["host"] == socket.gethostname():
