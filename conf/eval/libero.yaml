@@ -11,8 +11,11 @@ env_seed: 0                     # OpenVLA seeds each task's simulator once, with
 wait_action: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
 render_size: null               # rendered image side; null = the training store's (a different value is an error)
-workers: 2                      # parallel processes, one environment and one policy copy each
-threads: 1                      # torch threads per worker
+num_envs: 2                     # simulators run side by side in subprocesses (gymnasium AsyncVectorEnv), one batched policy; 0 = the per-process runner below
+batch_size: null                # most environments served by one policy call; null = num_envs
+device: auto                    # where the policy runs: auto = cuda when available, else cpu
+workers: 2                      # num_envs=0 only: parallel processes, one environment and one policy copy each
+threads: 1                      # num_envs=0 only: torch threads per worker
 video: true                     # write one rollout video per task
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame
 unnorm_key: null                # a released OpenVLA snapshot as policy: its statistics key; null = <suite> or <suite>_no_noops

@@ -7,6 +7,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from vista_exp.cli import hydra_command
+from vista_exp.envs import env_class
 from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
 from vista_exp.fileio import atomic_path, write_json
@@ -23,7 +24,7 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
 
 
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
-    from vista_exp.envs import env_class, resolve_tasks
+    from vista_exp.envs import resolve_tasks
     from vista_exp.models.policy import policy_info
 
     policy_dir = Path(str(cfg.policy))
@@ -71,10 +72,64 @@ def render_size(info: dict, requested) -> int:
     return int(trained or requested or 128)
 
 
+def settings_key(jobs: list[EvalJob], setup: dict) -> str:
+    """What decides the episodes (the policy, the protocol, the plan), not how fast they are run: episodes in
+    an episodes file written under another key are not resumed."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir")} for j in jobs]
+    return hashlib.sha256(json.dumps([plan, setup["protocol"]], sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Path) -> list:
+    """Every planned episode's result: those already in out/episodes.jsonl (same settings) and the rest, run now
+    and appended one line each as they finish. eval.num_envs > 0: vectorised simulators and one batched
+    policy in this process; 0: the per-process runner (eval.workers processes, a policy copy each)."""
+    from vista_exp.eval.episodes import EpisodesFile
+
+    e = cfg.eval
+    log = EpisodesFile(out / "episodes.jsonl", settings_key(jobs, setup))
+    done = log.resume(jobs, independent=env_class(setup["suite"]).episodes_independent)
+    remaining = sum(len(j.seeds) for j in jobs) - len(done)
+    if remaining and int(e.num_envs) > 0:
+        from tqdm import tqdm
+
+        from vista_exp.eval.vector import VectorRunner
+        from vista_exp.models import load_policy
+
+        policy = load_policy(jobs[0].policy, device=eval_device(str(e.device)), unnorm_key=jobs[0].unnorm_key)
+        bar = tqdm(total=remaining, desc="evaluation", unit="ep")
+        wins = [0, 0]
+
+        def progress(result) -> None:
+            wins[0] += result.success
+            wins[1] += 1
+            bar.set_postfix(success=f"{wins[0]}/{wins[1]} ({100 * wins[0] / wins[1]:.0f}%)")
+            bar.update(1)
+
+        try:
+            VectorRunner(policy, jobs, int(e.num_envs), e.get("batch_size")).run(log.append, done, progress)
+        finally:
+            bar.close()
+    elif remaining:
+        for result in run_jobs([j for j in jobs], int(e.workers), skip=done):
+            log.append(result)
+    return log.results(jobs)
+
+
+def eval_device(name: str) -> str:
+    """eval.device: auto = cuda when available (the policy runs once, in the evaluating process)."""
+    import torch
+
+    return ("cuda" if torch.cuda.is_available() else "cpu") if name == "auto" else name
+
+
 def run(cfg: DictConfig) -> dict:
     jobs, setup = plan(cfg)
     out = Path(cfg.output_dir)
-    results = run_jobs(jobs, int(cfg.eval.workers))
+    results = evaluate_episodes(cfg, jobs, setup, out)
     summaries = {"policy": summarize([r for r in results if not r.blind])}
     if cfg.eval.blind_baseline:
         summaries["blind (blank image)"] = summarize([r for r in results if r.blind])
@@ -89,7 +144,7 @@ def run(cfg: DictConfig) -> dict:
     write_json(out / "results.json", report)
     table = (f"## {setup['suite']}, RHC {report['rhc']}, {e.episodes_per_task} episodes per task\n\n"
              f"success rate [Wilson 95% interval] (successes/episodes)\n\n{markdown_table(summaries)}\n\n"
-             f"wall time: simulator {main['sim_seconds']:.0f} s, policy {main['policy_seconds']:.0f} s (summed over workers)\n")
+             f"wall time: simulator {main['sim_seconds']:.0f} s, policy {main['policy_seconds']:.0f} s (summed over episodes)\n")
     with atomic_path(out / "results.md") as tmp:
         tmp.write_text(table)
     print(table)

@@ -169,6 +169,36 @@ def ensure_tracks(cfg: DictConfig) -> None:
         annotate(cfg)
 
 
+# evaluation settings that change how fast episodes run, not what they are (the runners give the same episodes)
+NOT_RESULTS = ("workers", "threads", "num_envs", "batch_size")
+
+
+def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:
+    """The evaluation of the policy artifact `policy_hash` under cfg.eval, as an artifact of its own
+    (<artifacts>/eval-<hash>/): reused when finished (a sweep over Stage 2 settings re-evaluates only the new
+    policies), resumed from its episodes file when a run was cut off, locked while it runs."""
+    from vista_exp.evaluate import run as evaluate
+
+    settings = {k: v for k, v in _plain(cfg.eval).items() if k not in NOT_RESULTS}
+    digest = record_hash({"version": ARTIFACT_VERSION, "policy": policy_hash, "eval": settings})
+    root = Path(str(cfg.pipeline.artifacts))
+    folder = root / f"eval-{digest[:12]}"
+    if not is_complete(folder):
+        with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the evaluation {folder.name}"):
+            if not is_complete(folder):
+                # evaluated in place: its episodes file survives a kill, and the next run resumes it
+                evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "output_dir": str(folder)}))
+                (folder / MARKER).write_text(digest + "\n")
+                print(f"evaluation: {folder}")
+                report = read_json(folder / "results.json")
+                report.update({"evaluation": str(folder), "evaluation_reused": False})
+                return report
+    print(f"evaluation: reused {folder}")
+    report = read_json(folder / "results.json")
+    report.update({"evaluation": str(folder), "evaluation_reused": True})
+    return report
+
+
 def check_stages(cfg: DictConfig) -> list[str]:
     keys = [str(k) for k in cfg.pipeline.stages]
     if not keys:
@@ -245,11 +275,10 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
                          "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name}}
     write_json(job / "pipeline.json", info)
     if cfg.pipeline.evaluate:
-        from vista_exp.evaluate import run as evaluate
-
-        report = evaluate(OmegaConf.create({"policy": info["policy"], "eval": _plain(cfg.eval), "output_dir": str(job)}))
+        report = ensure_evaluation(cfg, info["policy"], parent_hash)
         report.update({"pipeline": info})
         write_json(job / "results.json", report)
+        shutil.copyfile(Path(report["evaluation"]) / "results.md", job / "results.md")
         info = report
     if ranks is not None:
         ranks.close(others_started=launched_externally() or any(s["trained"] for s in steps))
@@ -260,10 +289,15 @@ def trained_counts(artifacts: str | os.PathLike) -> dict[str, int]:
     """How many artifacts of each stage key the store holds (each was trained exactly once)."""
     counts: dict[str, int] = {}
     for folder in Path(artifacts).iterdir():
-        if folder.is_dir() and is_complete(folder):
+        if folder.is_dir() and is_complete(folder) and folder.name.startswith("stage"):
             key = folder.name.split("-", 1)[0]
             counts[key] = counts.get(key, 0) + 1
     return counts
+
+
+def evaluation_count(artifacts: str | os.PathLike) -> int:
+    """How many finished evaluations the store holds (each was run exactly once)."""
+    return sum(1 for f in Path(artifacts).glob("eval-*") if is_complete(f))
 
 
 def artifact_record(folder: str | os.PathLike) -> dict:

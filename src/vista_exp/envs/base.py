@@ -63,6 +63,9 @@ class SimEnv:
     instruction: str
     action_dim: int
     max_steps: int
+    # whether an episode depends only on its own seed, not on what the simulator played before it (evaluation
+    # may then resume after any finished episode; otherwise a cut-off task is played again from its start)
+    episodes_independent: bool = False
 
     @classmethod
     def default_max_steps(cls, suite: str) -> int:

@@ -1,8 +1,9 @@
 """Closed-loop evaluation of a policy in a simulator with receding horizon control (RHC).
 
 The policy predicts a chunk of H actions; the first `execute_horizon` of them are executed
-before the next query (H-H: the paper's "8-8", H-4: "8-4"). Tasks run in parallel processes,
-each with its own environment and its own copy of the policy.
+before the next query (H-H: the paper's "8-8", H-4: "8-4"). This module is the sequential runner: tasks
+run in parallel processes, each with its own environment and its own copy of the policy (eval.num_envs=0).
+eval/vector.py is the default, vectorised one, which gives the same episodes.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ class EpisodeResult:
     sim_seconds: float
     blind: bool = False
     vc: list[list[float]] | None = None   # per policy query: VC per action token [M]
+    actions: str | None = None            # action_digest of the executed actions
 
 
 def openvla_gripper(action: np.ndarray) -> np.ndarray:
@@ -57,6 +59,20 @@ def openvla_gripper(action: np.ndarray) -> np.ndarray:
     a = action.copy()
     a[..., -1] = -np.sign(2 * a[..., -1] - 1)
     return a
+
+
+def vc_generator(seed: int, query: int):
+    """The generator of an episode's query-th VC measurement (the same however episodes are batched)."""
+    import torch
+
+    return torch.Generator().manual_seed(seed * 100_003 + query)
+
+
+def action_digest(actions: list[np.ndarray]) -> str:
+    """sha256 of the executed actions (float32): two runs executed the same actions iff their digests agree."""
+    import hashlib
+
+    return hashlib.sha256(np.asarray(actions, np.float32).tobytes()).hexdigest()[:16]
 
 
 class RecedingHorizonPolicy:
@@ -75,6 +91,8 @@ class RecedingHorizonPolicy:
 
     def reset(self, seed: int = 0) -> None:
         self.queue, self.vc, self.seed = [], [], seed
+        if hasattr(self.policy, "reset"):  # a stateful policy (the scripted expert) starts each episode afresh
+            self.policy.reset()
 
     def measure_vc(self, image: np.ndarray) -> list[float]:
         """VC per action token of the policy at this observation (seeded per episode and query)."""
@@ -85,8 +103,7 @@ class RecedingHorizonPolicy:
 
         builder = self.policy.sample_builder(augment=False)
         batch = collate([builder.prompt_only(image, self.instruction, self.policy.prompt)], self.policy.tokenizer.pad_id)
-        generator = torch.Generator().manual_seed(self.seed * 100_003 + len(self.vc))
-        return visual_conditioning(self.policy, batch, generator)[0].tolist()
+        return visual_conditioning(self.policy, batch, [vc_generator(self.seed, len(self.vc))])[0].tolist()
 
     def view(self, image: np.ndarray) -> np.ndarray:
         """What the policy sees: with center_crop, OpenVLA's evaluation crop at the model's input size (resize
@@ -128,12 +145,13 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
         sim_s += time.perf_counter() - t0
         rhc.reset(seed)
         frames = [obs["image"]] if job.video_dir and i == 0 else None
-        success, steps = False, 0
+        success, steps, executed = False, 0, []
         while True:
             t0 = time.perf_counter()
             action = rhc(obs)
             if job.gripper == "openvla":
                 action = openvla_gripper(action)
+            executed.append(action)
             t1 = time.perf_counter()
             obs, success, done, _ = env.step(action)
             t2 = time.perf_counter()
@@ -145,7 +163,7 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
         if frames is not None:
             write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
         results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind,
-                                     vc=list(rhc.vc) if rhc.record_vc else None))
+                                     vc=list(rhc.vc) if rhc.record_vc else None, actions=action_digest(executed)))
     return results
 
 
@@ -174,19 +192,22 @@ def run_job(job: EvalJob) -> list[EpisodeResult]:
         env.close()
 
 
-def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[EpisodeResult]:
-    """Run evaluation jobs in `workers` spawned processes (GL contexts must not cross fork()); a worker's
-    error or death ends the evaluation at once (workers.map_in_workers)."""
+def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True, skip=frozenset()):
+    """Run evaluation jobs in `workers` spawned processes (GL contexts must not cross fork()), yielding each
+    job's results as it finishes; a worker's error or death ends the evaluation at once (workers.map_in_workers).
+    skip: (blind, task, seed) episodes already done."""
+    import dataclasses
+
     from tqdm import tqdm
 
-    results: list[EpisodeResult] = []
+    jobs = [dataclasses.replace(j, seeds=tuple(s for s in j.seeds if (j.blind, j.task, s) not in skip)) for j in jobs]
+    jobs = [j for j in jobs if j.seeds]
     total = sum(len(j.seeds) for j in jobs)
     video_dirs = sorted({j.video_dir for j in jobs if j.video_dir})
     with tqdm(total=total, desc="evaluation", unit="ep", disable=not progress) as bar:
         for rows in map_in_workers(run_job, jobs, workers, "evaluation job", video_dirs):
-            results += rows
+            yield from rows
             bar.update(len(rows))
-    return sorted(results, key=lambda r: (r.blind, r.task, r.seed))
 
 
 def summarize(results: list[EpisodeResult]) -> dict:
@@ -236,6 +257,10 @@ class ExpertChunkPolicy:
         from vista_exp.envs import make_expert
 
         self.expert, self.horizon = make_expert(env), horizon
+
+    def reset(self) -> None:
+        """A new episode: the expert plans afresh (RecedingHorizonPolicy.reset calls this)."""
+        self.expert.reset()
 
     def act(self, images, instructions) -> np.ndarray:
         a = np.asarray(self.expert({}), np.float32)

@@ -1,4 +1,5 @@
-"""Rollout videos (mp4 through OpenCV's bundled ffmpeg), written atomically."""
+"""Rollout videos in H.264 (yuv420p, through imageio-ffmpeg's bundled ffmpeg): the codec browsers, W&B and
+GitHub play. Written atomically."""
 
 from __future__ import annotations
 
@@ -11,14 +12,22 @@ from vista_exp.fileio import atomic_path
 
 
 def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 20, scale: int = 2) -> Path:
-    """frames: RGB uint8 [H, W, 3] each; upscaled by `scale` with nearest neighbour so small renders stay legible."""
+    """frames: RGB uint8 [H, W, 3] each; upscaled by `scale` with nearest neighbour so small renders stay legible
+    (and the sides even, as yuv420p needs)."""
+    import imageio_ffmpeg
+
     path = Path(path)
     h, w = frames[0].shape[:2]
+    size = (w * scale + (w * scale) % 2, h * scale + (h * scale) % 2)
     with atomic_path(path) as tmp:
         out = tmp.with_suffix(".mp4")
-        writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w * scale, h * scale))
-        for f in frames:
-            writer.write(cv2.resize(f[:, :, ::-1], (w * scale, h * scale), interpolation=cv2.INTER_NEAREST))
-        writer.release()
+        writer = imageio_ffmpeg.write_frames(str(out), size, fps=fps, codec="libx264", pix_fmt_in="rgb24",
+                                             pix_fmt_out="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
+        writer.send(None)  # start ffmpeg
+        try:
+            for f in frames:
+                writer.send(np.ascontiguousarray(cv2.resize(f, size, interpolation=cv2.INTER_NEAREST)))
+        finally:
+            writer.close()
         out.replace(tmp)
     return path

@@ -21,6 +21,7 @@ from torchmetrics import Metric
 
 from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
+from vista_exp.models.vla import per_row
 
 SUPPORTS = ("full", "action_bins")
 
@@ -35,7 +36,7 @@ def diffusion_noise(pixels: torch.Tensor, steps: int = 999, beta_start: float = 
                     generator: torch.Generator | None = None) -> torch.Tensor:
     """pixels [B, 3, S, S] (model-normalized) after `steps` of forward diffusion, in closed form."""
     abar = alpha_bar(steps, beta_start, beta_end)
-    eps = torch.randn(pixels.shape, generator=generator, dtype=pixels.dtype, device=pixels.device)
+    eps = per_row(torch.randn, pixels.shape, generator, pixels.device, pixels.dtype)  # a list: one generator per row
     return abar ** 0.5 * pixels + (1 - abar) ** 0.5 * eps
 
 

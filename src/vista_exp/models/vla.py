@@ -52,6 +52,17 @@ def position_ids(attention_mask: torch.Tensor) -> torch.Tensor:
     return (attention_mask.long().cumsum(-1) - 1).clamp(min=0)
 
 
+def per_row(draw, shape, generator, device=None, dtype=None) -> torch.Tensor:
+    """draw(shape) from `generator`, or, given one generator per row (a list), each row [shape[1:]] from its own:
+    a row's numbers then do not depend on which other rows share its batch (a batched evaluation draws what
+    one environment alone would)."""
+    if not isinstance(generator, (list, tuple)):
+        return draw(shape, generator=generator, device=device, dtype=dtype)
+    if len(generator) != shape[0]:
+        raise ValueError(f"{len(generator)} generators for {shape[0]} rows")
+    return torch.stack([draw(tuple(shape[1:]), generator=g, dtype=dtype) for g in generator]).to(device)
+
+
 def unused_for_head(head: str) -> tuple[str, ...]:
     """Module-name prefixes of the backbone that never run with `head` (the OFT head never runs lm_head)."""
     return () if head == "discrete" else ("lm_head.",)
@@ -286,7 +297,7 @@ class VLA(nn.Module):
         logits = logits[:, offset:end].float()
         if self.temperature > 0:
             # Gumbel-max: argmax(l/T + G) is an exact draw from softmax(l/T), without multinomial's per-call cost
-            u = torch.rand(logits.shape, generator=generator, device=logits.device).clamp_(1e-20, 1.0)
+            u = per_row(torch.rand, logits.shape, generator, logits.device).clamp_(1e-20, 1.0)
             logits = logits / self.temperature - torch.log(-torch.log(u))
         return logits.argmax(-1) + offset
 

@@ -1,0 +1,95 @@
+"""One evaluation slot as a gymnasium Env, so gymnasium's AsyncVectorEnv runs the simulators in subprocesses.
+
+A slot plays the episodes it is given one after another: `begin(assignments)` (through AsyncVectorEnv.call,
+which every slot receives) starts slot i's next episode, assignments[i] = (task, seed, fresh) or None to
+carry on. Starting an episode builds a new simulator when `fresh` (a job's first episode), resets it (a seed, or the
+suite's fixed initial state number `seed`), and plays the protocol's wait steps. `step` advances the
+episode; once it has ended the slot idles (steps are ignored and cost nothing) until it is given another.
+The vector env runs with autoreset disabled: the runner, not gymnasium, decides what each slot plays next.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+
+
+class EvalSlotEnv(gym.Env):
+    """obs: {"image": uint8 [S, S, 3]}; info: success, sim_seconds (this call's simulator time), idle."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, slot: int, suite: str, render_size: int, env_options: dict, init_states: bool,
+                 env_seed: int | None, wait_steps: int, wait_action: tuple[float, ...]):
+        from vista_exp.envs import env_class
+
+        self.slot, self.suite, self.render_size, self.env_options = slot, suite, int(render_size), dict(env_options)
+        self.init_states, self.env_seed = bool(init_states), env_seed
+        self.wait_steps, self.wait_action = int(wait_steps), np.asarray(wait_action)
+        dim = env_class(suite).action_dim
+        self.observation_space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (self.render_size, self.render_size, 3), np.uint8)})
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float64)
+        self.env, self.task, self.init, self.obs, self.active, self.expert = None, None, None, None, False, None
+
+    def _empty(self) -> dict:
+        return {"image": np.zeros((self.render_size, self.render_size, 3), np.uint8)}
+
+    def begin(self, assignments: list) -> tuple[dict, str, float] | None:
+        """Start assignments[self.slot] = (task, seed, fresh: a new simulator): (obs, instruction, simulator
+        seconds); None when this slot is not assigned."""
+        episode = assignments[self.slot]
+        if episode is None:
+            return None
+        task, seed, fresh = episode
+        start = time.perf_counter()
+        if fresh or task != self.task:  # every job starts in a new simulator, as in the sequential runner
+            from vista_exp.envs import make_env
+
+            if self.env is not None:
+                self.env.close()
+            self.env = make_env(self.suite, task, image_size=self.render_size, **self.env_options)
+            self.task = task
+            self.init = self.env.init_states() if self.init_states else None
+        # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
+        obs = self.env.reset(seed=None if self.init is not None and self.env_seed is not None else seed,
+                             init_state=None if self.init is None else self.init[seed])
+        for _ in range(self.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
+            obs, _, _, _ = self.env.step(self.wait_action)
+        self.obs, self.active, self.expert = {"image": obs["image"]}, True, None
+        return self.obs, self.env.instruction, time.perf_counter() - start
+
+    def expert_chunk(self, wanted: list[bool], horizon: int) -> np.ndarray | None:
+        """The scripted expert's action repeated over a chunk [horizon, D] (it reads the simulator state, which
+        lives in this process); None when this slot was not asked."""
+        if not wanted[self.slot]:
+            return None
+        if self.expert is None:
+            from vista_exp.envs import make_expert
+
+            self.expert = make_expert(self.env)
+            self.expert.reset()
+        action = np.asarray(self.expert({}), np.float32)
+        return np.repeat(action[None], horizon, axis=0)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.active = False
+        return self._empty(), {}
+
+    def step(self, action):
+        if not self.active:
+            return self.obs if self.obs is not None else self._empty(), 0.0, True, False, {"idle": True, "success": False,
+                                                                                          "sim_seconds": 0.0}
+        start = time.perf_counter()
+        obs, success, done, _ = self.env.step(action)
+        self.obs = {"image": obs["image"]}
+        self.active = not done
+        return self.obs, float(success), bool(done), False, {"idle": False, "success": bool(success),
+                                                             "sim_seconds": time.perf_counter() - start}
+
+    def close(self):
+        if self.env is not None:
+            self.env.close()
+            self.env = None

@@ -1,0 +1,227 @@
+"""Vectorised evaluation: the simulators in gymnasium's AsyncVectorEnv subprocesses, one policy in this process.
+
+`eval.num_envs` slots (eval/gym_env.py) play the jobs' episodes: a slot whose episode ends takes the next
+seed of its task, and when the task has none left, the next task (in a fresh simulator). At every step, the
+slots whose receding-horizon queue is empty are served together: one batched `policy.act` (KV-cache
+decoding over the batch for the discrete head, one pass for OFT), and, with visual conditioning recorded,
+one batched VC measurement whose random draws come from each episode's own generators, so every number
+an episode produces is the one it would produce alone (and the sequential runner's, which tests check).
+Each finished episode is handed to `on_result` at once (the evaluation appends it to its episodes file).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from vista_exp.eval.runner import (
+    EpisodeResult,
+    EvalJob,
+    RecedingHorizonPolicy,
+    action_digest,
+    env_options,
+    openvla_gripper,
+    vc_generator,
+)
+
+EXPERT = "expert"  # policy=EXPERT: each slot's scripted expert acts (checks the loop itself, no model)
+
+
+@dataclass
+class Slot:
+    """What one slot is playing: the episode, its receding-horizon queue and what it has recorded so far."""
+
+    job: EvalJob
+    seed: int
+    first: bool                              # the first episode of its (task, variant): its video is written
+    instruction: str = ""
+    image: np.ndarray | None = None
+    queue: list[np.ndarray] = field(default_factory=list)
+    steps: int = 0
+    policy_seconds: float = 0.0
+    sim_seconds: float = 0.0
+    executed: list[np.ndarray] = field(default_factory=list)
+    vc: list[list[float]] = field(default_factory=list)
+    frames: list[np.ndarray] | None = None
+
+
+def make_vector_env(job: EvalJob, num_envs: int):
+    import gymnasium as gym
+
+    from vista_exp.eval.gym_env import EvalSlotEnv
+
+    make = [functools.partial(EvalSlotEnv, i, job.suite, job.render_size, env_options(job), job.init_states, job.env_seed,
+                              job.wait_steps, tuple(job.wait_action)) for i in range(num_envs)]
+    # spawn: GL contexts and h5py handles must not cross fork()
+    return gym.vector.AsyncVectorEnv(make, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
+
+
+def check_jobs(jobs: list[EvalJob]) -> None:
+    keys = {(j.policy, j.suite, j.render_size, j.execute_horizon, j.max_steps, j.wait_steps, j.init_states, j.env_seed,
+             j.fast_render, j.gripper) for j in jobs}
+    if len(keys) != 1:
+        raise ValueError("one vectorised evaluation runs one policy under one protocol; these jobs differ")
+
+
+class VectorRunner:
+    """Runs EvalJobs' episodes over `num_envs` simulator slots with one batched policy.
+
+    policy: a VLA (anything with .horizon, .act(images, instructions) -> [B, H, D]) or EXPERT."""
+
+    def __init__(self, policy, jobs: list[EvalJob], num_envs: int, batch_size: int | None = None):
+        check_jobs(jobs)
+        self.policy, self.jobs = policy, jobs
+        self.num_envs = max(1, min(int(num_envs), sum(len(j.seeds) for j in jobs)))
+        self.batch_size = int(batch_size or self.num_envs)
+        job = jobs[0]
+        horizon = policy.horizon if policy != EXPERT else 8
+        # the same checks and image preparation as the sequential runner
+        self.rhc = RecedingHorizonPolicy(policy if policy != EXPERT else _Horizon(horizon), "", job.execute_horizon,
+                                         center_crop=job.center_crop)
+        self.horizon = horizon
+
+    def queues(self, done: set[tuple[bool, str, int]] = frozenset()) -> deque:
+        """One queue of pending seeds per job (variant, task), in a fixed order; `done` (blind, task, seed) skipped.
+        A slot plays one job's episodes in order in one simulator, as the sequential runner does: on LIBERO an
+        episode depends on what its simulator played before (MuJoCo's warm start, the stream seeded once per
+        task), so only this keeps every episode identical to the sequential runner's."""
+        order = deque()
+        for job in sorted(self.jobs, key=lambda j: (j.blind, j.task)):
+            seeds = deque((seed, i == 0) for i, seed in enumerate(job.seeds) if (job.blind, job.task, seed) not in done)
+            if seeds:
+                order.append((job, seeds))
+        return order
+
+    def run(self, on_result: Callable[[EpisodeResult], None], done: Iterable[tuple[bool, str, int]] = (),
+            progress: Callable[[EpisodeResult], None] | None = None) -> None:
+        pending = self.queues(set(done))
+        if not pending:
+            return
+        vec = make_vector_env(self.jobs[0], min(self.num_envs, len(pending)))
+        try:
+            self._loop(vec, pending, on_result, progress)
+        finally:
+            vec.close(terminate=True)
+
+    def _begin(self, vec, slots: list[Slot | None], free: list[int], pending: deque) -> None:
+        """Give each free slot the next seed of its job, or, when its job is done, the next job (a fresh simulator)."""
+        assignments = [None] * vec.num_envs
+        for i in free:
+            previous = slots[i]
+            seeds = self.owned.get(i)
+            fresh = not seeds
+            if fresh:
+                if not pending:
+                    slots[i] = None
+                    self.owned.pop(i, None)
+                    continue
+                job, seeds = pending.popleft()
+                self.owned[i] = seeds
+            else:
+                job = previous.job
+            seed, first = seeds.popleft()
+            slots[i] = Slot(job, seed, first)
+            assignments[i] = (job.task, seed, fresh)
+        if not any(a is not None for a in assignments):
+            return
+        for i, started in enumerate(vec.call("begin", assignments)):
+            if started is not None:
+                obs, instruction, seconds = started
+                slot = slots[i]
+                slot.image, slot.instruction, slot.sim_seconds = obs["image"], instruction, seconds
+                slot.frames = [obs["image"]] if slot.job.video_dir and slot.first else None
+
+    def _serve(self, vec, slots: list[Slot | None], need: list[int]) -> None:
+        """Fill the queues of the slots in `need` with one batched policy call (and one batched VC measurement)."""
+        start = time.perf_counter()
+        if self.policy == EXPERT:
+            chunks = dict(zip(need, [c for c in vec.call("expert_chunk", [i in need for i in range(vec.num_envs)], self.horizon)
+                                     if c is not None]))
+        else:
+            chunks = {}
+            for at in range(0, len(need), self.batch_size):
+                part = need[at:at + self.batch_size]
+                images = [self.view(slots[i]) for i in part]
+                for i, chunk in zip(part, self.policy.act(images, [slots[i].instruction for i in part])):
+                    chunks[i] = chunk
+                measured = [i for i in part if slots[i].job.record_vc and not slots[i].job.blind]
+                if measured:
+                    self.measure_vc(slots, measured, {i: img for i, img in zip(part, images)})
+        share = (time.perf_counter() - start) / len(need)
+        for i in need:
+            slots[i].queue = list(chunks[i][: slots[i].job.execute_horizon])
+            slots[i].policy_seconds += share
+
+    def view(self, slot: Slot) -> np.ndarray:
+        if slot.job.blind:
+            return np.zeros((slot.job.render_size, slot.job.render_size, 3), np.uint8)
+        return self.rhc.view(slot.image)
+
+    def measure_vc(self, slots: list[Slot | None], rows: list[int], images: dict[int, np.ndarray]) -> None:
+        from vista_exp.data.samples import collate
+        from vista_exp.eval.visual_conditioning import visual_conditioning
+
+        builder = self.policy.sample_builder(augment=False)
+        device = next(self.policy.parameters()).device
+        batch = collate([builder.prompt_only(images[i], slots[i].instruction, self.policy.prompt) for i in rows],
+                        self.policy.tokenizer.pad_id)
+        batch = {k: v.to(device) for k, v in batch.items()}
+        generators = [vc_generator(slots[i].seed, len(slots[i].vc)) for i in rows]
+        for i, values in zip(rows, visual_conditioning(self.policy, batch, generators).cpu()):
+            slots[i].vc.append(values.tolist())
+
+    def _loop(self, vec, pending: deque, on_result, progress) -> None:
+        from vista_exp.eval.video import write_video
+
+        vec.reset()
+        self.owned: dict[int, deque] = {}  # slot -> the seeds of its job still to play
+        slots: list[Slot | None] = [None] * vec.num_envs
+        self._begin(vec, slots, list(range(vec.num_envs)), pending)
+        dim = vec.single_action_space.shape[0]
+        while any(s is not None for s in slots):
+            active = [i for i, s in enumerate(slots) if s is not None]
+            need = [i for i in active if not slots[i].queue]
+            if need:
+                self._serve(vec, slots, need)
+            actions = np.zeros((vec.num_envs, dim))
+            for i in active:
+                action = slots[i].queue.pop(0)
+                if slots[i].job.gripper == "openvla":
+                    action = openvla_gripper(action)
+                slots[i].executed.append(action)
+                actions[i] = action
+            obs, _, terminated, _, info = vec.step(actions)
+            finished = []
+            for i in active:
+                slot = slots[i]
+                slot.steps += 1
+                slot.sim_seconds += float(info["sim_seconds"][i])
+                slot.image = obs["image"][i].copy()  # the vector env's shared buffer is overwritten by the next step
+                if slot.frames is not None:
+                    slot.frames.append(slot.image)
+                if terminated[i]:
+                    job = slot.job
+                    result = EpisodeResult(job.task, slot.seed, bool(info["success"][i]), slot.steps, slot.policy_seconds,
+                                           slot.sim_seconds, job.blind, vc=list(slot.vc) if job.record_vc and not job.blind else None,
+                                           actions=action_digest(slot.executed))
+                    if slot.frames is not None:
+                        write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", slot.frames)
+                    on_result(result)
+                    if progress is not None:
+                        progress(result)
+                    finished.append(i)
+            if finished:
+                self._begin(vec, slots, finished, pending)
+
+
+class _Horizon:
+    """Stands in for a policy where only the chunk length is needed (the expert's chunks)."""
+
+    def __init__(self, horizon: int):
+        self.horizon = horizon

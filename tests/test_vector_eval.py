@@ -1,0 +1,194 @@
+"""The vectorised evaluation: the same episodes as the sequential runner (scripted expert and trained smoke
+policies, discrete and OFT, Meta-World and LIBERO), an episodes file that survives a kill, and evaluations
+reused as artifacts by vista-run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from conftest import CONF  # noqa: E402
+
+BIN = Path(sys.executable).parent
+MW = ["reach-v3", "drawer-close-v3"]
+COMPARED = ("task", "seed", "blind", "success", "steps", "actions", "vc")
+
+
+def job(suite: str, task: str, seeds, policy="expert", **kw):
+    from vista_exp.eval.runner import EvalJob
+
+    libero = suite.startswith("libero")
+    defaults = dict(policy=policy, suite=suite, task=task, seeds=tuple(seeds), init_states=libero, render_size=32,
+                    execute_horizon=4, max_steps=40 if libero else 120, wait_steps=10 if libero else 0,
+                    wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0), gripper="env", blind=False,
+                    video_dir=None, threads=1, env_seed=0 if libero else None)
+    defaults.update(kw)
+    return EvalJob(**defaults)
+
+
+def sequential(jobs, policy):
+    """Today's runner, job by job in this process (one environment per job, its episodes in order)."""
+    from vista_exp.envs import make_env
+    from vista_exp.eval.runner import ExpertChunkPolicy, env_options, rollout_episodes
+
+    out = []
+    for j in jobs:
+        with make_env(j.suite, j.task, image_size=j.render_size, **env_options(j)) as env:
+            out += rollout_episodes(env, ExpertChunkPolicy(env, 8) if policy == "expert" else policy, j)
+    return out
+
+
+def vectorised(jobs, policy, num_envs=2):
+    from vista_exp.eval.vector import EXPERT, VectorRunner
+
+    out = []
+    VectorRunner(EXPERT if policy == "expert" else policy, jobs, num_envs).run(out.append)
+    return out
+
+
+def same_episodes(a, b):
+    """Success, steps and the executed actions exactly equal; visual conditioning to float tolerance (a batched
+    teacher-forced pass sums in another order than a batch of one; its random draws are the episode's own)."""
+    import numpy as np
+
+    key = lambda r: (r.blind, r.task, r.seed)  # noqa: E731
+    rows = [[{f: getattr(r, f) for f in COMPARED} for r in sorted(x, key=key)] for x in (a, b)]
+    assert [{k: v for k, v in r.items() if k != "vc"} for r in rows[0]] == [{k: v for k, v in r.items() if k != "vc"} for r in rows[1]]
+    for x, y in zip(*rows):
+        assert (x["vc"] is None) == (y["vc"] is None)
+        if x["vc"] is not None:
+            np.testing.assert_allclose(np.array(x["vc"]), np.array(y["vc"]), rtol=1e-3, atol=1e-5)
+    return rows[0]
+
+
+@pytest.mark.slow
+def test_the_vectorised_runner_plays_the_experts_metaworld_episodes_exactly():
+    jobs = [job("metaworld_mt10", t, [10**9 + i for i in range(3)]) for t in MW]
+    rows = same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))
+    assert len(rows) == 6 and all(r["success"] for r in rows)
+
+
+@pytest.mark.slow
+def test_the_vectorised_runner_plays_the_experts_libero_episodes_exactly():
+    from vista_exp.envs import task_names
+
+    jobs = [job("libero_spatial", t, [0, 1, 2]) for t in task_names("libero_spatial")[:2]]
+    assert len(same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))) == 6
+
+
+@pytest.fixture(scope="module")
+def mw_policies(tmp_path_factory):
+    """A Meta-World store (2 tasks x 2 demonstrations, 32 px) and a smoke-trained policy per head."""
+    from vista_exp.demos import run as demos
+    from vista_exp.train import run as train
+
+    root = tmp_path_factory.mktemp("vec")
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        demos(compose(config_name="demos", overrides=[f"data.path={root}/store", "data.render_size=32", "demos.per_task=2",
+                                                       "demos.block=1", "demos.workers=1", f"data.tasks=[{','.join(MW)}]"]))
+        policies = {}
+        for head in ("discrete", "oft"):
+            cfg = compose(config_name="config", overrides=["profile=smoke", "data=metaworld_mt10", f"data.path={root}/store",
+                                                           f"data.tasks=[{','.join(MW)}]", "data.render_size=32", f"head={head}",
+                                                           "logger=csv", "trainer.progress_bar=none", f"output_dir={root}/{head}"])
+            train(cfg)
+            policies[head] = root / head / "policy"
+    return root, policies
+
+
+@pytest.mark.slow
+def test_a_trained_greedy_policy_gives_the_sequential_runners_episodes(mw_policies):
+    from vista_exp.models import load_policy
+
+    _, policies = mw_policies
+    policy = load_policy(policies["discrete"])
+    jobs = [job("metaworld_mt10", t, [10**9, 10**9 + 1], policy=str(policies["discrete"]), max_steps=40, record_vc=True) for t in MW]
+    jobs.append(dataclasses.replace(jobs[0], blind=True, record_vc=False))
+    rows = same_episodes(sequential(jobs, policy), vectorised(jobs, policy, num_envs=3))
+    assert len(rows) == 6 and all((r["vc"] is not None) == (not r["blind"]) for r in rows)
+
+
+@pytest.mark.slow
+def test_an_oft_policy_runs_vectorised_with_one_batched_pass(mw_policies):
+    """OFT's actions are continuous: a batched pass equals single ones to float tolerance (not bit for bit, so
+    the episodes are compared in their chunks, not their digests)."""
+    import numpy as np
+
+    from vista_exp.envs import make_env
+    from vista_exp.models import load_policy
+
+    _, policies = mw_policies
+    policy = load_policy(policies["oft"])
+    images = []
+    for task in MW:
+        with make_env("metaworld_mt10", task, image_size=32) as env:
+            images.append(env.reset(seed=10**9)["image"])
+    instructions = ["reach the red goal", "close the drawer"]
+    batched = policy.act(images, instructions)
+    single = np.concatenate([policy.act([i], [t]) for i, t in zip(images, instructions)])
+    np.testing.assert_allclose(batched, single, atol=1e-5)
+    jobs = [job("metaworld_mt10", t, [10**9, 10**9 + 1], policy=str(policies["oft"]), max_steps=30) for t in MW]
+    rows = vectorised(jobs, policy, num_envs=2)
+    assert sorted((r.task, r.seed) for r in rows) == sorted((t, s) for t in MW for s in (10**9, 10**9 + 1))
+    assert all(r.steps == 30 or r.success for r in rows)
+
+
+def vista_eval(policy, out, *extra):
+    return [str(BIN / "vista-eval"), f"policy={policy}", "eval.episodes_per_task=3", "eval.max_steps=60", "eval.video=false",
+            f"hydra.run.dir={out}", *extra]
+
+
+def strip_timing(results: dict) -> dict:
+    return [{k: v for k, v in e.items() if not k.endswith("_seconds")} for e in results["episodes"]]
+
+
+@pytest.mark.slow
+def test_a_killed_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
+    _, policies = mw_policies
+    whole = subprocess.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
+    assert whole.returncode == 0, whole.stderr[-2000:]
+    episodes = tmp_path / "cut" / "episodes.jsonl"
+    proc = subprocess.Popen(vista_eval(policies["discrete"], tmp_path / "cut"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= 2):
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    kept = episodes.read_text().count("\n")
+    assert 2 <= kept < 6 and not (tmp_path / "cut" / "results.json").exists()
+    again = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut"), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", "cut"))
+    assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
+    assert episodes.read_text().count("\n") == 6
+    other = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True,
+                           text=True, timeout=600)
+    assert other.returncode == 2 and "another evaluation" in other.stderr  # never mixes settings in one file
+
+
+@pytest.mark.slow
+def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_policies, tmp_path):
+    from vista_exp.pipeline import evaluation_count
+
+    root, _ = mw_policies
+    base = [str(BIN / "vista-run"), "experiment=openvla_8step", "profile=smoke", "data=metaworld_mt10", f"data.path={root}/store",
+            f"data.tasks=[{','.join(MW)}]", "data.render_size=32", "logger=csv", "trainer.progress_bar=none", "vc.enabled=false",
+            f"pipeline.artifacts={tmp_path}/artifacts", "eval.max_steps=30"]
+    runs = [subprocess.run([*base, f"hydra.run.dir={tmp_path}/{name}", *extra], capture_output=True, text=True, timeout=600)
+            for name, extra in (("a", []), ("b", ["eval.num_envs=1"]), ("c", ["eval.execute_horizon=8"]))]
+    assert all(r.returncode == 0 for r in runs), [r.stderr[-1500:] for r in runs]
+    assert "evaluation: reused" not in runs[0].stdout and "evaluation: reused" in runs[1].stdout
+    assert "evaluation: reused" not in runs[2].stdout and evaluation_count(tmp_path / "artifacts") == 2
+    a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("a", "b"))
+    assert a["episodes"] == b["episodes"] and b["evaluation_reused"] and (tmp_path / "b" / "results.md").exists()
