@@ -192,3 +192,22 @@ def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_po
     assert "evaluation: reused" not in runs[2].stdout and evaluation_count(tmp_path / "artifacts") == 2
     a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("a", "b"))
     assert a["episodes"] == b["episodes"] and b["evaluation_reused"] and (tmp_path / "b" / "results.md").exists()
+
+
+@pytest.mark.slow
+def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
+    from vista_exp.report.tables import collect
+
+    _, policies = mw_policies
+    for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
+        proc = subprocess.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    parts = [json.loads((tmp_path / "shards" / i / "results.json").read_text()) for i in "01"]
+    assert sorted(len(p["episodes"]) for p in parts) == [3, 3]  # 6 episodes, dealt alternately
+    [merged] = collect(tmp_path / "shards")
+    [whole] = collect(tmp_path / "whole")
+    assert (merged.successes, merged.episodes, merged.per_task.keys()) == (whole.successes, whole.episodes, whole.per_task.keys())
+    strip = lambda rows: sorted((e["task"], e["seed"], e["success"], e["steps"], e["actions"]) for e in rows)  # noqa: E731
+    assert strip(merged.episodes_detail) == strip(whole.episodes_detail) and merged.method == "discrete"
+    bad = subprocess.run(vista_eval(policies["discrete"], tmp_path / "bad", "eval.shard=2/2"), capture_output=True, text=True)
+    assert bad.returncode == 2 and "no shard 2 among 2" in bad.stderr

@@ -58,8 +58,41 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
                     video_dir, int(e.threads), bool(e.get("record_vc", False)), protocol["fast_render"],
                     protocol["center_crop"], protocol["env_seed"], meta.get("unnorm_key"))
             for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
+    jobs = take_shard(jobs, e.get("shard"), env_class(suite).episodes_independent)
     return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"],
                   "protocol": protocol}
+
+
+def parse_shard(spec) -> tuple[int, int] | None:
+    """eval.shard "i/n" -> (i, n), 0 <= i < n; None = every episode."""
+    if spec in (None, ""):
+        return None
+    try:
+        i, n = (int(x) for x in str(spec).split("/"))
+    except ValueError:
+        raise VistaError(f"eval.shard={spec!r} is not i/n", "write the shard as i/n, e.g. eval.shard=0/4 (shards 0..3 of 4)") from None
+    if not 0 <= i < n:
+        raise VistaError(f"eval.shard={spec} has no shard {i} among {n}", f"use 0/{n} .. {n - 1}/{n}")
+    return i, n
+
+
+def take_shard(jobs: list[EvalJob], spec, independent: bool) -> list[EvalJob]:
+    """Shard i of n of the planned episodes: every n-th episode (in the fixed order variant, task, seed) where
+    episodes are independent, else every n-th task (a task's episodes depend on each other: they stay together).
+    The n shards together are exactly the unsharded evaluation; vista-report merges them."""
+    import dataclasses
+
+    shard = parse_shard(spec)
+    if shard is None:
+        return jobs
+    i, n = shard
+    ordered = sorted(jobs, key=lambda j: (j.blind, j.task))
+    if not independent:
+        return [j for k, j in enumerate(ordered) if k % n == i]
+    episodes = [(j, s) for j in ordered for s in j.seeds]
+    mine = {(j.blind, j.task, s) for k, (j, s) in enumerate(episodes) if k % n == i}
+    kept = [dataclasses.replace(j, seeds=tuple(s for s in j.seeds if (j.blind, j.task, s) in mine)) for j in ordered]
+    return [j for j in kept if j.seeds]
 
 
 def render_size(info: dict, requested) -> int:
@@ -119,6 +152,14 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
     return log.results(jobs)
 
 
+def jobs_unsharded(cfg: DictConfig) -> list[EvalJob]:
+    """The whole plan, whatever eval.shard says: its settings key names what shards of one evaluation share."""
+    from omegaconf import OmegaConf
+
+    whole = OmegaConf.merge(cfg, {"eval": {"shard": None}})
+    return plan(whole)[0]
+
+
 def eval_device(name: str) -> str:
     """eval.device: auto = cuda when available (the policy runs once, in the evaluating process)."""
     import torch
@@ -138,7 +179,8 @@ def run(cfg: DictConfig) -> dict:
     report = {"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
               "suite": setup["suite"], "execute_horizon": int(e.execute_horizon), "horizon": setup["horizon"],
               "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}", "episodes_per_task": int(e.episodes_per_task),
-              "protocol": setup["protocol"], "policy": str(cfg.policy), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
+              "protocol": setup["protocol"], "policy": str(cfg.policy), "shard": e.get("shard"),
+              "evaluation_key": settings_key(jobs_unsharded(cfg), setup), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
               "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
               "episodes": main["episodes_detail"]}
     write_json(out / "results.json", report)

@@ -96,8 +96,6 @@ class RecedingHorizonPolicy:
 
     def measure_vc(self, image: np.ndarray) -> list[float]:
         """VC per action token of the policy at this observation (seeded per episode and query)."""
-        import torch
-
         from vista_exp.data.samples import collate
         from vista_exp.eval.visual_conditioning import visual_conditioning
 

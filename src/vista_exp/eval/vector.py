@@ -85,17 +85,23 @@ class VectorRunner:
         self.rhc = RecedingHorizonPolicy(policy if policy != EXPERT else _Horizon(horizon), "", job.execute_horizon,
                                          center_crop=job.center_crop)
         self.horizon = horizon
+        from vista_exp.envs import env_class
+
+        self.independent = env_class(job.suite).episodes_independent
 
     def queues(self, done: set[tuple[bool, str, int]] = frozenset()) -> deque:
         """One queue of pending seeds per job (variant, task), in a fixed order; `done` (blind, task, seed) skipped.
-        A slot plays one job's episodes in order in one simulator, as the sequential runner does: on LIBERO an
-        episode depends on what its simulator played before (MuJoCo's warm start, the stream seeded once per
-        task), so only this keeps every episode identical to the sequential runner's."""
+        Where episodes depend on what their simulator played before (LIBERO: MuJoCo's warm start, the stream
+        seeded once per task), a slot plays one job's episodes in order in one simulator, as the sequential runner
+        does, which keeps every episode identical to its; there are then at most as many busy slots as tasks.
+        Where they do not (Meta-World: every reset seeded), each episode is an entry of its own, for any slot."""
         order = deque()
         for job in sorted(self.jobs, key=lambda j: (j.blind, j.task)):
-            seeds = deque((seed, i == 0) for i, seed in enumerate(job.seeds) if (job.blind, job.task, seed) not in done)
-            if seeds:
-                order.append((job, seeds))
+            seeds = [(seed, i == 0) for i, seed in enumerate(job.seeds) if (job.blind, job.task, seed) not in done]
+            if self.independent:  # any slot may play any episode: one queue entry each
+                order.extend((job, deque([s])) for s in seeds)
+            elif seeds:
+                order.append((job, deque(seeds)))
         return order
 
     def run(self, on_result: Callable[[EpisodeResult], None], done: Iterable[tuple[bool, str, int]] = (),
@@ -115,16 +121,17 @@ class VectorRunner:
         for i in free:
             previous = slots[i]
             seeds = self.owned.get(i)
-            fresh = not seeds
-            if fresh:
+            if seeds:
+                job, fresh = previous.job, False
+            else:
                 if not pending:
                     slots[i] = None
                     self.owned.pop(i, None)
                     continue
                 job, seeds = pending.popleft()
                 self.owned[i] = seeds
-            else:
-                job = previous.job
+                # a new job starts in a new simulator, unless its episodes are independent and the slot has its task
+                fresh = not (self.independent and previous is not None and previous.job == job)
             seed, first = seeds.popleft()
             slots[i] = Slot(job, seed, first)
             assignments[i] = (job.task, seed, fresh)

@@ -38,27 +38,55 @@ class Result:
     stages: tuple = ()              # the pipeline's artifacts: ({"stage", "name", "artifact", ...}, ...)
 
 
+def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
+    """results.json files of the shards of one evaluation (eval.shard=i/n, the same evaluation_key) as one
+    result over all their episodes; the per-task and overall rates are recomputed from the episodes."""
+    from vista_exp.eval.runner import EpisodeResult, summarize
+
+    whole, groups = [], {}
+    for path, r in found:
+        if r.get("shard") and r.get("evaluation_key"):
+            groups.setdefault((r["evaluation_key"], r.get("rhc")), []).append((path, r))
+        else:
+            whole.append((path, r))
+    fields = set(EpisodeResult.__dataclass_fields__)
+    for (_, _), parts in groups.items():
+        shards = sorted({r["shard"] for _, r in parts})
+        n = int(shards[0].split("/")[1])
+        if len(shards) < n:
+            print(f"note: {len(shards)} of {n} shards of the evaluation in {parts[0][0].parent} are here; merged what there is")
+        episodes = {(e["blind"], e["task"], e["seed"]): e for _, r in parts for e in r.get("episodes", [])}
+        main = summarize([EpisodeResult(**{k: v for k, v in e.items() if k in fields}) for e in episodes.values() if not e["blind"]])
+        merged = dict(parts[0][1])
+        merged.update({"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
+                       "episodes": list(episodes.values()), "shard": f"{len(shards)} of {n} merged"})
+        merged.pop("variants", None)
+        whole.append((parts[0][0], merged))
+    return whole
+
+
 def collect(root: str | os.PathLike) -> list[Result]:
-    """Every results.json written by vista-run below `root`."""
+    """Every results.json below `root`: vista-run jobs (with their method settings) and plain vista-eval
+    folders (named by their policy folder), shards of one evaluation merged."""
     root = Path(root)
     if not root.exists():
         raise VistaError(f"no run folder at '{root}'", "pass the folder of a vista-run job or multirun (hydra.sweep.dir)")
+    # evaluation artifacts (<artifacts>/eval-*/, with a COMPLETE marker) are reported through the jobs that used them
+    found = [(path, read_json(path)) for path in sorted(root.rglob("results.json")) if not (path.parent / "COMPLETE").exists()]
     results = []
-    for path in sorted(root.rglob("results.json")):
-        r = read_json(path)
+    for path, r in merge_shards([(p, r) for p, r in found if "per_task" in r]):
         p = r.get("pipeline")
-        if not p:
-            continue  # a plain vista-eval folder: no method settings to report against
-        s = p["settings"]
+        # a plain vista-eval folder: the method is its policy's folder (…/<name>/policy -> <name>)
+        s = p["settings"] if p else {"experiment": Path(str(r.get("policy", "policy"))).parent.name or "policy"}
         variant = r["variants"]["policy"] if "variants" in r else r
         n = sum(t["episodes"] for t in r["per_task"].values())
         k = sum(t["successes"] for t in r["per_task"].values())
         results.append(Result(str(path.parent), s.get("experiment") or "run", r["suite"], r["rhc"], s.get("gamma"),
                               s.get("distill_loss"), s.get("head", "discrete"), k, n, float(variant["success_rate"]),
                               tuple(variant["ci95"]), r["per_task"], int(r.get("horizon", 8)),
-                              tuple(e for e in r.get("episodes", []) if not e.get("blind")), tuple(p.get("stages", []))))
+                              tuple(e for e in r.get("episodes", []) if not e.get("blind")), tuple((p or {}).get("stages", []))))
     if not results:
-        raise VistaError(f"no vista-run results.json below '{root}'", "run `vista-run ...` (it writes results.json into each job folder)")
+        raise VistaError(f"no results.json below '{root}'", "run `vista-run ...` or `vista-eval ...` (each writes results.json)")
     return label_variants(results)
 
 

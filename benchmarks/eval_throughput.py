@@ -1,0 +1,133 @@
+"""Episodes per minute: the vectorised runner (simulator subprocesses, one batched policy) against the
+per-process runner (eval.num_envs=0: eval.workers processes, a policy copy each, batch of one), same
+policy, same seeds, same cores, on Meta-World and LIBERO-Spatial, with and without visual conditioning;
+and the policy's share of the wall time in each.
+
+The policies are the cpu profile's tiny model trained for a few steps (speed does not depend on how well it
+acts; every episode runs its whole step budget). Usage: MUJOCO_GL=egl python benchmarks/eval_throughput.py
+[--episodes 6] [--steps 80] [--num-envs 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import torch
+from common import OUT, compose, machine, write_section
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+MW = ["reach-v3", "drawer-close-v3"]
+
+
+def policies() -> dict[str, str]:
+    """A 4-DoF policy from Meta-World demonstrations and a 7-DoF one from a generated store, 64 px."""
+    from vista_exp.data.synthetic import write_synthetic_store
+    from vista_exp.train import run as train
+
+    made = {}
+    store = OUT / "eval_mw_store"
+    if not (store / "stats.json").exists():
+        from hydra import compose as hydra_compose
+        from hydra import initialize_config_dir
+
+        from vista_exp.cli import CONF_DIR
+        from vista_exp.demos import run as demos
+
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            demos(hydra_compose(config_name="demos", overrides=[f"data.path={store}", "data.render_size=64", "demos.per_task=2",
+                                                              "demos.block=1", "demos.workers=2", f"data.tasks=[{','.join(MW)}]"]))
+    seven = OUT / "eval_7dof_store"
+    if not (seven / "stats.json").exists():
+        write_synthetic_store(seven, n_episodes=8, image_size=64, seed=0)
+    for name, data in (("metaworld", ["data=metaworld_mt10", f"data.path={store}", f"data.tasks=[{','.join(MW)}]",
+                                      "data.render_size=64"]),
+                       ("libero", [f"data.path={seven}"])):
+        out = OUT / f"eval_policy_{name}"
+        if not (out / "policy" / "policy.json").exists():
+            train(_cfg(out, data))
+        made[name] = str(out / "policy")
+    return made
+
+
+def _cfg(out, data):
+    """The smoke profile's Stage 0 at 64 px, into out/."""
+    from omegaconf import OmegaConf
+
+    cfg = compose("profile=smoke", "model.image_size=64", "logger=csv", "trainer.progress_bar=none", "vc.enabled=false", *data)
+    OmegaConf.set_struct(cfg, False)
+    cfg.output_dir = str(out)
+    return cfg
+
+
+def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
+    from vista_exp.envs import task_names
+    from vista_exp.eval.runner import EvalJob
+
+    libero = suite == "libero_spatial"
+    # LIBERO's slots each play one task's episodes in order (its episodes depend on the simulator's history):
+    # as many tasks as slots, the same number of episodes in all
+    tasks = task_names(suite)[:5] if libero else MW
+    per_task = max(1, episodes * 2 // 5) if libero else episodes
+    seeds = tuple(range(per_task)) if libero else tuple(10**9 + i for i in range(per_task))
+    return [EvalJob(policy, suite, t, seeds, libero, 64, 4, steps, 10 if libero else 0,
+                    (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0), "env", False, None, 1, record_vc=vc,
+                    env_seed=0 if libero else None) for t in tasks]
+
+
+def per_process(jobs) -> tuple[float, float, int]:
+    from vista_exp.eval.runner import run_jobs
+
+    start = time.perf_counter()
+    rows = list(run_jobs(jobs, workers=2, progress=False))
+    wall = time.perf_counter() - start
+    policy = sum(r.policy_seconds for r in rows) / max(1e-9, sum(r.policy_seconds + r.sim_seconds for r in rows))
+    return wall, policy, len(rows)
+
+
+def vectorised(jobs, num_envs: int) -> tuple[float, float, int]:
+    from vista_exp.eval.vector import VectorRunner
+    from vista_exp.models import load_policy
+
+    torch.set_num_threads(2)
+    start = time.perf_counter()
+    policy = load_policy(jobs[0].policy)
+    rows = []
+    VectorRunner(policy, jobs, num_envs).run(rows.append)
+    wall = time.perf_counter() - start
+    # the policy runs in this process only: its time over the wall time (slot shares add up to each call's time)
+    return wall, sum(r.policy_seconds for r in rows) / wall, len(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=10, help="Meta-World: episodes per task (2 tasks); LIBERO: 2/5 of it on 5 tasks")
+    parser.add_argument("--steps", type=int, default=120, help="step budget per episode")
+    parser.add_argument("--num-envs", type=int, default=8)
+    args = parser.parse_args()
+    made = policies()
+    rows = []
+    for suite, name in (("metaworld_mt10", "metaworld"), ("libero_spatial", "libero")):
+        for vc in (False, True):
+            jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
+            base_wall, base_policy, n = per_process(jobs)
+            vec_wall, vec_policy, m = vectorised(jobs, args.num_envs if suite == "metaworld_mt10" else len(jobs))
+            assert n == m
+            rows.append(f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
+                        f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |")
+            print(rows[-1], flush=True)
+    write_section("eval_throughput", "\n".join([
+        f"## Evaluation throughput (`MUJOCO_GL=egl python benchmarks/eval_throughput.py --episodes {args.episodes} "
+        f"--steps {args.steps} --num-envs {args.num_envs}`)\n",
+        f"{machine()}; tiny model at 64 px, RHC 8-4, {args.steps} steps per episode; Meta-World 2 tasks x {args.episodes} "
+        f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
+        f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
+        f"{args.num_envs} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
+        "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time.\n",
+        "| suite | VC recorded | episodes | per-process ep/min | policy share | vectorised ep/min | policy share | speed-up |",
+        "|---|---|---|---|---|---|---|---|", *rows]) + "\n")
+
+
+if __name__ == "__main__":
+    main()
