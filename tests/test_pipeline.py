@@ -57,7 +57,8 @@ def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store
     proc = vista_run(demo_store, artifacts, tmp_path / "again", "eval.execute_horizon=4,8")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}  # gamma 0.1 cosine was trained above
-    assert proc.stdout.count(": reused ") == 6 and not list(artifacts.glob(".*.tmp"))
+    assert proc.stdout.count("): reused ") == 6 and not list(artifacts.glob(".*.tmp"))
+    assert proc.stdout.count("evaluation: reused ") == 2  # gamma 0.1 cosine at 8-4 and 8-8 were evaluated above
     # the report renders the sweep
     report = subprocess.run([str(BIN / "vista-report"), str(tmp_path / "sweep")], capture_output=True, text=True)
     assert report.returncode == 0 and "vista (gamma=0.01, cosine)" in report.stdout

@@ -159,15 +159,17 @@ def test_a_killed_evaluation_resumes_to_the_uninterrupted_results(mw_policies, t
     whole = subprocess.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
     episodes = tmp_path / "cut" / "episodes.jsonl"
-    proc = subprocess.Popen(vista_eval(policies["discrete"], tmp_path / "cut"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
+    one = "eval.num_envs=1"
+    proc = subprocess.Popen(vista_eval(policies["discrete"], tmp_path / "cut", one), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= 2):
-        time.sleep(0.1)
+        time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     kept = episodes.read_text().count("\n")
     assert 2 <= kept < 6 and not (tmp_path / "cut" / "results.json").exists()
-    again = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut"), capture_output=True, text=True, timeout=600)
+    again = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut", one), capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", "cut"))
     assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]

@@ -15,7 +15,11 @@ class VistaError(Exception):
     The message must say what is wrong and how to fix it.
     """
 
-    def __init__(self, problem: str, fix: str):
+    def __init__(self, problem: "str | VistaError", fix: str | None = None):
+        if isinstance(problem, VistaError):  # rebuilt from the instance itself (gymnasium's AsyncVectorEnv re-raises so)
+            problem, fix = problem.problem, problem.fix
+        if fix is None:
+            raise TypeError("a VistaError names the problem and the fix")
         self.problem = problem
         self.fix = fix
         super().__init__(f"{problem}\n  fix: {fix}")

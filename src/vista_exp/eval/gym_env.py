@@ -36,7 +36,17 @@ class EvalSlotEnv(gym.Env):
     def _empty(self) -> dict:
         return {"image": np.zeros((self.render_size, self.render_size, 3), np.uint8)}
 
-    def begin(self, assignments: list) -> tuple[dict, str, float] | None:
+    def begin(self, assignments: list):
+        """begin_episode, with a user error (a missing render backend, a wrong task) returned as
+        ("error", problem, fix) for the runner to raise: raised here, gymnasium would log its traceback."""
+        from vista_exp.errors import VistaError
+
+        try:
+            return self.begin_episode(assignments)
+        except VistaError as err:
+            return ("error", err.problem, err.fix)
+
+    def begin_episode(self, assignments: list) -> tuple[dict, str, float] | None:
         """Start assignments[self.slot] = (task, seed, fresh: a new simulator): (obs, instruction, simulator
         seconds); None when this slot is not assigned."""
         episode = assignments[self.slot]
@@ -82,8 +92,15 @@ class EvalSlotEnv(gym.Env):
         if not self.active:
             return self.obs if self.obs is not None else self._empty(), 0.0, True, False, {"idle": True, "success": False,
                                                                                           "sim_seconds": 0.0}
+        from vista_exp.errors import VistaError
+
         start = time.perf_counter()
-        obs, success, done, _ = self.env.step(action)
+        try:
+            obs, success, done, _ = self.env.step(action)
+        except VistaError as err:  # e.g. a non-finite action: ends the episode; the runner raises it
+            self.active = False
+            return self.obs, 0.0, True, False, {"idle": False, "success": False, "sim_seconds": 0.0,
+                                                "error": f"{err.problem}\x00{err.fix}"}
         self.obs = {"image": obs["image"]}
         self.active = not done
         return self.obs, float(success), bool(done), False, {"idle": False, "success": bool(success),

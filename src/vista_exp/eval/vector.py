@@ -20,6 +20,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from vista_exp.errors import VistaError
 from vista_exp.eval.runner import (
     EpisodeResult,
     EvalJob,
@@ -138,6 +139,8 @@ class VectorRunner:
         if not any(a is not None for a in assignments):
             return
         for i, started in enumerate(vec.call("begin", assignments)):
+            if isinstance(started, tuple) and started and started[0] == "error":
+                raise VistaError(started[1], started[2])
             if started is not None:
                 obs, instruction, seconds = started
                 slot = slots[i]
@@ -213,6 +216,8 @@ class VectorRunner:
                 if slot.frames is not None:
                     slot.frames.append(slot.image)
                 if terminated[i]:
+                    if "error" in info and info["_error"][i]:
+                        raise VistaError(*str(info["error"][i]).split("\x00", 1))
                     job = slot.job
                     result = EpisodeResult(job.task, slot.seed, bool(info["success"][i]), slot.steps, slot.policy_seconds,
                                            slot.sim_seconds, job.blind, vc=list(slot.vc) if job.record_vc and not job.blind else None,
