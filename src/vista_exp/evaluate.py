@@ -147,7 +147,7 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
         finally:
             bar.close()
     elif remaining:
-        for result in run_jobs([j for j in jobs], int(e.workers), skip=done):
+        for result in run_jobs(jobs, int(e.workers), skip=done):
             log.append(result)
     return log.results(jobs)
 

@@ -31,12 +31,12 @@ class EpisodesFile:
     def _read(self) -> list[dict]:
         if not self.path.exists():
             return []
-        rows = []
-        for n, line in enumerate(self.path.read_text().splitlines()):
+        rows, lines = [], self.path.read_text().splitlines()
+        for n, line in enumerate(lines):
             try:
                 rows.append(json.loads(line))
             except json.JSONDecodeError:
-                if n == len(self.path.read_text().splitlines()) - 1:
+                if n == len(lines) - 1:
                     break  # the last line of a killed run may be cut: that episode is played again
                 raise VistaError(f"line {n + 1} of '{self.path}' is not JSON", "remove the damaged file to evaluate afresh") from None
         return rows
