@@ -183,19 +183,17 @@ def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:
     digest = record_hash({"version": ARTIFACT_VERSION, "policy": policy_hash, "eval": settings})
     root = Path(str(cfg.pipeline.artifacts))
     folder = root / f"eval-{digest[:12]}"
+    reused = True
     if not is_complete(folder):
         with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the evaluation {folder.name}"):
-            if not is_complete(folder):
+            if not is_complete(folder):  # another job may have finished it while this one waited
                 # evaluated in place: its episodes file survives a kill, and the next run resumes it
                 evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "output_dir": str(folder)}))
                 (folder / MARKER).write_text(digest + "\n")
-                print(f"evaluation: {folder}")
-                report = read_json(folder / "results.json")
-                report.update({"evaluation": str(folder), "evaluation_reused": False})
-                return report
-    print(f"evaluation: reused {folder}")
+                reused = False
+    print(f"evaluation: {'reused ' if reused else ''}{folder}")
     report = read_json(folder / "results.json")
-    report.update({"evaluation": str(folder), "evaluation_reused": True})
+    report.update({"evaluation": str(folder), "evaluation_reused": reused})
     return report
 
 
