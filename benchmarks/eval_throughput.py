@@ -86,7 +86,7 @@ def per_process(jobs) -> tuple[float, float, int]:
     return wall, policy, len(rows)
 
 
-def vectorised(jobs, num_envs: int) -> tuple[float, float, int]:
+def vectorised(jobs, num_envs: int, render_every_step: bool = False) -> tuple[float, float, int]:
     from vista_exp.eval.vector import VectorRunner
     from vista_exp.models import load_policy
 
@@ -94,7 +94,7 @@ def vectorised(jobs, num_envs: int) -> tuple[float, float, int]:
     start = time.perf_counter()
     policy = load_policy(jobs[0].policy)
     rows = []
-    VectorRunner(policy, jobs, num_envs).run(rows.append)
+    VectorRunner(policy, jobs, num_envs, render_every_step=render_every_step).run(rows.append)
     wall = time.perf_counter() - start
     # the policy runs in this process only: its time over the wall time (slot shares add up to each call's time)
     return wall, sum(r.policy_seconds for r in rows) / wall, len(rows)
@@ -112,9 +112,12 @@ def main() -> None:
         for vc in (False, True):
             jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
             base_wall, base_policy, n = per_process(jobs)
-            vec_wall, vec_policy, m = vectorised(jobs, args.num_envs if suite == "metaworld_mt10" else len(jobs))
-            assert n == m
+            width = args.num_envs if suite == "metaworld_mt10" else len(jobs)
+            every_wall, _, k = vectorised(jobs, width, render_every_step=True)
+            vec_wall, vec_policy, m = vectorised(jobs, width)
+            assert n == m == k
             rows.append(f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
+                        f"{60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
                         f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |")
             print(rows[-1], flush=True)
     write_section("eval_throughput", "\n".join([
@@ -124,9 +127,12 @@ def main() -> None:
         f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
         f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
         f"{args.num_envs} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
-        "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time.\n",
-        "| suite | VC recorded | episodes | per-process ep/min | policy share | vectorised ep/min | policy share | speed-up |",
-        "|---|---|---|---|---|---|---|---|", *rows]) + "\n")
+        "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time. "
+        "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
+        "the 'every frame' column renders all of them, as the per-process runner does, to show what batching alone gives.\n",
+        "| suite | VC recorded | episodes | per-process ep/min | policy share | vectorised, every frame rendered, ep/min | "
+        "vectorised ep/min | policy share | speed-up |",
+        "|---|---|---|---|---|---|---|---|---|", *rows]) + "\n")
 
 
 if __name__ == "__main__":

@@ -114,3 +114,26 @@ def test_wilson_interval_hand_values():
     lo, hi = wilson_interval(5, 10)
     assert abs(lo - 0.2366) < 1e-3 and abs(hi - 0.7634) < 1e-3
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
+@pytest.mark.parametrize("suite", ["metaworld_mt10", "libero_spatial"])
+def test_skipping_unobserved_renders_changes_no_frame_and_no_state(suite):
+    """step(render=False) skips only the camera images: the frames rendered every 4th step (where a policy
+    with RHC 8-4 looks) and every state equal those of a run that renders each step."""
+    def play(lazy: bool):
+        task = task_names(suite)[0]
+        env = make_env(suite, task, image_size=48, **({"seed": 0} if suite.startswith("libero") else {}))
+        env.reset(init_state=env.init_states()[0]) if suite.startswith("libero") else env.reset(seed=3)
+        rng, seen = np.random.default_rng(0), []
+        for k in range(12):
+            obs, _, _, _ = env.step(rng.uniform(-1, 1, env.action_dim), render=not lazy or k % 4 == 3)
+            assert ("image" in obs) == (not lazy or k % 4 == 3)
+            seen.append((obs["state"], obs.get("image") if k % 4 == 3 else None))
+        env.close()
+        return seen
+
+    full, lazy = play(False), play(True)
+    for (state_a, image_a), (state_b, image_b) in zip(full, lazy):
+        np.testing.assert_array_equal(state_a, state_b)
+        if image_a is not None:
+            np.testing.assert_array_equal(image_a, image_b)

@@ -2,7 +2,10 @@
 
 Interface (all suites):
     env.reset(seed=None, init_state=None) -> obs
-    env.step(action [action_dim]) -> (obs, success: bool, done: bool, info: dict)
+    env.step(action [action_dim], render=True) -> (obs, success: bool, done: bool, info: dict)
+        render=False skips the camera images of this step (obs then has no image keys): rendering is most of a
+        step's cost, and an evaluation looks at a frame only where the policy is queried. Physics, success and
+        every later frame are unchanged.
     env.instruction: str, env.action_dim: int, env.task: str, env.max_steps: int, env.close()
     obs["image"]: the upright main camera, uint8 [image_size, image_size, 3]; other cameras and
     proprioception under other keys.
@@ -77,7 +80,7 @@ class SimEnv:
         init_state: a fixed initial state to restore (LIBERO's evaluation states)."""
         raise NotImplementedError
 
-    def step(self, action) -> tuple[dict, bool, bool, dict]:
+    def step(self, action, render: bool = True) -> tuple[dict, bool, bool, dict]:
         raise NotImplementedError
 
     def close(self) -> None:

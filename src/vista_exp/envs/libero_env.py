@@ -91,6 +91,7 @@ class LiberoEnv(SimEnv):
         self._built = False  # the first reset rebuilds the scene, so its fixture layout follows the seed
         self._steps = 0
         self._raw: dict = {}
+        self._render_images = True  # read by the camera sensors (see _lazy_cameras)
 
     @classmethod
     def default_max_steps(cls, suite: str) -> int:
@@ -108,10 +109,33 @@ class LiberoEnv(SimEnv):
         """The suite's fixed initial states for this task [50, state_dim] (held out for evaluation)."""
         return self._bench.get_task_init_states(self.task_id)
 
-    def _obs(self, raw: dict) -> dict:
+    def _lazy_cameras(self) -> None:
+        """Make the camera sensors render only when self._render_images is set.
+
+        robosuite samples each camera at a fixed phase of the control step (its first substep); switching the
+        observable off and on would reset that timer and move the phase, so the observables stay as they are
+        and only the sensor's render is skipped (it returns a blank frame that _obs drops). A hard reset
+        rebuilds the observables, so this runs before every step."""
+        for name, observable in self._env.env._observables.items():
+            if name.endswith("_image") and not getattr(observable._sensor, "lazy", False):
+                observable._sensor = self._lazy_sensor(observable._sensor)
+
+    def _lazy_sensor(self, render):
+        blank = np.zeros((self.image_size, self.image_size, 3), np.uint8)
+
+        def sensor(obs_cache):
+            return render(obs_cache) if self._render_images else blank
+
+        sensor.lazy = True
+        sensor.__modality__ = getattr(render, "__modality__", "image")
+        return sensor
+
+    def _obs(self, raw: dict, render: bool = True) -> dict:
         self._raw = raw
-        obs = {"image": upright(raw["agentview_image"]),
-               "state": np.concatenate([raw["robot0_eef_pos"], raw["robot0_eef_quat"], raw["robot0_gripper_qpos"]]).astype(np.float32)}
+        obs = {"state": np.concatenate([raw["robot0_eef_pos"], raw["robot0_eef_quat"], raw["robot0_gripper_qpos"]]).astype(np.float32)}
+        if not render:
+            return obs
+        obs["image"] = upright(raw["agentview_image"])
         if self.wrist:
             obs["image_wrist"] = upright(raw[f"{WRIST}_image"])
         return obs
@@ -151,12 +175,17 @@ class LiberoEnv(SimEnv):
         self._steps = 0
         return self._obs(raw)
 
-    def step(self, action) -> tuple[dict, bool, bool, dict]:
+    def step(self, action, render: bool = True) -> tuple[dict, bool, bool, dict]:
         a = np.clip(self.check_action(action), -1.0, 1.0)
-        raw, reward, done, info = self._env.step(a)
+        self._lazy_cameras()
+        self._render_images = render
+        try:
+            raw, reward, done, info = self._env.step(a)
+        finally:
+            self._render_images = True
         self._steps += 1
         success = bool(self._env.env._check_success())
-        return self._obs(raw), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
+        return self._obs(raw, render), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
 
     def _entity_points(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Corners [K, 3] (world) of every geom's box of an object or fixture, with its root body's pose."""

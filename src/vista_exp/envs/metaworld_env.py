@@ -95,8 +95,11 @@ class MetaWorldEnv(SimEnv):
         renderer.camera_id = self._env.model.camera(camera).id
         return upright(renderer.render("rgb_array"))
 
-    def _obs(self, state: np.ndarray) -> dict:
-        obs = {"image": self._render(self.camera), "state": state.astype(np.float32)}
+    def _obs(self, state: np.ndarray, render: bool = True) -> dict:
+        obs = {"state": state.astype(np.float32)}
+        if not render:
+            return obs
+        obs["image"] = self._render(self.camera)
         for cam in self.extra_cameras:
             obs[f"image_{cam}"] = self._render(cam)
         return obs
@@ -116,13 +119,13 @@ class MetaWorldEnv(SimEnv):
         self._steps, self._state = 0, state
         return self._obs(state)
 
-    def step(self, action) -> tuple[dict, bool, bool, dict]:
+    def step(self, action, render: bool = True) -> tuple[dict, bool, bool, dict]:
         a = np.clip(self.check_action(action), -1.0, 1.0)
         state, reward, _, _, info = self._env.step(a)
         self._steps += 1
         self._state = state
         success = bool(info.get("success", 0.0) > 0)
-        return self._obs(state), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
+        return self._obs(state, render), success, success or self._steps >= self.max_steps, {"reward": float(reward), **info}
 
     @property
     def state(self) -> np.ndarray:

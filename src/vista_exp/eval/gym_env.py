@@ -5,6 +5,9 @@ which every slot receives) starts slot i's next episode, assignments[i] = (task,
 carry on. Starting an episode builds a new simulator when `fresh` (a job's first episode), resets it (a seed, or the
 suite's fixed initial state number `seed`), and plays the protocol's wait steps. `step` advances the
 episode; once it has ended the slot idles (steps are ignored and cost nothing) until it is given another.
+A step's action carries one extra entry, [action_dim + 1]: 1 when the runner will look at the frame after this
+step (the policy is queried next, or a video is recorded), 0 to skip rendering it (SimEnv.step(render=False));
+the obs of an unobserved step repeats the last rendered frame, and info["observed"] says which it is.
 The vector env runs with autoreset disabled: the runner, not gymnasium, decides what each slot plays next.
 """
 
@@ -30,7 +33,7 @@ class EvalSlotEnv(gym.Env):
         self.wait_steps, self.wait_action = int(wait_steps), np.asarray(wait_action)
         dim = env_class(suite).action_dim
         self.observation_space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (self.render_size, self.render_size, 3), np.uint8)})
-        self.action_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float64)
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (dim + 1,), np.float64)  # the action, then the observe flag
         self.env, self.task, self.init, self.obs, self.active, self.expert = None, None, None, None, False, None
 
     def _empty(self) -> dict:
@@ -65,8 +68,8 @@ class EvalSlotEnv(gym.Env):
         # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
         obs = self.env.reset(seed=None if self.init is not None and self.env_seed is not None else seed,
                              init_state=None if self.init is None else self.init[seed])
-        for _ in range(self.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
-            obs, _, _, _ = self.env.step(self.wait_action)
+        for k in range(self.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
+            obs, _, _, _ = self.env.step(self.wait_action, render=k == self.wait_steps - 1)
         self.obs, self.active, self.expert = {"image": obs["image"]}, True, None
         return self.obs, self.env.instruction, time.perf_counter() - start
 
@@ -91,19 +94,21 @@ class EvalSlotEnv(gym.Env):
     def step(self, action):
         if not self.active:
             return self.obs if self.obs is not None else self._empty(), 0.0, True, False, {"idle": True, "success": False,
-                                                                                          "sim_seconds": 0.0}
+                                                                                          "sim_seconds": 0.0, "observed": False}
         from vista_exp.errors import VistaError
 
+        action, observe = np.asarray(action)[:-1], bool(action[-1])
         start = time.perf_counter()
         try:
-            obs, success, done, _ = self.env.step(action)
+            obs, success, done, _ = self.env.step(action, render=observe)
         except VistaError as err:  # e.g. a non-finite action: ends the episode; the runner raises it
             self.active = False
-            return self.obs, 0.0, True, False, {"idle": False, "success": False, "sim_seconds": 0.0,
+            return self.obs, 0.0, True, False, {"idle": False, "success": False, "sim_seconds": 0.0, "observed": False,
                                                 "error": f"{err.problem}\x00{err.fix}"}
-        self.obs = {"image": obs["image"]}
+        if observe:
+            self.obs = {"image": obs["image"]}
         self.active = not done
-        return self.obs, float(success), bool(done), False, {"idle": False, "success": bool(success),
+        return self.obs, float(success), bool(done), False, {"idle": False, "success": bool(success), "observed": observe,
                                                              "sim_seconds": time.perf_counter() - start}
 
     def close(self):

@@ -7,6 +7,9 @@ decoding over the batch for the discrete head, one pass for OFT), and, with visu
 one batched VC measurement whose random draws come from each episode's own generators, so every number
 an episode produces is the one it would produce alone (and the sequential runner's, which tests check).
 Each finished episode is handed to `on_result` at once (the evaluation appends it to its episodes file).
+A simulator renders only the frames that are looked at: the one before each policy query (every
+execute_horizon steps) and, in an episode whose video is written, every frame. Rendering is most of a
+simulator step's cost, and the skipped frames change nothing (physics and success do not depend on them).
 """
 
 from __future__ import annotations
@@ -75,8 +78,11 @@ class VectorRunner:
 
     policy: a VLA (anything with .horizon, .act(images, instructions) -> [B, H, D]) or EXPERT."""
 
-    def __init__(self, policy, jobs: list[EvalJob], num_envs: int, batch_size: int | None = None):
+    def __init__(self, policy, jobs: list[EvalJob], num_envs: int, batch_size: int | None = None,
+                 render_every_step: bool = False):
+        """render_every_step: render frames nobody looks at too (only to measure what skipping them saves)."""
         check_jobs(jobs)
+        self.render_every_step = bool(render_every_step)
         self.policy, self.jobs = policy, jobs
         self.num_envs = max(1, min(int(num_envs), sum(len(j.seeds) for j in jobs)))
         self.batch_size = int(batch_size or self.num_envs)
@@ -168,6 +174,10 @@ class VectorRunner:
             slots[i].queue = list(chunks[i][: slots[i].job.execute_horizon])
             slots[i].policy_seconds += share
 
+    def looks(self, slot: Slot) -> bool:
+        """Whether the policy looks at this slot's frames (the blind variant and the expert do not)."""
+        return self.policy != EXPERT and not slot.job.blind
+
     def view(self, slot: Slot) -> np.ndarray:
         if slot.job.blind:
             return np.zeros((slot.job.render_size, slot.job.render_size, 3), np.uint8)
@@ -199,20 +209,25 @@ class VectorRunner:
             need = [i for i in active if not slots[i].queue]
             if need:
                 self._serve(vec, slots, need)
-            actions = np.zeros((vec.num_envs, dim))
+            actions = np.zeros((vec.num_envs, dim))  # [N, action_dim + 1]: the action, then the observe flag
             for i in active:
-                action = slots[i].queue.pop(0)
-                if slots[i].job.gripper == "openvla":
+                slot = slots[i]
+                action = slot.queue.pop(0)
+                if slot.job.gripper == "openvla":
                     action = openvla_gripper(action)
-                slots[i].executed.append(action)
-                actions[i] = action
+                slot.executed.append(action)
+                actions[i, :-1] = action
+                actions[i, -1] = self.render_every_step or slot.frames is not None or (not slot.queue and self.looks(slot))
             obs, _, terminated, _, info = vec.step(actions)
             finished = []
             for i in active:
                 slot = slots[i]
                 slot.steps += 1
                 slot.sim_seconds += float(info["sim_seconds"][i])
-                slot.image = obs["image"][i].copy()  # the vector env's shared buffer is overwritten by the next step
+                if info["observed"][i]:
+                    slot.image = obs["image"][i].copy()  # the vector env's shared buffer is overwritten by the next step
+                else:
+                    slot.image = None  # never read: the next query's step is always observed
                 if slot.frames is not None:
                     slot.frames.append(slot.image)
                 if terminated[i]:
