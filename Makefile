@@ -20,7 +20,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install test demo libero-spatial libero-table bench clean
+.PHONY: help install test demo libero-spatial libero-table bench faults clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -61,6 +61,9 @@ libero-table: $(STAMP) ## the paper's LIBERO table: demonstrations of the four s
 
 bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.md
 	$(BIN)/python benchmarks/run_all.py
+
+faults: $(STAMP) ## the fault suite: seeded SIGKILL/SIGTERM trials and the bad-input catalogue (section in benchmarks/results.md)
+	$(BIN)/python benchmarks/run_all.py faults
 
 clean: ## remove run outputs (not .venv, not data)
 	rm -rf outputs multirun benchmarks/out

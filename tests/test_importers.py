@@ -85,17 +85,16 @@ def test_rlds_round_trip_and_openvla_gripper(tmp_path):
     assert store.attrs(e)["task"] == "put_the_bowl_on_the_plate"
 
 
-@pytest.mark.parametrize("as_video", [False, True])
-def test_lerobot_round_trip(tmp_path, as_video):
+def write_lerobot(root, as_video: bool, data_path: str = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"):
+    """A two-episode LeRobot v2.1 dataset in the released layout; returns [(frames, actions)] per episode."""
     pa = pytest.importorskip("pyarrow")
     import pyarrow.parquet as pq
 
     rng = np.random.default_rng(2)
-    root = tmp_path / "lerobot"
     (root / "meta").mkdir(parents=True)
     key = "observation.images.image"
     info = {"codebase_version": "v2.1", "fps": 10, "chunks_size": 1000, "total_episodes": 2,
-            "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+            "data_path": data_path,
             "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4",
             "features": {key: {"dtype": "video" if as_video else "image", "shape": [32, 32, 3]},
                          "action": {"dtype": "float32", "shape": [7]}, "observation.state": {"dtype": "float32", "shape": [8]}}}
@@ -122,6 +121,13 @@ def test_lerobot_round_trip(tmp_path, as_video):
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"episode_{idx:06d}.parquet")
     (root / "meta" / "episodes.jsonl").write_text("".join(json.dumps({"episode_index": i, "tasks": ["open the drawer"],
                                                                       "length": len(e[1])}) + "\n" for i, e in enumerate(eps)))
+    return eps
+
+
+@pytest.mark.parametrize("as_video", [False, True])
+def test_lerobot_round_trip(tmp_path, as_video):
+    root = tmp_path / "lerobot"
+    eps = write_lerobot(root, as_video)
     out = import_run("lerobot", str(root), str(tmp_path / "store"), drop_noops=False)
     store = EpisodeStore(out)
     assert len(store) == 2 and store.lengths == [5, 8] and store.attrs(1)["language"] == "open the drawer"
@@ -130,6 +136,15 @@ def test_lerobot_round_trip(tmp_path, as_video):
         assert np.abs(store.frames(1).astype(int) - eps[1][0]).mean() < 12
     else:
         np.testing.assert_array_equal(store.frames(1), eps[1][0])
+
+
+def test_lerobot_data_path_outside_the_dataset_is_refused(tmp_path):
+    (tmp_path / "outside").mkdir()
+    root = tmp_path / "lerobot"
+    write_lerobot(root, False, data_path="../outside/episode_{episode_index:06d}.parquet")
+    with pytest.raises(VistaError, match="points outside the dataset"):
+        import_run("lerobot", str(root), str(tmp_path / "store"), drop_noops=False)
+    assert not (tmp_path / "store").exists()
 
 
 def test_import_refuses_to_touch_an_existing_store(tmp_path):

@@ -50,3 +50,10 @@ def test_report_renders_tables_and_figures(tmp_path):
 def test_report_on_an_empty_folder_says_what_to_run(tmp_path):
     proc = subprocess.run([str(BIN / "vista-report"), str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 2 and "vista-run" in proc.stderr
+
+
+def test_latex_escapes_every_special_character():
+    from vista_exp.report.tables import latex_escape
+
+    assert latex_escape("my_run#2 (50%) & $x^2$ {a} ~b \\c") == (
+        r"my\_run\#2 (50\%) \& \$x\textasciicircum{}2\$ \{a\} \textasciitilde{}b \textbackslash{}c")

@@ -100,3 +100,15 @@ def test_augmented_dataset_is_deterministic_under_seed(tiny):
     torch.manual_seed(0)
     assert torch.equal(x, ds[2]["pixel_values"])
     assert not torch.equal(x, dm.train_set[2]["pixel_values"])
+
+
+def test_instructions_are_nfc_normalised_before_tokenising():
+    from vista_exp.data.prompts import PromptTemplate
+    from vista_exp.models.text_tokenizer import WordTokenizer
+
+    composed, decomposed = "put the caf\u00e9 mug away", "put the cafe\u0301 mug away"
+    template = PromptTemplate()
+    assert template.render(composed, 8) == template.render(decomposed, 8)
+    tok = WordTokenizer.from_texts([template.render(composed, 8)])
+    assert tok.encode(template.render(decomposed, 8)) == tok.encode(template.render(composed, 8))
+    assert tok.unk_id not in tok.encode(template.render(decomposed, 8))

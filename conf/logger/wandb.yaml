@@ -5,3 +5,4 @@ wandb:                          # Weights & Biases logger
   mode: offline                 # offline | online | disabled
 csv:                            # CSV logger
   enabled: true                 # also write metrics.csv into the job folder
+  flush_every_n_steps: 100     # steps between writes of metrics.csv to disk (1 = every logged step, what a killed run keeps)

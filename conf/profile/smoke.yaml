@@ -12,13 +12,18 @@ data:                           # data overrides
 model:                          # model overrides
   image_size: 32                # input side in pixels
 threads: 2                      # torch CPU threads
+stage:                          # vista-train's stage
+  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 stage0:                         # vista-run's Stage 0
   max_steps: 6                  # optimizer steps
+  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 stage1:                         # vista-run's Stage 1
   max_steps: 4                  # optimizer steps
   batch_size: 4                 # samples per step (even: in-batch pairs)
+  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 stage2:                         # vista-run's Stage 2
   max_steps: 4                  # optimizer steps
+  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 vc:                             # visual conditioning overrides
   frames: 2                     # fixed frames measured
 eval:                           # evaluation overrides

@@ -14,16 +14,19 @@ from vista_exp.errors import VistaError, exit_with
 CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
 
-def hydra_command(config_name: str, run: Callable[[DictConfig], object]) -> Callable[[], None]:
-    """A console entry point composing conf/<config_name>.yaml; user errors become one message, exit 2
+def hydra_command(config_name: str, run: Callable[[DictConfig], object], command: str) -> Callable[[], None]:
+    """A console entry point composing conf/<config_name>.yaml. The composed config is validated first
+    (validate.py: `command` is train, run, demos, eval or annotate); user errors become one message, exit 2
     (caught inside Hydra's handler, which would otherwise print a traceback), and the job's output folder
     loses what this command created in it (outputs.OutputGuard, in every command's hydra.callbacks)."""
     from vista_exp.distributed import rank_from_env
     from vista_exp.outputs import discard_job_output
+    from vista_exp.validate import validate
 
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
     def main(cfg: DictConfig) -> None:
         try:
+            validate(cfg, command)
             run(cfg)
         except VistaError as err:
             if rank_from_env() == 0:  # ranks > 0 share rank 0's job folder: only rank 0 tidies it

@@ -160,7 +160,7 @@ def run(cfg: DictConfig) -> Path:
     return root
 
 
-main = hydra_command("demos", run)
+main = hydra_command("demos", run, "demos")
 
 
 if __name__ == "__main__":

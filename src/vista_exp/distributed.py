@@ -23,7 +23,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from vista_exp.errors import VistaError
-from vista_exp.fileio import read_json, write_json
+from vista_exp.fileio import peek_json, write_json
 
 
 @dataclass(frozen=True)
@@ -172,9 +172,7 @@ class RankChannel:
             self.folder.parent.rmdir()  # only if no other run's folder is left
 
     def _check_rank0(self) -> None:
-        reason = None
-        with contextlib.suppress(OSError, ValueError, KeyError):
-            reason = read_json(self.folder / "abort.json")["reason"]
+        reason = (peek_json(self.folder / "abort.json") or {}).get("reason")
         if reason is not None:
             raise VistaError(f"rank 0 stopped: {reason}", "see rank 0's message above")
         if not (self.folder / "rank0.json").exists():
@@ -182,8 +180,8 @@ class RankChannel:
                 raise VistaError("rank 0 stopped and removed its decisions", "see rank 0's message above")
             return  # rank 0 has not started yet (ranks launched together by SLURM or torchrun)
         self._saw_rank0 = True
-        with contextlib.suppress(OSError, ValueError, KeyError):
-            zero = read_json(self.folder / "rank0.json")
+        zero = peek_json(self.folder / "rank0.json")
+        with contextlib.suppress(ValueError, KeyError, TypeError):
             if zero["host"] == socket.gethostname():
                 try:
                     os.kill(int(zero["pid"]), 0)
@@ -205,4 +203,4 @@ class RankChannel:
 
     def decision(self, key: str) -> dict:
         path = self.folder / f"{key}.json"
-        return self.wait_for(lambda: path.exists() and read_json(path), f"decision on {key}")
+        return self.wait_for(lambda: peek_json(path), f"decision on {key}")

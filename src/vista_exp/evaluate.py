@@ -193,7 +193,7 @@ def run(cfg: DictConfig) -> dict:
     return report
 
 
-main = hydra_command("eval", run)
+main = hydra_command("eval", run, "eval")
 
 
 if __name__ == "__main__":

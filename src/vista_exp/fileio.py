@@ -61,5 +61,41 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
         tmp.write_text(json.dumps(obj, indent=2) + "\n")
 
 
-def read_json(path: str | os.PathLike) -> Any:
-    return json.loads(Path(path).read_text())
+# how to recover each file the project writes, when it is missing or damaged
+JSON_FIXES = {
+    "stats.json": "delete it: the store recomputes it from its shards",
+    "meta.json": "the store's declaration is damaged: write the store again into a new folder (vista-demos, vista-import)",
+    "policy.json": "the policy folder is damaged: train it again (vista-run retrains a stage whose artifact folder you delete)",
+    "normalizer.json": "the policy folder is damaged: train it again (vista-run retrains a stage whose artifact folder you delete)",
+    "results.json": "evaluate again (vista-eval, or vista-run, which reuses the finished stages)",
+    "info.json": "the dataset's metadata is damaged: download or export the dataset again",
+}
+
+
+def peek_json(path: str | os.PathLike) -> Any:
+    """The parsed file, or None when it is missing or not (yet) valid JSON: for polling files another process
+    writes or removes (rank decisions), where absence is an answer, not an error."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+def read_json(path: str | os.PathLike, fix: str | None = None) -> Any:
+    """The parsed file; a missing, unreadable, empty or truncated one is a VistaError that names it and says
+    how to recover (`fix`, else JSON_FIXES by file name)."""
+    from vista_exp.errors import VistaError
+
+    path = Path(path)
+    fix = fix or JSON_FIXES.get(path.name, "restore the file, or run again the command that wrote it")
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise VistaError(f"'{path}' is missing", fix) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise VistaError(f"'{path}' cannot be read as JSON text ({type(err).__name__}: {err})", fix) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        state = "empty" if not text.strip() else f"not valid JSON (truncated or overwritten? {err})"
+        raise VistaError(f"'{path}' is {state}", fix) from None

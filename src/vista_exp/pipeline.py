@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.fileio import read_json, remove_path, write_json
 from vista_exp.locks import shared_lock
 from vista_exp.train import (
     NEEDS_PARENT,
@@ -43,8 +43,9 @@ from vista_exp.train import (
 )
 
 MARKER = "COMPLETE"
-# bumped whenever the same record would train different weights (2: global batches cut by data/batching.py)
-ARTIFACT_VERSION = 2
+# bumped whenever the same record would train different weights (2: global batches cut by data/batching.py;
+# 3: each sample's augmentation seeded by its key, and the loader's worker seeds off the global random stream)
+ARTIFACT_VERSION = 3
 # keys that do not change the weights: where things are, how fast they load, the validation batch
 NOT_WEIGHTS = {"data": ("path", "num_workers", "val_batch_size", "batch_size", "max_per_device_batch"),
                "tracks": ("path", "workers", "previews"), "model": ("gradient_checkpointing", "path")}
@@ -68,7 +69,8 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
         model["checkpoint"] = checkpoint_fingerprint(Path(str(cfg.model.path)))
     record = {
         "version": ARTIFACT_VERSION,
-        "stage": {k: v for k, v in _plain(stage).items() if k not in ("parent", "head")},
+        # checkpoint_every decides how often the stage is saved on the way, not its weights
+        "stage": {k: v for k, v in _plain(stage).items() if k not in ("parent", "head", "checkpoint_every")},
         "model": model, "head": _plain(stage_head(cfg, stage)), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
         "prompt": _plain(cfg.prompt),
         "data": {k: v for k, v in _plain(cfg.data).items() if k not in NOT_WEIGHTS["data"]},
@@ -118,7 +120,8 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
         if ranks.decision(key)["action"] == "reuse":
             return folder, digest, False
         scratch = ranks.folder / f"rank{ranks.rank}-{key}"  # Lightning's root on this rank; rank 0 writes the files
-        train_stage(cfg, cfg[key], scratch, parent=parent_policy)
+        # every rank resumes from rank 0's checkpoint
+        train_stage(cfg, cfg[key], scratch, parent=parent_policy, checkpoints_in=staging_folder(folder))
         ranks.wait_for(lambda: is_complete(folder), f"artifact {folder.name}")
         return folder, digest, True
     if is_complete(folder):
@@ -136,14 +139,31 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
             shutil.rmtree(stale, ignore_errors=True)
         decide(ranks, key, "train")
         L.seed_everything(cfg.seed, workers=True, verbose=False)
-        print(f"training {key} ({cfg[key].name}) into {folder}")
-        with atomic_path(folder, is_dir=True) as tmp:
-            summary = train_stage(cfg, cfg[key], tmp, parent=parent_policy)
-            summary["policy"] = str(folder / "policy")  # where it will be once the folder is renamed
-            write_json(tmp / "train_summary.json", summary)
-            write_json(tmp / "record.json", {"hash": digest, "record": record, "summary": summary})
-            (tmp / MARKER).write_text(digest + "\n")  # written last: a folder without it is not an artifact
+        staging = staging_folder(folder)
+        resuming = (staging / "checkpoints").exists()
+        print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {folder}")
+        staging.mkdir(parents=True, exist_ok=True)
+        try:
+            summary = train_stage(cfg, cfg[key], staging, parent=parent_policy)
+        except VistaError:  # bad input, a diverged run: nothing there is worth resuming
+            remove_path(staging)
+            raise
+        # a kill, SIGTERM or Ctrl-C above leaves the staging folder and its checkpoint for the next run
+        summary["policy"] = str(folder / "policy")  # where it will be once the folder is renamed
+        write_json(staging / "train_summary.json", summary)
+        write_json(staging / "record.json", {"hash": digest, "record": record, "summary": summary})
+        (staging / MARKER).write_text(digest + "\n")  # written last: a folder without it is not an artifact
+        if folder.exists():  # an unfinished folder of an older version
+            remove_path(folder)
+        os.replace(staging, folder)
         return folder, digest, True
+
+
+def staging_folder(folder: Path) -> Path:
+    """Where the artifact `folder` is trained (hidden, named by the same hash): it keeps the stage's mid-stage
+    checkpoint when training stops, so the next run of the same settings resumes it; renamed onto `folder`
+    when complete."""
+    return folder.with_name(f".{folder.name}.staging")
 
 
 def decide(ranks: RankChannel | None, key: str, action: str) -> None:
@@ -302,7 +322,7 @@ def artifact_record(folder: str | os.PathLike) -> dict:
     return read_json(Path(folder) / "record.json")
 
 
-main = hydra_command("config", run)
+main = hydra_command("config", run, "run")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from vista_exp.data.datamodule import InstructionDataModule, open_store
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.distributed import BatchPlan, devices_per_node, plan_batch, rank_from_env, world_size
 from vista_exp.errors import VistaError
-from vista_exp.fileio import write_json
+from vista_exp.fileio import remove_path, write_json
 from vista_exp.models import build_tokenizer, build_vla, save_policy
 from vista_exp.stages import SFTModule
 
@@ -31,7 +32,8 @@ def prompts(cfg: DictConfig) -> tuple[PromptTemplate, PromptTemplate]:
 def build_loggers(cfg: DictConfig, out: Path) -> list:
     loggers = []
     if cfg.logger.csv.enabled:
-        loggers.append(L.pytorch.loggers.CSVLogger(save_dir=str(out), name="csv", version=""))
+        loggers.append(L.pytorch.loggers.CSVLogger(save_dir=str(out), name="csv", version="",
+                                                   flush_logs_every_n_steps=int(cfg.logger.csv.get("flush_every_n_steps") or 100)))
     if cfg.logger.wandb.enabled:
         os.environ.setdefault("WANDB_SILENT", "true")
         loggers.append(L.pytorch.loggers.WandbLogger(project=cfg.logger.wandb.project, save_dir=str(out),
@@ -289,20 +291,47 @@ def check_finite(vla, stage: DictConfig) -> None:
                          "lower the learning rate or check the loss weights; nothing was saved")
 
 
-def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None) -> dict:
+def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None,
+                checkpoints_in: Path | None = None) -> dict:
     """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary. Every rank trains;
-    only global rank 0 writes (the others return the same summary without the files)."""
+    only global rank 0 writes (the others return the same summary without the files). The stage checkpoints
+    into out/checkpoints/ (checkpoints_in/ where given: the folder rank 0 trains in) and resumes from there."""
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+    from vista_exp.checkpointing import (
+        SIGTERM_EXIT,
+        StageCheckpoints,
+        checkpoint_path,
+        quiet_resume_warning,
+        requeue_if_slurm,
+        resume_point,
+    )
+
     vla, dm, module = setup_stage(cfg, stage, parent)
     check_memory(cfg, stage, vla, dm)
     plan = stage_plan(cfg, stage)
-    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), vc_callbacks(cfg, stage, vla, dm), plan=plan, model=vla)
+    checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation)
+    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
+                            model=vla)
+    resume = resume_point(checkpoints_in or out)
+    quiet_resume_warning()
     start = time.perf_counter()
-    trainer.fit(module, dm)
+    try:
+        trainer.fit(module, dm, ckpt_path=resume)
+    except SIGTERMException:
+        where = checkpoints.path
+        requeued = trainer.is_global_zero and requeue_if_slurm()
+        print(f"{stage.name}: stopped by SIGTERM at step {trainer.global_step}; checkpoint {where} "
+              f"(step {checkpoints.saved_step}). {'Requeued: the job resumes from it.' if requeued else 'Run the same command again to resume.'}",
+              file=sys.stderr)
+        raise SystemExit(SIGTERM_EXIT) from None
     seconds = time.perf_counter() - start
     lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
     summary = {"stage": stage.name, "policy": str(out / "policy"), "steps": trainer.global_step,
+               "resumed_from_step": checkpoints.resumed_step,
                "batch": plan.record(), "train_seconds": round(seconds, 2),
-               "samples_per_second": round(trainer.global_step * plan.global_batch / max(seconds, 1e-9), 2),
+               "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch
+                                           / max(seconds, 1e-9), 2),
                "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
     if hasattr(dm.train_set, "empty_frames"):
         summary["frames_without_tracks"] = int(dm.train_set.empty_frames)
@@ -312,6 +341,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
             save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
                         parent=str(parent or stage.parent) if lora is not None else None, adapter=lora)
             write_json(out / "train_summary.json", summary)
+            remove_path(checkpoint_path(out).parent)  # the stage is done: its resume point is not needed
     return summary
 
 
@@ -327,7 +357,7 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
-main = hydra_command("config", run)
+main = hydra_command("config", run, "train")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ class ActionStats:
     std: list[float]
     num_transitions: int
     num_episodes: int
+    shards: dict[str, int] | None = None  # the store's shards these describe (name -> episodes); None = not recorded
 
     @property
     def action_dim(self) -> int:
@@ -51,7 +52,22 @@ class ActionStats:
 
     @classmethod
     def load(cls, path: str | Path) -> "ActionStats":
-        return cls(**read_json(path))
+        return cls.from_json(read_json(path), str(path))
+
+    @classmethod
+    def from_json(cls, d, source: str) -> "ActionStats":
+        """Statistics from their JSON form, checked: every field present, D finite values in each list."""
+        names = ("q01", "q99", "min", "max", "mean", "std")
+        fix = ("delete it: a store recomputes stats.json from its shards (a policy's normalizer.json is written "
+               "when it is trained: train it again)")
+        if not isinstance(d, dict) or any(k not in d for k in (*names, "num_transitions", "num_episodes")):
+            raise VistaError(f"'{source}' is not a set of action statistics (it needs {', '.join(names)}, num_transitions, "
+                             "num_episodes)", fix)
+        values = [np.asarray(d[k], dtype=np.float64) if isinstance(d[k], list) else np.asarray([np.nan]) for k in names]
+        if len({v.shape for v in values}) != 1 or values[0].ndim != 1 or not all(np.isfinite(v).all() for v in values):
+            raise VistaError(f"the action statistics in '{source}' are not {len(values[0])} finite numbers per field "
+                             "(NaN, inf or ragged lists)", fix)
+        return cls(**{k: d[k] for k in (*names, "num_transitions", "num_episodes")}, shards=d.get("shards"))
 
 
 class Normalizer:
@@ -103,11 +119,15 @@ class Normalizer:
         return np.where(mask, raw, actions)
 
     def to_dict(self) -> dict:
-        return {"stats": asdict(self.stats), "mask": self.mask.tolist()}
+        stats = {k: v for k, v in asdict(self.stats).items() if k != "shards"}  # which store shards: the store's business
+        return {"stats": stats, "mask": self.mask.tolist()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Normalizer":
-        return cls(ActionStats(**d["stats"]), d["mask"])
+        if not isinstance(d, dict) or "stats" not in d or "mask" not in d:
+            raise VistaError("a policy's normalizer.json needs 'stats' and 'mask'",
+                             "the policy folder is damaged: train it again")
+        return cls(ActionStats.from_json(d["stats"], "normalizer.json"), d["mask"])
 
     @classmethod
     def from_openvla(cls, statistics: dict, unnorm_key: str) -> "Normalizer":

@@ -12,14 +12,19 @@ pass of step s reads block r x accumulation + k. So:
 
 Lightning would otherwise replace the sampler with a DistributedSampler (which deals samples round-robin
 and so changes the pairs); the trainer is built with use_distributed_sampler=False.
+
+Each sample's random draws (augmentation) are seeded by (seed, epoch, index) through SeededSamples, not by
+the loader worker's stream, and the sampler can start an epoch part-way (`skip`): so a stage resumed from a
+mid-epoch checkpoint reads exactly the samples, with exactly the draws, an uninterrupted run reads.
 """
 
 from __future__ import annotations
 
 from typing import Iterator
 
+import numpy as np
 import torch
-from torch.utils.data import Sampler
+from torch.utils.data import Dataset, Sampler
 
 from vista_exp.distributed import BatchPlan
 
@@ -34,6 +39,7 @@ class GlobalBatchSampler(Sampler[list[int]]):
             raise ValueError(f"rank {rank} is outside a world of {plan.world}")
         self.n, self.plan, self.rank, self.seed = int(n), plan, int(rank), int(seed)
         self.epoch = 0
+        self.skip = 0
 
     def set_epoch(self, epoch: int) -> None:
         """Lightning calls this at every epoch start: each epoch draws a fresh permutation."""
@@ -46,10 +52,35 @@ class GlobalBatchSampler(Sampler[list[int]]):
         g = torch.Generator().manual_seed(self.seed + self.epoch)
         order = torch.randperm(self.n, generator=g).tolist()
         B, b, k = self.plan.global_batch, self.plan.per_device, self.plan.accumulation
+        skip, self.skip = self.skip, 0
+        base = self.epoch * self.n
+        passes = 0
         for start in range(0, self.n - B + 1, B):
             for step in range(k):
+                passes += 1
+                if passes <= skip:
+                    continue
                 block = start + (self.rank * k + step) * b
-                yield order[block:block + b]
+                yield [base + i for i in order[block:block + b]]
+
+
+class SeededSamples(Dataset):
+    """A training dataset read by sample key (epoch * n + index, from GlobalBatchSampler): each sample's
+    random draws come from torch's generator seeded by (seed, epoch, index), whatever process, worker or
+    position reads it; the caller's own random stream is left as it was."""
+
+    def __init__(self, dataset: Dataset, seed: int):
+        self.dataset, self.seed, self.n = dataset, int(seed), len(dataset)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, key: int):
+        epoch, index = divmod(int(key), self.n)
+        seed = int(np.random.SeedSequence([self.seed, epoch, index]).generate_state(1, np.uint64)[0] >> 1)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            return self.dataset[index]
 
 
 def rank_share(indices: list[int], rank: int, world: int) -> list[int]:

@@ -6,10 +6,11 @@ from pathlib import Path
 
 import lightning as L
 import numpy as np
+import torch
 from omegaconf import DictConfig
 from torch.utils.data import ConcatDataset, DataLoader, Dataset
 
-from vista_exp.data.batching import GlobalBatchSampler, rank_share
+from vista_exp.data.batching import GlobalBatchSampler, SeededSamples, rank_share
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import (
     Collator,
@@ -86,8 +87,12 @@ class InstructionDataModule(L.LightningDataModule):
         if len(self.train_set) < self.batch_size:
             raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
                              "lower data.batch_size or add episodes")
-        sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed)
-        return self._loader(self.train_set, batch_sampler=sampler)
+        # kept: a resumed stage tells it where in the epoch to start (checkpointing.StageCheckpoints)
+        self.train_sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed)
+        # the loader's own generator draws its worker seeds, so starting an iterator (a new epoch, a resume)
+        # leaves the global random stream, which dropout draws from, untouched
+        return self._loader(SeededSamples(self.train_set, self.seed), batch_sampler=self.train_sampler,
+                            generator=torch.Generator().manual_seed(self.seed))
 
     def current_rank(self) -> int:
         """The rank of the process loading: the trainer's when fitting (right under every launcher, ddp_spawn's

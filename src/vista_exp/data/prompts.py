@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import string
+import unicodedata
 from dataclasses import dataclass
 
 from vista_exp.errors import VistaError
@@ -36,6 +37,7 @@ class PromptTemplate:
                              "use OpenVLA's wrapper 'In: {prompt}\\nOut: '")
 
     def render(self, task: str, horizon: int) -> str:
-        # OpenVLA lower-cases the instruction and the paper's prompt has no trailing period
-        task = task.strip().rstrip(".").lower()
+        # OpenVLA lower-cases the instruction and the paper's prompt has no trailing period; NFC first, so an
+        # instruction typed with a combining accent ("cafe\u0301") and its precomposed twin ("caf\u00e9") are one prompt
+        task = unicodedata.normalize("NFC", task).strip().rstrip(".").lower()
         return self.wrapper.format(prompt=self.template.format(task=task, H=horizon))

@@ -80,8 +80,11 @@ class EpisodeStore:
             raise VistaError(f"no episode store at '{self.root}' (missing {meta_path.name})",
                              "set data.path to a folder written by vista-demos / vista-synthetic / an importer, or generate it first")
         self.meta = read_json(meta_path)
-        if self.meta.get("format") != FORMAT:
+        if not isinstance(self.meta, dict) or self.meta.get("format") != FORMAT:
             raise VistaError(f"'{meta_path}' is not a {FORMAT} store", "point data.path at an episode store folder")
+        if not isinstance(self.meta.get("action_dim"), int) or not isinstance(self.meta.get("cameras"), list):
+            raise VistaError(f"'{meta_path}' lacks the store's action_dim and cameras",
+                             "the store's declaration is damaged: write the store again into a new folder")
         self.action_dim: int = int(self.meta["action_dim"])
         self.cameras: list[str] = list(self.meta["cameras"])
         self._index: list[tuple[str, str]] = []  # episode -> (shard file name, demo key)
@@ -89,15 +92,35 @@ class EpisodeStore:
         self._attrs: list[dict] = []
         self._actions: list[np.ndarray] = []
         for shard in self.shards():
+            self._read_index(shard)
+        self._handles: dict[str, h5py.File] = {}
+
+    def _read_index(self, shard: Path) -> None:
+        """Index one shard's episodes (actions and attributes in memory); a truncated, foreign or damaged shard
+        is a VistaError naming it."""
+        fix = ("delete that shard and write it again (vista-demos regenerates missing shards; an imported store is "
+               "re-imported into a new folder)")
+        try:
             with h5py.File(shard, "r") as f:
-                for key in sorted(f["data"].keys(), key=lambda k: int(k.split("_")[-1])):
+                if "data" not in f:
+                    raise VistaError(f"'{shard}' is an HDF5 file without the store's data/demo_<i> groups", fix)
+                keys = list(f["data"].keys())
+                if any(not (k.startswith("demo_") and k[5:].isdigit()) for k in keys):
+                    raise VistaError(f"'{shard}' holds groups other than data/demo_<i> ({sorted(keys)[:3]}...)", fix)
+                for key in sorted(keys, key=lambda k: int(k[5:])):
                     demo = f["data"][key]
+                    if "actions" not in demo or "obs" not in demo:
+                        raise VistaError(f"episode {key} of '{shard}' has no actions or obs", fix)
                     actions = demo["actions"][()].astype(np.float32)
+                    if actions.ndim != 2 or actions.shape[1] != self.action_dim:
+                        raise VistaError(f"episode {key} of '{shard}' has actions {list(actions.shape)}, but the store "
+                                         f"declares action_dim={self.action_dim}", fix)
                     self._index.append((shard.name, key))
                     self._lengths.append(actions.shape[0])
                     self._actions.append(actions)
                     self._attrs.append({k: _py(v) for k, v in demo.attrs.items()})
-        self._handles: dict[str, h5py.File] = {}
+        except OSError as err:  # h5py: truncated file, wrong signature, unreadable
+            raise VistaError(f"'{shard}' is not a readable HDF5 shard ({err})", fix) from None
         self._pid = os.getpid()
 
     def shards(self) -> list[Path]:
@@ -201,17 +224,39 @@ class EpisodeStore:
     def instructions(self) -> list[str]:
         return sorted({a["language"] for a in self._attrs})
 
+    def coverage(self) -> dict[str, int]:
+        """What statistics of this store must describe: shard name -> its number of episodes."""
+        counts: dict[str, int] = {}
+        for shard, _ in self._index:
+            counts[shard] = counts.get(shard, 0) + 1
+        return counts
+
     def compute_stats(self) -> ActionStats:
         if not self._actions:
             raise VistaError(f"the store at '{self.root}' has no episodes", "write episodes before training on it")
-        return ActionStats.from_actions(np.concatenate(self._actions), len(self._actions))
+        stats = ActionStats.from_actions(np.concatenate(self._actions), len(self._actions))
+        stats.shards = self.coverage()
+        return stats
 
     def stats(self) -> ActionStats:
-        """The saved statistics (computed and saved now if missing)."""
+        """The saved statistics, when they describe the shards the store holds now; else computed and saved.
+
+        A writer killed between adding a shard and rewriting stats.json (or a shard added by hand) would
+        otherwise leave statistics of the old episodes, and training would normalise with them silently.
+        Statistics that record no shards (stores written before they did) are checked by episode count."""
         path = self.root / "stats.json"
-        if not path.exists():
-            self.compute_stats().save(path)
-        return ActionStats.load(path)
+        if path.exists():
+            saved = ActionStats.load(path)
+            if saved.shards == self.coverage() or (saved.shards is None and saved.num_episodes == len(self)):
+                return saved
+            print(f"{path} describes {saved.num_episodes} episodes in {len(saved.shards or {}) or 'unrecorded'} shards, "
+                  f"the store holds {len(self)} in {len(self.coverage())}: recomputing it")
+        stats = self.compute_stats()
+        try:
+            stats.save(path)
+        except OSError as err:  # a read-only store still trains, with the statistics computed here
+            print(f"could not save {path} ({err}); using the statistics computed now")
+        return stats
 
     def close(self) -> None:
         for f in self._handles.values():

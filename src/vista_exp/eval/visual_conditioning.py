@@ -171,6 +171,13 @@ class VisualConditioningCallback(L.Callback):
         vla.train(was_training)
         return metric.compute().cpu()
 
+    def state_dict(self) -> dict:
+        """Kept in a stage's mid-stage checkpoints, so a resumed stage's curve keeps its earlier points."""
+        return {"checks": self.checks, "curves": self.curves}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.checks, self.curves = int(state["checks"]), list(state["curves"])
+
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
         if trainer.sanity_checking:
             return

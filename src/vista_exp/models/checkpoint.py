@@ -16,7 +16,6 @@ error that names them.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict
 from pathlib import Path
@@ -64,10 +63,7 @@ def read_config(path: Path) -> dict:
     if not cfg_path.exists():
         raise VistaError(f"'{path}' has no config.json", "point model.path at the snapshot folder itself (config.json, "
                          "model-*.safetensors, the tokenizer files)")
-    try:
-        config = read_json(cfg_path)
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise VistaError(f"'{cfg_path}' is not valid JSON ({err})", "download the snapshot again") from None
+    config = read_json(cfg_path, fix="download the snapshot again")
     kind, arch = config.get("model_type"), config.get("arch_specifier")
     if kind not in ("openvla", "prismatic") or not config.get("use_fused_vision_backbone") or arch != ARCH:
         raise VistaError(f"'{path}' holds a {kind!r} checkpoint (arch_specifier {arch!r}, fused vision backbone "

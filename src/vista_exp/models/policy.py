@@ -170,6 +170,19 @@ def parent_folder(path: Path, meta: dict) -> Path | None:
     return None if not parent else Path(parent) if Path(parent).is_absolute() else (path / parent).resolve()
 
 
+def read_weights(file: Path) -> dict[str, torch.Tensor]:
+    """A policy's model.safetensors; missing, truncated or not safetensors is a VistaError naming it."""
+    from safetensors import SafetensorError
+
+    fix = "the policy folder is damaged: train it again (vista-run retrains a stage whose artifact folder you delete)"
+    if not file.exists():
+        raise VistaError(f"the policy's weights '{file}' are missing", fix)
+    try:
+        return load_file(str(file))
+    except (SafetensorError, OSError, ValueError) as err:
+        raise VistaError(f"'{file}' is not a readable safetensors file (truncated? {err})", fix) from None
+
+
 def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key: str | None = None,
                 suite: str | None = None, _chain: tuple[Path, ...] = ()) -> VLA:
     """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode."""
@@ -182,6 +195,10 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
     if not (path / "policy.json").exists():
         raise VistaError(f"no policy at '{path}' (missing policy.json)", "pass the folder a training run saved its policy to")
     meta = read_json(path / "policy.json")
+    needed = ("adapter", "head") if isinstance(meta, dict) and meta.get("parent") else ("model", "head", "horizon", "prompt")
+    if not isinstance(meta, dict) or any(k not in meta for k in needed):
+        raise VistaError(f"'{path / 'policy.json'}' is not a vista-exp policy description (it needs {', '.join(needed)})",
+                         "pass a folder a training run saved its policy to; if it is one, it is damaged: train it again")
     parent = parent_folder(path, meta)
     if parent is not None:
         if not (parent / "policy.json").exists():
@@ -195,7 +212,7 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
         vla = build_vla(model_cfg, head_cfg, load_tokenizer(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
                         meta["horizon"], PromptTemplate(**meta["prompt"]))
-    state = load_file(str(path / "model.safetensors"))
+    state = read_weights(path / "model.safetensors")
     expected = set(trained_state(vla))
     if vla.head_name != "discrete":  # OFT policies saved before the unused lm_head was frozen stored its untrained adapter
         state = {k: v for k, v in state.items() if k in expected or ".lm_head." not in k}

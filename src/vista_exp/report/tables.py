@@ -152,6 +152,16 @@ def method_table_markdown(results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
+                 "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def latex_escape(text: str) -> str:
+    """Text as LaTeX prints it literally: each of LaTeX's ten special characters escaped (run and task
+    names come from users: `my_run#2 (50%)` must not break the table)."""
+    return "".join(LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
 def method_table_latex(results: list[Result]) -> str:
     methods, rhcs, cells = method_by_rhc(results)
     lines = [r"\begin{tabular}{l" + "c" * len(rhcs) + "}", r"\toprule",
@@ -164,7 +174,7 @@ def method_table_latex(results: list[Result]) -> str:
             if rate is not None and m != BASELINE and base is not None:
                 cell += f" ({rate - base:+.1f})"
             row.append(cell)
-        lines.append(m.replace("_", r"\_") + " & " + " & ".join(row) + r" \\")
+        lines.append(latex_escape(m) + " & " + " & ".join(row) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines)
 
@@ -237,10 +247,9 @@ def gamma_table(results: list[Result], latex: bool = False) -> str | None:
 
 def _render(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
     if latex:
-        esc = lambda t: t.replace("_", r"\_")  # noqa: E731
-        out = [r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule", " & ".join(map(esc, header)) + r" \\",
+        out = [r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule", " & ".join(map(latex_escape, header)) + r" \\",
                r"\midrule"]
-        out += [esc(name) + " & " + " & ".join(cells) + r" \\" for name, cells in rows]
+        out += [latex_escape(name) + " & " + " & ".join(cells) + r" \\" for name, cells in rows]
         return "\n".join(out + [r"\bottomrule", r"\end{tabular}"])
     out = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
     out += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows]

@@ -241,7 +241,7 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
-main = hydra_command("annotate", run)
+main = hydra_command("annotate", run, "annotate")
 
 
 if __name__ == "__main__":

@@ -65,6 +65,32 @@ def libero_files(src: str | Path) -> list[Path]:
     return files
 
 
+def open_libero_file(path: Path) -> h5py.File:
+    """The file, open, once its layout is LIBERO's: data/demo_<i> groups, each with actions [T, 7] and
+    obs/agentview_rgb. Anything else (one of our own store shards, a robomimic file of another robot, random
+    bytes) is a VistaError naming the file and what is missing."""
+    fix = "pass LIBERO's released *_demo.hdf5 files (libero_spatial/ etc.); an episode store of ours is used as is, not imported"
+    try:
+        f = h5py.File(path, "r")
+    except OSError as err:
+        raise VistaError(f"'{path}' is not a readable HDF5 file ({err})", fix) from None
+    try:
+        if "data" not in f:
+            raise VistaError(f"'{path}' has no data group: it is not a LIBERO demonstration file", fix)
+        for key in f["data"].keys():
+            demo = f["data"][key]
+            if not (key.startswith("demo_") and key[5:].isdigit()) or not isinstance(demo, h5py.Group):
+                raise VistaError(f"'{path}' holds data/{key}, not LIBERO's data/demo_<i> groups", fix)
+            if "actions" not in demo or demo["actions"].ndim != 2 or demo["actions"].shape[1] != 7:
+                raise VistaError(f"data/{key} of '{path}' has no actions [T, 7] (LIBERO's 7-DoF actions)", fix)
+            if "obs" not in demo or "agentview_rgb" not in demo["obs"]:
+                raise VistaError(f"data/{key} of '{path}' has no obs/agentview_rgb images (LIBERO's layout)", fix)
+    except BaseException:
+        f.close()
+        raise
+    return f
+
+
 def find_suite(task: str, path: Path) -> str:
     """The LIBERO suite that has a task named `task` (LIBERO names each file after its task)."""
     from vista_exp.envs import LIBERO_SUITES, task_names
@@ -119,9 +145,7 @@ def read_libero_hdf5(src: str | Path, wrist: bool = True, replay: Replay | None 
     successful demonstrations (counts go to `report`); `Episode.success` is then verified."""
     for path in libero_files(src):
         task = path.stem.removesuffix("_demo")
-        with h5py.File(path, "r") as f:
-            if "data" not in f:
-                raise VistaError(f"'{path}' has no data group", "this is not a LIBERO/robomimic demonstration file")
+        with open_libero_file(path) as f:
             info = json.loads(f["data"].attrs.get("problem_info", "{}"))
             language = info.get("language_instruction") or task.replace("_", " ")
             keys = sorted(f["data"].keys(), key=lambda k: int(k.split("_")[-1]))

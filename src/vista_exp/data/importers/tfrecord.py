@@ -1,8 +1,9 @@
 """TFRecord files of tf.train.Example records, read (and written, for fixtures) without TensorFlow.
 
 Record framing: uint64 length, uint32 masked CRC-32C of the length, the bytes, uint32 masked CRC
-of the bytes. CRCs are not verified (CRC-32C is not in the standard library); a truncated file
-raises. Example = Features{map<string, Feature>}; Feature = one of BytesList (1), FloatList (2),
+of the bytes. Both CRCs are verified (the crc32c package, in the import extra), and a length is checked
+against what is left of the file before it is read: random bytes or a file of another format give one
+message instead of a gigabyte allocation, a truncated or corrupted file names the record. Example = Features{map<string, Feature>}; Feature = one of BytesList (1), FloatList (2),
 Int64List (3); every list is field 1 of its message, floats and ints usually packed.
 """
 
@@ -91,19 +92,45 @@ def parse_example(buf: bytes) -> dict:
     return out
 
 
+def masked_crc(data: bytes) -> int:
+    """TFRecord's masked CRC-32C: rotate right by 15 bits, add a constant (so CRCs of CRCs stay strong)."""
+    crc = _crc32c()(data)
+    return (((crc >> 15) | (crc << 17)) + 0xA282EAD8) & 0xFFFFFFFF
+
+
+def _crc32c():
+    try:
+        import crc32c
+    except ImportError as err:
+        raise VistaError("reading TFRecord files checks CRC-32C, which needs the crc32c package",
+                         "install the import extra: .venv/bin/pip install -e '.[import]'") from err
+    return crc32c.crc32c
+
+
 def read_records(path: str | Path) -> Iterator[bytes]:
+    """Each record's bytes, after checking its framing (lengths against the file size, both CRCs)."""
+    size = Path(path).stat().st_size
+    redo = "the TFRecord file is damaged or truncated, or is not a TFRecord file: download or export it again"
     with open(path, "rb") as f:
+        index = 0
         while True:
+            at = f.tell()
             head = f.read(12)
             if not head:
                 return
             if len(head) < 12:
-                raise VistaError(f"'{path}' ends inside a record header", "the TFRecord file is truncated; download it again")
-            (length,) = struct.unpack("<Q", head[:8])
+                raise VistaError(f"'{path}' ends inside the header of record {index} (byte {at})", redo)
+            length, length_crc = struct.unpack("<QI", head)
+            if masked_crc(head[:8]) != length_crc:
+                raise VistaError(f"record {index} of '{path}' (byte {at}) has a bad length checksum", redo)
+            if length > size - at - 16:
+                raise VistaError(f"record {index} of '{path}' declares {length} bytes, more than the file has left", redo)
             data = f.read(length)
-            if len(data) < length or len(f.read(4)) < 4:
-                raise VistaError(f"'{path}' ends inside a record", "the TFRecord file is truncated; download it again")
+            (data_crc,) = struct.unpack("<I", f.read(4))
+            if masked_crc(data) != data_crc:
+                raise VistaError(f"record {index} of '{path}' (byte {at}) has a bad data checksum", redo)
             yield data
+            index += 1
 
 
 # ---- writing (fixtures and round trips)
@@ -147,4 +174,5 @@ def encode_example(features: dict) -> bytes:
 def write_records(path: str | Path, records: list[bytes]) -> None:
     with open(path, "wb") as f:
         for r in records:
-            f.write(struct.pack("<Q", len(r)) + b"\0\0\0\0" + r + b"\0\0\0\0")  # CRCs unchecked on read
+            length = struct.pack("<Q", len(r))
+            f.write(length + struct.pack("<I", masked_crc(length)) + r + struct.pack("<I", masked_crc(r)))

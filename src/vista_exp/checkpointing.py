@@ -1,0 +1,137 @@
+"""Mid-stage checkpoints: a stage killed, preempted or stopped resumes where it was, not from step 0.
+
+Every `stage.checkpoint_every` optimizer steps (and at once on SIGTERM, what SLURM sends before it preempts
+a job) the stage's folder gets checkpoints/last.ckpt, written to a temporary and renamed, holding:
+- the trainable parameters only (frozen weights are rebuilt from the config or the parent policy, so a
+  LoRA stage of a 7B model checkpoints its adapters, not 15 GB);
+- the optimizer and scheduler states and Lightning's loop progress (Lightning's own checkpoint);
+- the random states of Python, numpy and torch (CPU and CUDA), restored when training restarts;
+- the callbacks' states (the visual-conditioning curve so far).
+The data position needs nothing stored: the batch sampler starts the epoch at global_step x accumulation
+passes in (data/batching.py), and each sample's draws are seeded by its own key. So on the CPU a resumed stage
+ends with the weights an uninterrupted run ends with, bit for bit (tests/test_resume.py).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+
+CHECKPOINT = "last.ckpt"
+SIGTERM_EXIT = 143  # 128 + SIGTERM, what a shell reports for a job ended by SIGTERM
+
+
+def checkpoint_path(out: str | os.PathLike) -> Path:
+    return Path(out) / "checkpoints" / CHECKPOINT
+
+
+def rng_states() -> dict:
+    """The random states in types torch.load(weights_only=True) accepts (tensors, ints, tuples, lists)."""
+    name, keys, pos, has_gauss, gauss = np.random.get_state()
+    states = {"python": random.getstate(), "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss),
+                                                     float(gauss)], "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        states["cuda"] = torch.cuda.get_rng_state_all()
+    return states
+
+
+def set_rng_states(states: dict) -> None:
+    random.setstate(tuple(states["python"][:1]) + (tuple(states["python"][1]),) + tuple(states["python"][2:]))
+    name, keys, pos, has_gauss, gauss = states["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+    torch.set_rng_state(states["torch"])
+    if "cuda" in states and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(states["cuda"])
+
+
+class StageCheckpoints(L.Callback):
+    """Writes <out>/checkpoints/last.ckpt every `every` optimizer steps (None: only on SIGTERM) and restores
+    the random states and the sampler's position when a stage is resumed from it.
+
+    accumulation: passes per optimizer step (a checkpoint is only taken between steps)."""
+
+    def __init__(self, out: str | os.PathLike, every: int | None, accumulation: int = 1):
+        self.path = checkpoint_path(out)
+        self.every = int(every) if every else None
+        self.accumulation = max(1, int(accumulation))
+        self.saved_step = -1
+        self.resumed_step: int | None = None  # the step training resumed from (None: from the start)
+        self._rng: dict | None = None
+
+    def setup(self, trainer, pl_module, stage: str) -> None:
+        pl_module.strict_loading = False  # the checkpoint holds the trainable tensors only
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if (batch_idx + 1) % self.accumulation:  # mid-accumulation: the step is not complete
+            return
+        step = trainer.global_step
+        due = self.every is not None and step % self.every == 0
+        if (due or trainer.received_sigterm) and step != self.saved_step and step < trainer.max_steps:
+            self.save(trainer)
+
+    def save(self, trainer: L.Trainer) -> None:
+        tmp = self.path.with_name(f".{CHECKPOINT}.tmp")
+        if trainer.is_global_zero:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        trainer.strategy.barrier()
+        trainer.save_checkpoint(tmp)  # every rank takes part (FSDP gathers); rank 0 writes
+        if trainer.is_global_zero:
+            os.replace(tmp, self.path)
+        trainer.strategy.barrier()
+        self.saved_step = trainer.global_step
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
+        trainable = {name for name, p in pl_module.named_parameters() if p.requires_grad}
+        checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if k in trainable}
+        checkpoint["rng_states"] = rng_states()
+
+    def on_load_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
+        self._rng = checkpoint.get("rng_states")
+        self.resumed_step = int(checkpoint["global_step"])
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        if self._rng is None:  # a fresh start
+            return
+        sampler = trainer.datamodule.train_sampler
+        sampler.skip = (trainer.global_step * self.accumulation) % len(sampler)
+        set_rng_states(self._rng)
+        self._rng = None
+        self.saved_step = trainer.global_step
+        print(f"resumed at step {trainer.global_step} from {self.path}")
+
+
+def resume_point(out: str | os.PathLike) -> str | None:
+    """The checkpoint a stage training into `out` resumes from, or None."""
+    path = checkpoint_path(out)
+    return str(path) if path.exists() else None
+
+
+def quiet_resume_warning() -> None:
+    """Lightning warns that a mid-epoch resume with a plain DataLoader is unreliable; ours sets the sampler's
+    position itself (StageCheckpoints.on_train_start), so the warning would mislead."""
+    warnings.filterwarnings("ignore", message=".*resuming from a checkpoint that ended before the epoch ended.*")
+
+
+def requeue_if_slurm() -> bool:
+    """Under SLURM, put this job back in the queue (it resumes from its checkpoint); True when requeued."""
+    job = os.environ.get("SLURM_JOB_ID")
+    if not job:
+        return False
+    if os.environ.get("SLURM_ARRAY_JOB_ID"):
+        job = f"{os.environ['SLURM_ARRAY_JOB_ID']}_{os.environ['SLURM_ARRAY_TASK_ID']}"
+    try:
+        done = subprocess.run(["scontrol", "requeue", job], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        print(f"could not requeue SLURM job {job}: {err}", file=sys.stderr)
+        return False
+    if done.returncode:
+        print(f"could not requeue SLURM job {job}: {done.stderr.strip()}", file=sys.stderr)
+    return done.returncode == 0

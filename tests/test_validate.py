@@ -1,0 +1,120 @@
+"""Every command's config is checked before any work: each shipped combination passes, each bad value is
+named with what it must be, and a command given one exits 2 having trained, written and created nothing."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from vista_exp.cli import CONF_DIR
+from vista_exp.errors import VistaError
+from vista_exp.validate import validate
+
+BIN = Path(sys.executable).parent
+PROFILES = [p.stem for p in (CONF_DIR / "profile").glob("*.yaml")]
+EXPERIMENTS = [None] + [p.stem for p in (CONF_DIR / "experiment").glob("*.yaml") if p.stem != "metaworld_demo"]
+
+
+def composed(name: str = "config", *overrides: str):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_every_shipped_combination_passes(profile):
+    for experiment in EXPERIMENTS:
+        for data in ("synthetic", "metaworld_mt10", "libero_spatial"):
+            overrides = [f"profile={profile}", f"data={data}", *([f"experiment={experiment}"] if experiment else []),
+                         *(["eval=libero"] if data.startswith("libero") else [])]
+            cfg = composed("config", *overrides)
+            validate(cfg, "train")
+            validate(cfg, "run")
+    validate(composed("config", "experiment=metaworld_demo"), "run")
+    validate(composed("demos"), "demos")
+    validate(composed("annotate"), "annotate")
+    validate(composed("eval", "policy=somewhere", "eval=libero"), "eval")
+
+
+BAD = {  # override -> what the message must say
+    "stage2.gamma=nan": "stage2.gamma=nan must be a finite number >= 0",
+    "stage.lr=abc": "stage.lr='abc' must be a finite number > 0",
+    "stage0.lr=0": "stage0.lr=0 must be a finite number > 0",
+    "stage1.lr=-1e-5": "stage1.lr=-1e-05 must be a finite number > 0",
+    "data.batch_size=0": "data.batch_size=0 must be a whole number >= 1",
+    "horizon=0": "horizon=0 must be a whole number >= 1",
+    "data.num_workers=-1": "data.num_workers=-1 must be a whole number >= 0",
+    "data.val_fraction=1.0": "data.val_fraction=1.0 must be a finite number in [0, 1)",
+    "trainer.max_steps=0": "trainer.max_steps=0 must be a whole number >= 1",
+    "stage1.pairing=nearest": "stage1.pairing='nearest' must be one of neighbour, other_episode",
+    "stage0.schedule=linear": "stage0.schedule='linear' must be one of constant, cosine",
+    "stage1.batch_size=15": "Stage 1 batch size 15 is odd",
+    "eval.execute_horizon=9": "eval.execute_horizon=9 must be at most the chunk length horizon=8",
+    "eval.execute_horizon=0": "eval.execute_horizon=0 must be a whole number >= 1",
+    "eval.episodes_per_task=0": "eval.episodes_per_task=0 must be a whole number >= 1",
+    "eval.num_envs=-2": "eval.num_envs=-2 must be a whole number >= 0",
+    "eval.shard=3/2": "has no shard 3 among 2",
+    "eval.device=gpu": "eval.device='gpu' must be auto, cpu, cuda or cuda:<index>",
+    "eval.tasks=[bogus-v3]": "eval.tasks: unknown task(s) ['bogus-v3'] for metaworld_mt10",
+    "data.tasks=[reach-v3,nope]": "data.tasks: unknown task(s) ['nope'] for metaworld_mt10",
+    "eval.tasks=reach-v3": "eval.tasks='reach-v3' must be a list",
+    "data.render_size=0": "data.render_size=0 must be a whole number >= 8",
+    "vc.frames=0": "vc.frames=0 must be a whole number >= 1",
+    "tracks.n_tracks=0": "tracks.n_tracks=0 must be a whole number >= 1",
+    "stage2.warmup_steps=1.5": "stage2.warmup_steps=1.5 must be a whole number >= 0",
+    "eval.video=maybe": "eval.video='maybe' must be true or false",
+}
+
+
+@pytest.mark.parametrize("override", list(BAD))
+def test_each_bad_value_is_named_with_what_it_must_be(override):
+    cfg = composed("config", "data=metaworld_mt10", override)
+    with pytest.raises(VistaError) as err:
+        validate(cfg, "train" if override.startswith("stage.") else "run")
+    assert BAD[override] in err.value.problem
+
+
+def test_all_problems_come_in_one_message():
+    cfg = composed("config", "stage2.gamma=inf", "data.batch_size=0", "eval.episodes_per_task=0")
+    with pytest.raises(VistaError) as err:
+        validate(cfg, "run")
+    assert "3 invalid config values" in err.value.problem
+    assert all(k in err.value.problem for k in ("stage2.gamma", "data.batch_size", "eval.episodes_per_task"))
+
+
+def test_libero_init_states_bound_and_demos_ranges():
+    with pytest.raises(VistaError, match="at most 50"):
+        validate(composed("eval", "policy=p", "eval=libero", "eval.seed_base=40", "eval.episodes_per_task=20"), "eval")
+    with pytest.raises(VistaError, match="demos.block=0 must be a whole number >= 1"):
+        validate(composed("demos", "demos.block=0"), "demos")
+    with pytest.raises(VistaError, match="demos.workers=0 must be a whole number >= 1"):
+        validate(composed("demos", "demos.workers=0"), "demos")
+
+
+def _command(tmp_path, name, *overrides):
+    return subprocess.run([str(BIN / name), *overrides], cwd=tmp_path, capture_output=True, text=True, timeout=180,
+                          env={**os.environ, "WANDB_MODE": "offline"})
+
+
+@pytest.mark.slow
+def test_vista_run_refuses_an_unknown_eval_task_before_stage0(tmp_path, store_path):
+    """Today's worst case: all three stages trained, then the unknown task failed (and the artifacts stayed)."""
+    artifacts = tmp_path / "artifacts"
+    proc = _command(tmp_path, "vista-run", "profile=smoke", "data=metaworld_mt10", f"data.path={store_path}",
+                    f"pipeline.artifacts={artifacts}", "eval.tasks=[reach-v3,no-such-task]", f"hydra.run.dir={tmp_path / 'job'}")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "eval.tasks: unknown task(s) ['no-such-task']" in proc.stderr and "Traceback" not in proc.stderr
+    assert not artifacts.exists() and not (tmp_path / "job").exists()
+
+
+@pytest.mark.slow
+def test_vista_demos_and_eval_refuse_bad_ranges_without_writing(tmp_path):
+    store = tmp_path / "store"
+    proc = _command(tmp_path, "vista-demos", f"data.path={store}", "demos.per_task=0", f"hydra.run.dir={tmp_path / 'log'}")
+    assert proc.returncode == 2 and "demos.per_task=0 must be a whole number >= 1" in proc.stderr, proc.stderr[-2000:]
+    assert not store.exists() and not (tmp_path / "log").exists()
+    proc = _command(tmp_path, "vista-eval", f"policy={tmp_path}", "eval.episodes_per_task=0", f"hydra.run.dir={tmp_path / 'ev'}")
+    assert proc.returncode == 2 and "eval.episodes_per_task=0" in proc.stderr, proc.stderr[-2000:]
+    assert not (tmp_path / "ev").exists()
