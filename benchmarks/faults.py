@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -126,10 +127,21 @@ def trial(name: str, kind: str, args_for, root: Path, sig: int, delay: float, ta
         if s.get("resumed_from_step") is not None and key in reached:
             lost.append(max(0, reached[key] + 1 - s["resumed_from_step"]))
     row = {"point": name, "signal": signal.Signals(sig).name, "killed": killed, "exit": proc.returncode,
-           "resumed": "resumed at step" in out or "resum" in out.lower(), "reused": "reus" in out.lower(),
+           "resumed": resumed(kind, out), "reused": reused(kind, out),
            "equal": code == 0 and digest(outputs(kind, root)) == reference, "rerun exit": code,
            "lost": ", ".join(f"{n} steps" for n in lost) or "-"}
     return row
+
+
+def resumed(kind: str, out: str) -> bool:
+    """Whether the re-run picked up the killed run's unfinished work (a stage's checkpoint, an evaluation's episodes)."""
+    return "resumed at step" in out or "evaluation: resumed after" in out
+
+
+def reused(kind: str, out: str) -> bool:
+    """Whether the re-run kept work the killed run had finished (shards, annotated episodes, stages)."""
+    found = re.search(r"(\d+) shard\(s\) already written|(\d+) episode\(s\) already annotated", out)
+    return bool(found and int(found.group(1) or found.group(2))) or "): reused" in out or "evaluation: reused" in out
 
 
 def last_logged_step(metrics: Path) -> int:
@@ -171,7 +183,8 @@ def bad_inputs(root: Path) -> list[dict]:
         code, out = finish(run_args(OUT / "faults" / "base" / "store", case / "artifacts", case / "job", override), case, 300)
         message = next((line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1] if out.strip() else "")
         left = sorted(str(p.relative_to(case)) for p in set(case.rglob("*")) - before)
-        rows.append({"input": override, "exit": code, "message": message[:140], "leftovers": ", ".join(left) or "none",
+        shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
+        rows.append({"input": override, "exit": code, "message": message[:140], "leftovers": shown or "none",
                      "traceback": "Traceback" in out})
     return rows
 

@@ -110,6 +110,15 @@ def test_vista_run_refuses_an_unknown_eval_task_before_stage0(tmp_path, store_pa
 
 
 @pytest.mark.slow
+def test_vista_run_refuses_vista_trains_stage_keys(tmp_path, store_path):
+    """stage.* is vista-train's stage: on vista-run it would be silently ignored."""
+    proc = _command(tmp_path, "vista-run", "profile=smoke", f"data.path={store_path}", f"pipeline.artifacts={tmp_path / 'a'}",
+                    "stage.lr=1e-3", f"hydra.run.dir={tmp_path / 'job'}")
+    assert proc.returncode == 2 and "stage.lr=1e-3 sets vista-train's stage" in proc.stderr, proc.stderr[-2000:]
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.slow
 def test_vista_demos_and_eval_refuse_bad_ranges_without_writing(tmp_path):
     store = tmp_path / "store"
     proc = _command(tmp_path, "vista-demos", f"data.path={store}", "demos.per_task=0", f"hydra.run.dir={tmp_path / 'log'}")

@@ -126,6 +126,8 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
     log = EpisodesFile(out / "episodes.jsonl", settings_key(jobs, setup))
     done = log.resume(jobs, independent=env_class(setup["suite"]).episodes_independent)
     remaining = sum(len(j.seeds) for j in jobs) - len(done)
+    if done:
+        print(f"evaluation: resumed after {len(done)} finished episode(s) in {out / 'episodes.jsonl'}, {remaining} to play")
     if remaining and int(e.num_envs) > 0:
         from tqdm import tqdm
 

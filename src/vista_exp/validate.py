@@ -173,6 +173,7 @@ def validate(cfg: DictConfig, command: str) -> None:
                 problems.section(cfg, key, STAGE_KIND.get(str(stage.get("name")), {}))
         if command == "run":
             problems.section(cfg, "pipeline", PIPELINE)
+            _check_not_vista_train_keys(problems)
         if not problems.items:
             _check_batches(cfg, stages, problems)
     if command in ("train", "run", "annotate"):
@@ -187,6 +188,20 @@ def validate(cfg: DictConfig, command: str) -> None:
     if command in ("train", "run", "demos", "annotate") and not problems.items:
         _check_tasks(cfg, problems)
     problems.raise_if_any(f"vista-{command}")
+
+
+def _check_not_vista_train_keys(problems: Problems) -> None:
+    """vista-run trains stage0, stage1 and stage2; `stage` is vista-train's single stage, so an override of it
+    on vista-run would be silently ignored."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return
+    for override in HydraConfig.get().overrides.task:
+        key = override.lstrip("+~").split("=", 1)[0]
+        if key == "stage" or key.startswith("stage."):
+            problems.add(f"{override} sets vista-train's stage, which vista-run does not train "
+                         f"(use stage0.{key[6:] or '...'}, stage1.{key[6:] or '...'} or stage2.{key[6:] or '...'})")
 
 
 def _check_batches(cfg: DictConfig, stages: list[str], problems: Problems) -> None:
