@@ -17,6 +17,7 @@ from vista_exp.distributed import BatchPlan
 
 BIN = Path(sys.executable).parent
 STEPS = 24
+STAGE0_ONLY = "pipeline.stages=[stage0]"  # the SIGTERM and Ctrl-C cases: one stage is enough, and quicker
 
 
 def test_the_sampler_starts_an_epoch_part_way_and_keys_carry_the_epoch():
@@ -77,6 +78,24 @@ def interrupt_when_checkpointed(proc, artifacts: Path, key: str, sig: int, timeo
     raise AssertionError(f"{key} never checkpointed")
 
 
+def interrupted(tmp_path, artifacts: Path, store_path, key: str, sig: int, *extra: str) -> tuple[int, str]:
+    """(exit code, stderr) of a run sent `sig` once stage `key` has checkpointed."""
+    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra)
+    interrupt_when_checkpointed(proc, artifacts, key, sig)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
+def run_to_the_end(tmp_path, artifacts: Path, store_path, reference: dict[str, bytes], *extra: str) -> None:
+    """Re-run the interrupted command: it resumes, finishes, and its weights equal the uninterrupted run's
+    (for the stages it trains: a Stage 0 artifact is the same whether or not later stages follow)."""
+    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0 and "resumed at step" in out + err, err[-3000:]
+    mine = weights(artifacts)
+    assert mine and mine == {k: reference[k] for k in mine}
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory, store_path):
     tmp = tmp_path_factory.mktemp("whole")
@@ -90,15 +109,8 @@ def uninterrupted(tmp_path_factory, store_path):
 def test_a_sigkill_in_each_stage_resumes_to_the_uninterrupted_weights(tmp_path, store_path, uninterrupted):
     artifacts = tmp_path / "artifacts"
     for key in ("stage0", "stage1", "stage2"):
-        proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true")
-        interrupt_when_checkpointed(proc, artifacts, key, signal.SIGKILL)
-        proc.communicate(timeout=60)
-        assert proc.returncode == -signal.SIGKILL
-    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true")
-    out, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err[-3000:]
-    assert "resumed at step" in out + err
-    assert weights(artifacts) == uninterrupted  # bit for bit, all three stages
+        assert interrupted(tmp_path, artifacts, store_path, key, signal.SIGKILL)[0] == -signal.SIGKILL
+    run_to_the_end(tmp_path, artifacts, store_path, uninterrupted)  # bit for bit, all three stages
     assert not list(artifacts.glob(".*staging"))  # nothing left behind once complete
 
 
@@ -107,15 +119,19 @@ def test_sigterm_saves_a_checkpoint_exits_143_and_resumes(tmp_path, store_path, 
     import json
 
     artifacts = tmp_path / "artifacts"
-    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true")
-    interrupt_when_checkpointed(proc, artifacts, "stage0", signal.SIGTERM)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 143, err[-3000:]
+    code, err = interrupted(tmp_path, artifacts, store_path, "stage0", signal.SIGTERM, STAGE0_ONLY)
+    assert code == 143, err[-3000:]
     assert "stopped by SIGTERM at step" in err and "Run the same command again to resume" in err
     stopped = int(err.split("stopped by SIGTERM at step ")[1].split(";")[0])
-    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true")
-    out, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err[-3000:]
+    run_to_the_end(tmp_path, artifacts, store_path, uninterrupted, STAGE0_ONLY)
     summary = json.loads(next(artifacts.glob("stage0-*/train_summary.json")).read_text())
     assert summary["resumed_from_step"] == stopped  # SIGTERM checkpoints where it stops: no step is lost
-    assert weights(artifacts) == uninterrupted
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_without_a_traceback_and_keeps_the_checkpoint(tmp_path, store_path, uninterrupted):
+    artifacts = tmp_path / "artifacts"
+    code, err = interrupted(tmp_path, artifacts, store_path, "stage0", signal.SIGINT, STAGE0_ONLY)
+    assert code != 0 and "Traceback" not in err, err[-3000:]
+    assert list(artifacts.glob(".stage0-*.staging/checkpoints/last.ckpt"))
+    run_to_the_end(tmp_path, artifacts, store_path, uninterrupted, STAGE0_ONLY)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -32,5 +33,9 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             if rank_from_env() == 0:  # ranks > 0 share rank 0's job folder: only rank 0 tidies it
                 discard_job_output()
             exit_with(err)
+        except KeyboardInterrupt:  # Ctrl-C: no traceback; finished work and the last checkpoint stay for a re-run
+            print("interrupted: run the same command again to resume (finished stages, shards and episodes are kept)",
+                  file=sys.stderr)
+            sys.exit(130)
 
     return main
