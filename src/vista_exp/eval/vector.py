@@ -204,8 +204,21 @@ class VectorRunner:
         slots: list[Slot | None] = [None] * vec.num_envs
         self._begin(vec, slots, list(range(vec.num_envs)), pending)
         dim = vec.single_action_space.shape[0]
+        period = self.jobs[0].execute_horizon
+        clock, waiting = 0, []  # vector steps taken; slots whose episode ended, waiting to start the next one
         while any(s is not None for s in slots):
-            active = [i for i, s in enumerate(slots) if s is not None]
+            active = [i for i, s in enumerate(slots) if s is not None and i not in waiting]
+            # a slot starts its next episode on the common query phase (every `period` steps): every slot then
+            # queries on the same steps and the policy serves full batches. Started at once, an episode that
+            # ended early would put its slot out of phase for good, and batches would shrink to one or two.
+            # Waiting costs nothing (an idle slot is not stepped) and changes no episode.
+            if waiting and (clock % period == 0 or not active):
+                if not active:  # no slot is playing: the phase starts again with these
+                    clock = 0
+                starting, waiting = waiting, []
+                self._begin(vec, slots, starting, pending)
+                continue
+            clock += 1
             need = [i for i in active if not slots[i].queue]
             if need:
                 self._serve(vec, slots, need)
@@ -243,8 +256,7 @@ class VectorRunner:
                     if progress is not None:
                         progress(result)
                     finished.append(i)
-            if finished:
-                self._begin(vec, slots, finished, pending)
+            waiting.extend(finished)
 
 
 class _Horizon:
