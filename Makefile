@@ -37,7 +37,7 @@ install: $(STAMP) ## create .venv (if missing) and install torch, then the packa
 test: $(STAMP) ## run the whole test suite (slow tests included)
 	$(BIN)/python -m pytest
 
-demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~40 min)
+demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~40 min: training-bound)
 	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
 	$(BIN)/vista-run -m experiment=vista,openvla_8step data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 \
 		data.path=$(DEMO_DIR)/store pipeline.artifacts=$(DEMO_DIR)/artifacts profile=cpu logger=csv \
