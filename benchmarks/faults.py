@@ -46,7 +46,10 @@ def annotate_args(store: Path) -> list[str]:
 
 
 def run_args(store: Path, artifacts: Path, job: Path, *extra: str, evaluate: bool = False) -> list[str]:
-    return ["vista-run", "profile=smoke", "data=metaworld_mt10", f"data.tasks={TASKS}", "data.render_size=64",
+    """vista-run's arguments; a "-m" in extra goes first (Hydra reads the flags before the overrides)."""
+    flags = [e for e in extra if e == "-m"]
+    extra = tuple(e for e in extra if e != "-m")
+    return ["vista-run", *flags, "profile=smoke", "data=metaworld_mt10", f"data.tasks={TASKS}", "data.render_size=64",
             f"data.path={store}", f"pipeline.artifacts={artifacts}", f"pipeline.evaluate={str(evaluate).lower()}", "logger=csv",
             "logger.csv.flush_every_n_steps=1", "vc.enabled=false", *[f"stage{i}.max_steps={STEPS}" for i in range(3)],
             *[f"stage{i}.checkpoint_every=4" for i in range(3)], "eval.episodes_per_task=3", "eval.max_steps=40",
