@@ -66,6 +66,10 @@ class StageCheckpoints(L.Callback):
         self.resumed_step: int | None = None  # the step training resumed from (None: from the start)
         self._rng: dict | None = None
 
+    def resume_from(self) -> str | None:
+        """The checkpoint this stage resumes from, or None (a fresh start)."""
+        return str(self.path) if self.path.exists() else None
+
     def setup(self, trainer, pl_module, stage: str) -> None:
         pl_module.strict_loading = False  # the checkpoint holds the trainable tensors only
 
@@ -106,12 +110,6 @@ class StageCheckpoints(L.Callback):
         self._rng = None
         self.saved_step = trainer.global_step
         print(f"resumed at step {trainer.global_step} from {self.path}")
-
-
-def resume_point(out: str | os.PathLike) -> str | None:
-    """The checkpoint a stage training into `out` resumes from, or None."""
-    path = checkpoint_path(out)
-    return str(path) if path.exists() else None
 
 
 def quiet_resume_warning() -> None:

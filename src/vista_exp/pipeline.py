@@ -28,6 +28,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from vista_exp.checkpointing import checkpoint_path
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
 from vista_exp.errors import VistaError
@@ -140,7 +141,7 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
         decide(ranks, key, "train")
         L.seed_everything(cfg.seed, workers=True, verbose=False)
         staging = staging_folder(folder)
-        resuming = (staging / "checkpoints").exists()
+        resuming = checkpoint_path(staging).exists()
         print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {folder}")
         staging.mkdir(parents=True, exist_ok=True)
         try:

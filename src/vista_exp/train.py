@@ -301,10 +301,8 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     from vista_exp.checkpointing import (
         SIGTERM_EXIT,
         StageCheckpoints,
-        checkpoint_path,
         quiet_resume_warning,
         requeue_if_slurm,
-        resume_point,
     )
 
     vla, dm, module = setup_stage(cfg, stage, parent)
@@ -313,7 +311,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation)
     trainer = build_trainer(cfg, out, stage_steps(cfg, stage), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
                             model=vla)
-    resume = resume_point(checkpoints_in or out)
+    resume = checkpoints.resume_from()
     quiet_resume_warning()
     start = time.perf_counter()
     try:
@@ -341,7 +339,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
             save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
                         parent=str(parent or stage.parent) if lora is not None else None, adapter=lora)
             write_json(out / "train_summary.json", summary)
-            remove_path(checkpoint_path(out).parent)  # the stage is done: its resume point is not needed
+            remove_path(checkpoints.path.parent)  # the stage is done: its resume point is not needed
     return summary
 
 
