@@ -1,8 +1,8 @@
 """`vista-import FORMAT SRC OUT`: convert published demonstrations into an episode store.
 
 FORMAT: libero-hdf5 (LIBERO's original files), rlds (OpenVLA's libero_*_no_noops TFRecords),
-lerobot (LeRobot v2 parquet + video). OUT must not exist yet: an import never touches an
-existing store.
+lerobot (LeRobot v2 parquet + video), calvin (CALVIN's released splits, one episode per annotated window;
+resumable). OUT must not exist yet: an import never touches an existing store.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = Tr
 @exit_on_user_error
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("format", choices=["libero-hdf5", "rlds", "lerobot"])
+    p.add_argument("format", choices=["libero-hdf5", "rlds", "lerobot", "calvin"])
     p.add_argument("src", help="downloaded dataset (folder or file)")
     p.add_argument("out", help="new episode store folder")
     p.add_argument("--action-dim", type=int, default=7, help="declared action dimension (LIBERO: 7)")
@@ -82,13 +82,24 @@ def main(argv: list[str] | None = None) -> None:
                         "replays (OpenVLA's regenerated LIBERO data)")
     p.add_argument("--size", type=int, default=256, help="--replay: rendered image side in pixels (OpenVLA: 256)")
     p.add_argument("--suite", default=None, help="--replay: the LIBERO suite (default: found from each file's task name)")
+    p.add_argument("--split", default="training", help="calvin: training or validation")
+    p.add_argument("--max-frames", type=int, default=64, help="calvin: frames kept per annotated window (the paper: 64)")
     a = p.parse_args(argv)
+    if a.format == "calvin":
+        from vista_exp.data.importers.calvin import import_calvin
+
+        out = import_calvin(a.src, a.out, split=a.split, max_frames=a.max_frames, wrist=a.wrist)
+        _summary(out)
+        return
     if a.size < 1:
         raise VistaError(f"--size {a.size} is not an image side", "use a positive number of pixels, e.g. 256")
     from vista_exp.data.importers.libero_hdf5 import Replay
 
     replay = Replay(a.size, a.suite) if a.replay else None
-    out = run(a.format, a.src, a.out, a.action_dim, not a.keep_noops, a.gripper, a.wrist, a.image_key, replay=replay)
+    _summary(run(a.format, a.src, a.out, a.action_dim, not a.keep_noops, a.gripper, a.wrist, a.image_key, replay=replay))
+
+
+def _summary(out: Path) -> None:
     from vista_exp.data.store import EpisodeStore
 
     store = EpisodeStore(out)
