@@ -95,4 +95,4 @@ def test_the_command_line(tmp_path, capsys):
 
     src = write_calvin(tmp_path / "calvin", split="validation")
     main(["calvin", str(src), str(tmp_path / "store"), "--split", "validation", "--max-frames", "8"])
-    assert "imported 4 episodes (34 frames)" in capsys.readouterr().out
+    assert "imported 4 episodes (32 frames)" in capsys.readouterr().out

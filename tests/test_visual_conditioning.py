@@ -83,6 +83,28 @@ def test_rhc_records_vc_at_every_query(tiny):
     assert rhc.queries == 2 and len(rhc.vc) == 2 and len(rhc.vc[0]) == vla.n_action_tokens
 
 
+def test_prefixes_decoded_with_the_chunks_equal_a_separate_decoding(tiny):
+    """act_and_measure shares one decoding loop between the greedy chunks and the sampled VC prefixes: the
+    same chunks as act(), and the same VC as visual_conditioning decoding its own prefixes."""
+    from vista_exp.eval.visual_conditioning import sample_prefix
+
+    vla, dm = tiny
+    vla.eval()
+    images = [dm.store.frame(e, 0) for e in (0, 1, 2)]
+    tasks = [dm.store.attrs(e)["language"] for e in (0, 1, 2)]
+    rows = [0, 2]  # the middle observation is not measured (a blind slot in the same batch)
+    chunks, vc = vla.act_and_measure(images, tasks, rows, [torch.Generator().manual_seed(s) for s in (7, 8)])
+    np.testing.assert_array_equal(chunks, vla.act(images, tasks))
+    batch = {k: v[rows] for k, v in vla.prompt_batch(images, tasks).items()}
+    prefixes = sample_prefix(vla, batch, [torch.Generator().manual_seed(s) for s in (7, 8)], greedy=False)
+    _, merged = vla.predict_tokens_and_prefixes(vla.prompt_batch(images, tasks), rows,
+                                                [torch.Generator().manual_seed(s) for s in (7, 8)])
+    assert torch.equal(merged, prefixes)
+    separate = visual_conditioning(vla, batch, [torch.Generator().manual_seed(s) for s in (7, 8)])
+    assert vc.shape == (2, vla.n_action_tokens)
+    torch.testing.assert_close(vc, separate, rtol=1e-4, atol=1e-6)
+
+
 def test_vc_refuses_an_oft_policy(tiny):
     from omegaconf import OmegaConf
 

@@ -94,15 +94,6 @@ class RecedingHorizonPolicy:
         if hasattr(self.policy, "reset"):  # a stateful policy (the scripted expert) starts each episode afresh
             self.policy.reset()
 
-    def measure_vc(self, image: np.ndarray) -> list[float]:
-        """VC per action token of the policy at this observation (seeded per episode and query)."""
-        from vista_exp.data.samples import collate
-        from vista_exp.eval.visual_conditioning import visual_conditioning
-
-        builder = self.policy.sample_builder(augment=False)
-        batch = collate([builder.prompt_only(image, self.instruction, self.policy.prompt)], self.policy.tokenizer.pad_id)
-        return visual_conditioning(self.policy, batch, [vc_generator(self.seed, len(self.vc))])[0].tolist()
-
     def view(self, image: np.ndarray) -> np.ndarray:
         """What the policy sees: with center_crop, OpenVLA's evaluation crop at the model's input size (resize
         first, then crop the central sqrt(0.9) of each side and resize back, as OpenVLA's eval script does)."""
@@ -115,10 +106,13 @@ class RecedingHorizonPolicy:
     def __call__(self, obs: dict) -> np.ndarray:
         if not self.queue:
             image = self.view(obs["image"] if self.blank is None else self.blank)
-            chunk = self.policy.act([image], [self.instruction])[0]
+            if self.record_vc:  # VC per action token at this observation, seeded per episode and query
+                chunks, vc = self.policy.act_and_measure([image], [self.instruction], [0], [vc_generator(self.seed, len(self.vc))])
+                self.vc.append(vc[0].tolist())
+            else:
+                chunks = self.policy.act([image], [self.instruction])
+            chunk = chunks[0]
             self.queries += 1
-            if self.record_vc:
-                self.vc.append(self.measure_vc(image))
             self.queue = list(chunk[: self.k])
         return self.queue.pop(0)
 

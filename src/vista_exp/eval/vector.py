@@ -4,7 +4,8 @@
 seed of its task, and when the task has none left, the next task (in a fresh simulator). At every step, the
 slots whose receding-horizon queue is empty are served together: one batched `policy.act` (KV-cache
 decoding over the batch for the discrete head, one pass for OFT), and, with visual conditioning recorded,
-one batched VC measurement whose random draws come from each episode's own generators, so every number
+the visual conditioning of those slots measured in the same call (its sampled prefixes decoded in
+the same loop), whose random draws come from each episode's own generators, so every number
 an episode produces is the one it would produce alone (and the sequential runner's, which tests check).
 Each finished episode is handed to `on_result` at once (the evaluation appends it to its episodes file).
 A simulator renders only the frames that are looked at: the one before each policy query (every
@@ -164,11 +165,16 @@ class VectorRunner:
             for at in range(0, len(need), self.batch_size):
                 part = need[at:at + self.batch_size]
                 images = [self.view(slots[i]) for i in part]
-                for i, chunk in zip(part, self.policy.act(images, [slots[i].instruction for i in part])):
-                    chunks[i] = chunk
-                measured = [i for i in part if slots[i].job.record_vc and not slots[i].job.blind]
-                if measured:
-                    self.measure_vc(slots, measured, {i: img for i, img in zip(part, images)})
+                instructions = [slots[i].instruction for i in part]
+                measured = [k for k, i in enumerate(part) if slots[i].job.record_vc and not slots[i].job.blind]
+                if measured:  # the VC prefixes decode in the chunks' loop, each from its episode's own generator
+                    generators = [vc_generator(slots[part[k]].seed, len(slots[part[k]].vc)) for k in measured]
+                    out, vc = self.policy.act_and_measure(images, instructions, measured, generators)
+                    for k, values in zip(measured, vc):
+                        slots[part[k]].vc.append(values.tolist())
+                else:
+                    out = self.policy.act(images, instructions)
+                chunks.update(zip(part, out))
         share = (time.perf_counter() - start) / len(need)
         for i in need:
             slots[i].queue = list(chunks[i][: slots[i].job.execute_horizon])
@@ -182,19 +188,6 @@ class VectorRunner:
         if slot.job.blind:
             return np.zeros((slot.job.render_size, slot.job.render_size, 3), np.uint8)
         return self.rhc.view(slot.image)
-
-    def measure_vc(self, slots: list[Slot | None], rows: list[int], images: dict[int, np.ndarray]) -> None:
-        from vista_exp.data.samples import collate
-        from vista_exp.eval.visual_conditioning import visual_conditioning
-
-        builder = self.policy.sample_builder(augment=False)
-        device = next(self.policy.parameters()).device
-        batch = collate([builder.prompt_only(images[i], slots[i].instruction, self.policy.prompt) for i in rows],
-                        self.policy.tokenizer.pad_id)
-        batch = {k: v.to(device) for k, v in batch.items()}
-        generators = [vc_generator(slots[i].seed, len(slots[i].vc)) for i in rows]
-        for i, values in zip(rows, visual_conditioning(self.policy, batch, generators).cpu()):
-            slots[i].vc.append(values.tolist())
 
     def _loop(self, vec, pending: deque, on_result, progress) -> None:
         from vista_exp.eval.video import write_video

@@ -40,7 +40,7 @@ def diffusion_noise(pixels: torch.Tensor, steps: int = 999, beta_start: float = 
     return abar ** 0.5 * pixels + (1 - abar) ** 0.5 * eps
 
 
-def _check(vla) -> None:
+def check_measurable(vla) -> None:
     if getattr(vla, "head_name", "discrete") != "discrete":
         raise VistaError("visual conditioning compares action-token distributions, and an OFT policy has none",
                          "measure the discrete policies (Stages 0-2 of VISTA, OpenVLA-8step)")
@@ -80,7 +80,7 @@ def sample_prefix(vla, prompt: dict, generator: torch.Generator | None, greedy: 
 def visual_conditioning(vla, prompt: dict, generator: torch.Generator | None = None, greedy: bool = False,
                         support: str = "full", steps: int = 999, tokens: torch.Tensor | None = None) -> torch.Tensor:
     """Per-token KL(p_clean || p_noisy) [B, M] for a prompt-only batch (input_ids, attention_mask, pixel_values)."""
-    _check(vla)
+    check_measurable(vla)
     if support not in SUPPORTS:
         raise VistaError(f"visual conditioning support={support!r} is not an option", "use support=full or support=action_bins")
     pixels = prompt["pixel_values"]

@@ -289,32 +289,38 @@ class VLA(nn.Module):
         return self.token_logprob_sum(hidden[:, -(m + 2):-2], batch["input_ids"][:, -(m + 1):-1])
 
     # ----- decoding
-    def _next_token(self, logits: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-        """logits [B, V] -> ids [B]; greedy unless temperature > 0."""
-        offset = self.action_tokenizer.first_id if self.decode_support == "action_bins" else 0
+    def _next_token(self, logits: torch.Tensor, generator, temperature: float | None = None,
+                    support: str | None = None) -> torch.Tensor:
+        """logits [B, V] -> ids [B]; greedy unless temperature > 0 (default: the policy's temperature and support)."""
+        temperature = self.temperature if temperature is None else temperature
+        support = self.decode_support if support is None else support
+        offset = self.action_tokenizer.first_id if support == "action_bins" else 0
         # action_bins: exactly the 256 bin ids (a padded embedding has rows past them, e.g. OpenVLA's 32000..32063)
-        end = self.action_tokenizer.vocab_size if self.decode_support == "action_bins" else logits.shape[-1]
+        end = self.action_tokenizer.vocab_size if support == "action_bins" else logits.shape[-1]
         logits = logits[:, offset:end].float()
-        if self.temperature > 0:
+        if temperature > 0:
             # Gumbel-max: argmax(l/T + G) is an exact draw from softmax(l/T), without multinomial's per-call cost
             u = per_row(torch.rand, logits.shape, generator, logits.device).clamp_(1e-20, 1.0)
-            logits = logits / self.temperature - torch.log(-torch.log(u))
+            logits = logits / temperature - torch.log(-torch.log(u))
         return logits.argmax(-1) + offset
 
-    @torch.no_grad()
-    def predict_tokens(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Autoregressive decoding of M action tokens with the KV cache: ids [B, M].
+    def _decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Autoregressive decoding of M tokens with the KV cache: ids [R, M], `pick(logits [R, V]) -> ids [R]`.
 
-        batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values.
-        """
+        batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values [B, 3, S, S].
+        rows [R]: the prompt each decoded sequence continues (default: each prompt once). The prompt and image
+        pass runs once per prompt, and sequences that share a prompt start from copies of its KV cache."""
         core, head = self.llava.model, self.llava.lm_head
         embed, lm = core.get_input_embeddings(), core.language_model
         mask = batch["attention_mask"]
         pos = position_ids(mask)
         out = core(input_ids=batch["input_ids"], pixel_values=batch["pixel_values"].to(core.vision_tower.dtype),
                    attention_mask=mask, position_ids=pos, use_cache=True)
-        cache, last_pos = out.cache, pos[:, -1:]
-        tokens = [self._next_token(head(out.last_hidden_state[:, -1]), generator)]
+        cache, last_pos, last = out.cache, pos[:, -1:], out.last_hidden_state[:, -1]
+        if rows is not None:
+            cache.reorder_cache(rows)
+            mask, last_pos, last = mask[rows], last_pos[rows], last[rows]
+        tokens = [pick(head(last))]
         ones = mask.new_ones(mask.shape[0], 1)
         unpadded = bool(mask.all())  # then a one-token step needs no mask at all (transformers skips building one)
         for _ in range(self.n_action_tokens - 1):
@@ -323,8 +329,29 @@ class VLA(nn.Module):
             out = lm(inputs_embeds=embed(tokens[-1][:, None]), attention_mask=None if unpadded else mask,
                      position_ids=last_pos, cache=cache, use_cache=True)
             cache = out.cache
-            tokens.append(self._next_token(head(out.last_hidden_state[:, -1]), generator))
+            tokens.append(pick(head(out.last_hidden_state[:, -1])))
         return torch.stack(tokens, 1)
+
+    @torch.no_grad()
+    def predict_tokens(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The policy's action tokens [B, M] for a prompt-only batch (its temperature and decode support)."""
+        return self._decode(batch, lambda logits: self._next_token(logits, generator))
+
+    @torch.no_grad()
+    def predict_tokens_and_prefixes(self, batch: dict, rows: list[int], generators: list) -> tuple[torch.Tensor, torch.Tensor]:
+        """predict_tokens for every row, plus, for the rows `rows` (one seeded generator each), M action tokens
+        sampled at temperature 1 over the action bins: visual conditioning's prefixes (eval/visual_conditioning.py).
+        Both come from one decoding loop over B + len(rows) sequences that shares the prompts' pass, where two
+        separate decodings would run the prompts twice and loop twice. Returns ([B, M], [len(rows), M])."""
+        b = batch["input_ids"].shape[0]
+        order = torch.cat([torch.arange(b), torch.as_tensor(rows, dtype=torch.long)]).to(batch["input_ids"].device)
+
+        def pick(logits: torch.Tensor) -> torch.Tensor:
+            return torch.cat([self._next_token(logits[:b], None),
+                              self._next_token(logits[b:], list(generators), temperature=1.0, support="action_bins")])
+
+        ids = self._decode(batch, pick, order)
+        return ids[:b], ids[b:]
 
     def tokens_to_actions(self, ids: torch.Tensor, normalized: bool = False) -> torch.Tensor:
         """ids [B, M] -> actions [B, H, D] (un-normalized unless `normalized`)."""
@@ -352,12 +379,33 @@ class VLA(nn.Module):
         """Action chunk [B, H, D] in the dataset's raw action units."""
         return self.normalizer.unnormalize(self.predict_normalized(batch, generator))
 
-    @torch.no_grad()
-    def act(self, images: list[np.ndarray], instructions: list[str]) -> np.ndarray:
-        """Policy call from raw observations: images [H, W, 3] uint8 each -> chunks [B, H, D] float32."""
+    def prompt_batch(self, images: list[np.ndarray], instructions: list[str]) -> dict:
+        """Raw observations -> a prompt-only batch on the policy's device: input_ids/attention_mask [B, L']
+        (left-padded), pixel_values [B, 3, S, S]."""
         builder = self.sample_builder(augment=False)
         device = next(self.parameters()).device
         batch = collate([builder.prompt_only(img, task, self.prompt) for img, task in zip(images, instructions)],
                         self.tokenizer.pad_id)
-        batch = {k: v.to(device) for k, v in batch.items()}
-        return self.predict(batch).cpu().numpy().astype(np.float32)
+        return {k: v.to(device) for k, v in batch.items()}
+
+    @torch.no_grad()
+    def act(self, images: list[np.ndarray], instructions: list[str]) -> np.ndarray:
+        """Policy call from raw observations: images [H, W, 3] uint8 each -> chunks [B, H, D] float32."""
+        return self.predict(self.prompt_batch(images, instructions)).cpu().numpy().astype(np.float32)
+
+    @torch.no_grad()
+    def act_and_measure(self, images: list[np.ndarray], instructions: list[str], rows: list[int],
+                        generators: list) -> tuple[np.ndarray, torch.Tensor]:
+        """act(), plus the visual conditioning [len(rows), M] of the observations `rows` (one seeded generator
+        each, as visual_conditioning draws it). The VC prefixes are decoded in the chunks' decoding loop
+        (predict_tokens_and_prefixes); the VC pass then runs on the same prompt batch."""
+        from vista_exp.eval.visual_conditioning import check_measurable, visual_conditioning
+
+        if not rows:
+            return self.act(images, instructions), torch.zeros(0, self.n_action_tokens)
+        check_measurable(self)
+        batch = self.prompt_batch(images, instructions)
+        ids, prefixes = self.predict_tokens_and_prefixes(batch, rows, generators)
+        chunks = self.tokens_to_actions(ids).cpu().numpy().astype(np.float32)
+        picked = {k: v[rows] for k, v in batch.items()}
+        return chunks, visual_conditioning(self, picked, list(generators), tokens=prefixes).cpu()
