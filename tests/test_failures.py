@@ -133,6 +133,27 @@ def test_a_worker_error_keeps_its_message_and_stops_the_others(tmp_path):
     assert err.value.fix == "fix it there" and time.monotonic() - start < 30
 
 
+def test_workers_of_a_parent_killed_with_sigkill_exit_and_release_its_output(tmp_path):
+    """SIGKILL reaches no handler: the workers must notice the parent is gone by themselves, or they wait for
+    work forever and keep the command's stdout open (a caller reading it to the end hangs)."""
+    import psutil
+
+    script = "import time\nfrom vista_exp.workers import map_in_workers\nprint(list(map_in_workers(time.sleep, [120, 120], 2, 'sleep')))\n"
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=ENV)
+    parent = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 60
+    while len([c for c in parent.children() if "spawn_main" in " ".join(c.cmdline())]) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = [c for c in parent.children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+    assert len(workers) == 2
+    time.sleep(1.0)  # the workers have started their jobs
+    proc.kill()
+    start = time.monotonic()
+    proc.communicate(timeout=30)  # returns once no process holds the pipe
+    gone, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive and time.monotonic() - start < 15
+
+
 def test_one_worker_runs_in_process():
     assert list(map_in_workers(write_then_die, [("", "fine")] * 3, 1, "test job")) == ["ok"] * 3
 

@@ -4,13 +4,17 @@ vista-demos, vista-annotate and evaluation fan jobs out to spawned processes (fr
 contexts and h5py handles must not cross fork()). concurrent.futures' ProcessPoolExecutor is used rather
 than multiprocessing.Pool because it notices a worker that dies (BrokenProcessPool) instead of waiting
 for its result forever. On any failure the other workers are stopped, and the temporary files that the
-workers left half-written (fileio.atomic_path's hidden `.NAME.*.tmp`) are removed.
+workers left half-written (fileio.atomic_path's hidden `.NAME.*.tmp`) are removed. A worker whose parent
+is gone (killed with SIGKILL, which no handler sees) exits within a second: the executor's queues would
+otherwise keep it waiting for work forever, holding the command's terminal or pipe open.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -26,6 +30,18 @@ R = TypeVar("R")
 
 TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
 POLL_SECONDS = 0.5    # how often the parent checks that no worker has died
+ORPHAN_POLL_SECONDS = 1.0  # how often a worker checks that its parent is alive
+
+
+def exit_when_orphaned(parent: int) -> None:
+    """A worker's initializer: a daemon thread ends the worker once its parent process is gone. A worker's
+    copy of the executor's call queue holds both ends of its pipe, so a dead parent never reads as EOF."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(ORPHAN_POLL_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="orphan-watch", daemon=True).start()
 
 
 def temp_files(folders: Iterable[str | Path]) -> set[Path]:
@@ -105,7 +121,8 @@ def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
             yield fn(job)
         return
     before = temp_files(temp_dirs)
-    executor = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"))
+    executor = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"),
+                                   initializer=exit_when_orphaned, initargs=(os.getpid(),))
     # the executor's own pid -> Process table, filled as workers start: their exit codes say how one died
     processes = executor._processes
     ok = False
