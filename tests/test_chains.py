@@ -78,3 +78,77 @@ def test_average_length_and_success_at_k_by_hand():
     assert 0 <= low < 2.2 < high <= 5
     with pytest.raises(VistaError, match="0..5"):
         chain_scores([6])
+
+
+# ----- playing chains in a real simulator: a LIBERO-90 scene, driven by the scripted planner
+
+@pytest.mark.slow
+def test_a_libero_scene_chain_keeps_the_scene_between_subtasks_and_counts_in_a_row():
+    from vista_exp.envs.libero_chains import LiberoChainEnv
+    from vista_exp.eval.chains import play_chain
+
+    env = LiberoChainEnv("LIVING_ROOM_SCENE2", image_size=64)
+    env.render = False
+    try:
+        assert len(env.tasks) == 5 and all("basket" in env.instruction(t) for t in env.tasks)
+        chains = sample_chains(env.world, n=3, length=3, seed=0)
+        results = []
+        for number, chain in enumerate(chains):
+            def planner(task, instruction):
+                expert = env.expert(task, env.earlier)
+                return lambda image: expert({})
+            result = play_chain(env, chain, number, planner, steps_per_subtask=360)
+            results.append(result)
+            assert len(result.successes) == (3 if all(result.successes) else result.length + 1)
+            # no reset within a chain: what the done subtasks put in the basket is still there at the end
+            assert all(env.holds(t) for t in chain.tasks[:result.length])
+            assert all(s <= 360 for s in result.steps)
+        lengths = [r.length for r in results]
+        assert sum(lengths) > 0  # the planner does some subtasks, so the oracle is seen to say yes
+        scores = chain_scores(lengths, length=3)
+        assert scores.average_length == pytest.approx(np.mean(lengths))
+        assert scores.success_at[0] == pytest.approx(np.mean([n >= 1 for n in lengths]))
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chain(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    vista_eval = Path(sys.executable).parent / "vista-eval"
+    args = [str(vista_eval), "eval=libero_chains", "policy=expert", "eval.chains=2", "eval.chain_length=2",
+            f"hydra.run.dir={tmp_path / 'run'}"]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    first = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    run = tmp_path / "run"
+    results = json.loads((run / "results.json").read_text())
+    lines = (run / "chains.jsonl").read_text().splitlines()
+    lengths = [chain_length(json.loads(x)["successes"]) for x in lines]
+    assert results["chains"] == 2 and results["average_length"] == pytest.approx(np.mean(lengths))
+    assert "| expert |" in (run / "results.md").read_text()
+    (run / "chains.jsonl").write_text(lines[0] + "\n")  # as if killed after the first chain
+    second = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    assert second.returncode == 0 and "resumed after 1 finished chain" in second.stdout
+    assert json.loads((run / "results.json").read_text()) == results
+
+
+def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from vista_exp.envs.calvin_adapter import CalvinChainEnv
+
+    with pytest.raises(VistaError, match="calvin_env") as err:
+        CalvinChainEnv(tmp_path)
+    assert "git clone" in err.value.fix and "pip install -e ." in err.value.fix
+    proc = subprocess.run([str(Path(sys.executable).parent / "vista-eval"), "eval=calvin", "policy=expert",
+                           f"eval.dataset_path={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "calvin_env" in proc.stderr + proc.stdout

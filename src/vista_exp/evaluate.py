@@ -170,6 +170,10 @@ def eval_device(name: str) -> str:
 
 
 def run(cfg: DictConfig) -> dict:
+    if cfg.eval.get("protocol") == "chains":  # long-horizon chains (eval=libero_chains, eval=calvin)
+        from vista_exp.eval.chain_eval import run_chain_eval
+
+        return run_chain_eval(cfg)
     jobs, setup = plan(cfg)
     out = Path(cfg.output_dir)
     results = evaluate_episodes(cfg, jobs, setup, out)

@@ -116,6 +116,8 @@ EVAL = {"episodes_per_task": COUNT, "execute_horizon": COUNT, "max_steps": integ
         "threads": COUNT, "render_size": integer(8, optional=True), "env_seed": integer(0, optional=True),
         "gripper": choice("env", "openvla", optional=True), "device": Rule(_device), "video": flag(),
         "blind_baseline": flag(), "record_vc": flag(), "init_states": flag()}
+CHAINS = {"chains": COUNT, "chain_length": COUNT, "steps_per_subtask": COUNT, "chains_seed": integer(0),
+          "simulator": choice("libero", "calvin")}
 DEMOS = {"per_task": COUNT, "block": COUNT, "workers": COUNT, "seed_base": integer(0), "max_attempts": real(1),
          "compression": choice("lzf", "gzip", optional=True), "drop_noops": flag(), "oracle": flag()}
 TOP = {"seed": integer(0), "horizon": COUNT, "threads": integer(1, optional=True)}
@@ -184,6 +186,8 @@ def validate(cfg: DictConfig, command: str) -> None:
         problems.section(cfg, "demos", DEMOS)
     if command in ("run", "eval"):
         problems.section(cfg, "eval", EVAL)
+        if OmegaConf.select(cfg, "eval.protocol", default=None) == "chains":
+            problems.section(cfg, "eval", CHAINS)
         _check_eval(cfg, problems)
     if command in ("train", "run", "demos", "annotate") and not problems.items:
         _check_tasks(cfg, problems)

@@ -54,11 +54,20 @@ class GraspPlan:
 class LiberoPickPlaceExpert:
     """Callable obs -> 7-DoF action; `reset()` before each episode."""
 
-    def __init__(self, env: LiberoEnv, gain: float = 1.0, tol: float = 0.008, settle_steps: int = 5):
-        inner = env._env.env
-        interest = list(getattr(inner, "obj_of_interest", []))
+    def __init__(self, env: LiberoEnv, gain: float = 1.0, tol: float = 0.008, settle_steps: int = 5,
+                 interest: tuple[str, ...] | None = None, task: str | None = None, base_quat: np.ndarray | None = None,
+                 placed: tuple[str, ...] = ()):
+        """interest: (object to move, destination); default: the env's task's objects of interest (a chain's
+        subtask, `task`, names its own). base_quat: the hand orientation (x, y, z, w) the grasp yaw turns from;
+        default: the hand's at the first step (an episode's start pose; a chain passes its start pose, since
+        a later subtask begins with the hand turned by the previous grasp). placed: objects already put into
+        the destination (a chain's earlier subtasks): the object goes to the free quarter of the destination
+        farthest from them instead of onto them at its centre."""
+        self.placed = tuple(placed)
+        self.base_quat = None if base_quat is None else np.asarray(base_quat)
+        interest = list(interest if interest is not None else getattr(env._env.env, "obj_of_interest", []))
         if len(interest) != 2:
-            raise VistaError(f"the scripted planner needs one object and one destination; {env.task} names {interest}",
+            raise VistaError(f"the scripted planner needs one object and one destination; {task or env.task} names {interest}",
                              "use a pick-and-place suite (libero_spatial, libero_object) or import demonstrations")
         self.env, self.obj, self.dest = env, interest[0], interest[1]
         self.gain, self.tol, self.settle_steps = gain, tol, settle_steps
@@ -86,6 +95,18 @@ class LiberoPickPlaceExpert:
         yaw = (closing - np.pi / 2 + np.pi / 2) % np.pi - np.pi / 2  # a two-finger grip is symmetric under 180 degrees
         return GraspPlan(np.array([centre[0], centre[1], z]), yaw, z - lo[2], 0.02)
 
+    def _free_spot(self) -> np.ndarray:
+        """Where in the destination to put the object (xy): its centre, or, with objects already placed there,
+        the centre of the quarter farthest from the nearest of them."""
+        lo, hi = (a[:2] for a in self.env.object_aabb(self.dest))
+        centre = (lo + hi) / 2
+        if not self.placed:
+            return centre
+        others = np.array([np.asarray(self.env.raw_obs[f"{name}_pos"])[:2] for name in self.placed])
+        quarter = (hi - lo) / 4
+        spots = [centre + quarter * np.array(sign) for sign in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+        return max(spots, key=lambda xy: np.linalg.norm(others - xy, axis=1).min())
+
     def _move(self, hand: np.ndarray, target: np.ndarray, gripper: float, yaw: float = 0.0) -> np.ndarray:
         from scipy.spatial.transform import Rotation
 
@@ -93,7 +114,8 @@ class LiberoPickPlaceExpert:
         a[:3] = np.clip(self.gain * (target - hand) / POS_SCALE, -1.0, 1.0)
         current = Rotation.from_quat(self.env.raw_obs["robot0_eef_quat"])  # (x, y, z, w), as robosuite
         if self.target_rot is None:
-            self.target_rot = Rotation.from_euler("z", yaw) * current
+            base = current if self.base_quat is None else Rotation.from_quat(self.base_quat)
+            self.target_rot = Rotation.from_euler("z", yaw) * base
         a[3:6] = np.clip((self.target_rot * current.inv()).as_rotvec() / ROT_SCALE, -1.0, 1.0)
         a[6] = gripper
         return a
@@ -135,8 +157,7 @@ class LiberoPickPlaceExpert:
                 self._next("carry")
             return self._move(hand, target, CLOSE)
         dest = np.asarray(raw[f"{self.dest}_pos"])
-        dest_xy = (self.env.object_aabb(self.dest)[0][:2] + self.env.object_aabb(self.dest)[1][:2]) / 2 \
-            if "bowl" not in self.obj else dest[:2]
+        dest_xy = self._free_spot() if "bowl" not in self.obj else dest[:2]
         over = np.array([dest_xy[0] + self.held[0], dest_xy[1] + self.held[1], self.carry_z])
         place = np.array([over[0], over[1], dest_top + p.release + p.bottom_below_hand])
         if self.phase == "carry":

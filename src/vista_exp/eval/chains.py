@@ -21,7 +21,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -184,3 +184,65 @@ def chain_scores(lengths: Sequence[int], length: int = 5, resamples: int = 10_00
     means = values[rng.integers(0, values.size, size=(resamples, values.size))].mean(1)
     low, high = np.quantile(means, [0.025, 0.975])
     return ChainScores(int(values.size), success, float(values.mean()), (float(low), float(high)))
+
+
+# ----- playing chains
+
+class ChainEnv(Protocol):
+    """A simulator behind the chain protocol (LIBERO scenes: envs/libero_chains.py; CALVIN: envs/calvin_adapter.py).
+
+    start(chain, number) resets the scene to the chain's initial state and returns the image [S, S, 3] uint8;
+    begin(task) marks a subtask's start (what the oracle compares against); step(action [D], render) -> image
+    (None when render is false: nobody looks at that frame);
+    achieved(task): the oracle, from the subtask's start and the scene now; instruction(task): its sentence."""
+
+    action_dim: int
+
+    def start(self, chain: Chain, number: int) -> np.ndarray: ...
+
+    def begin(self, task: str) -> None: ...
+
+    def step(self, action: np.ndarray, render: bool = True) -> np.ndarray | None: ...
+
+    def achieved(self, task: str) -> bool: ...
+
+    def instruction(self, task: str) -> str: ...
+
+
+@dataclass(frozen=True)
+class ChainResult:
+    """number: the chain's index in the chain list; successes [<= length]: one per subtask played (the
+    chain stops at the first failure); steps: simulator steps each played subtask took."""
+
+    number: int
+    tasks: tuple[str, ...]
+    successes: tuple[bool, ...]
+    steps: tuple[int, ...]
+
+    @property
+    def length(self) -> int:
+        return chain_length(self.successes)
+
+
+def play_chain(env: ChainEnv, chain: Chain, number: int, controller: Callable[[str, str], Callable[[np.ndarray], np.ndarray]],
+               steps_per_subtask: int = 360) -> ChainResult:
+    """Play one chain without a reset between subtasks. controller(task, instruction) -> act(image) -> action:
+    a fresh controller per subtask (a policy's receding-horizon queue starts empty, as CALVIN resets its model).
+    An `act` with a `looks_next()` method says whether it reads the next frame; the others are not rendered."""
+    image = env.start(chain, number)
+    successes, steps = [], []
+    for task in chain.tasks:
+        env.begin(task)
+        act = controller(task, env.instruction(task))
+        done, used = False, 0
+        looks = getattr(act, "looks_next", lambda: True)
+        while used < steps_per_subtask and not done:
+            action = act(image)
+            image = env.step(action, render=looks())
+            used += 1
+            done = env.achieved(task)  # judged after every step, as CALVIN's evaluation does
+        successes.append(done)
+        steps.append(used)
+        if not done:
+            break
+    return ChainResult(number, tuple(chain.tasks), tuple(successes), tuple(steps))

@@ -1,0 +1,13 @@
+# CALVIN's long-horizon evaluation (ABC->D: the D validation scene) through calvin_env: 1000 chains of 5
+# subtasks, 360 steps each, judged by CALVIN's task oracle. Needs calvin_env (see experiments/calvin_table).
+protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.py)
+simulator: calvin               # calvin_env behind the chain protocol (envs/calvin_adapter.py)
+dataset_path: ???               # the extracted CALVIN dataset (e.g. ~/datasets/task_ABC_D): its validation/ scene
+chains: 1000                    # chains played (CALVIN: 1000)
+chain_length: 5                 # subtasks per chain (CALVIN: 5)
+chains_seed: 0                  # 0 = CALVIN's own draw of its evaluation chains
+chains_file: null               # a chains file (write_chains layout) to play instead of a draw
+steps_per_subtask: 360          # CALVIN's EP_LEN
+execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")
+render_size: null               # rendered image side; null = the training store's (CALVIN's static camera: 200)
+device: auto                    # where the policy runs: auto = cuda when available, else cpu

@@ -1,0 +1,167 @@
+"""vista-eval with a chain protocol (eval=libero_chains, eval=calvin): long-horizon chains of subtasks.
+
+The chains come from eval.chains_file, or are drawn from the simulator's symbolic world (eval/chains.py:
+CALVIN's world and draw for calvin, the scene's tasks for a LIBERO-90 scene). Each chain is played in one
+simulator without a reset between its subtasks; the policy (a trained policy folder, or `expert` for the
+scripted planner where it can do the subtasks) runs with receding-horizon control, its queue emptied at
+each subtask. Every finished chain is appended to chains.jsonl (one flushed line) and a re-run plays only
+the chains that are not there; results.json and results.md give success at 1..L in a row and the average
+length with its bootstrap interval, in the paper's CALVIN table layout.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from vista_exp.errors import VistaError
+from vista_exp.eval.chains import Chain, ChainResult, chain_scores, play_chain, read_chains, sample_chains, write_chains
+from vista_exp.fileio import atomic_path, write_json
+
+EXPERT = "expert"
+
+
+def make_chain_env(e: DictConfig, render_size: int):
+    if e.simulator == "libero":
+        from vista_exp.envs.libero_chains import LiberoChainEnv
+
+        return LiberoChainEnv(str(e.scene), image_size=render_size, fast_render=bool(e.fast_render), seed=e.env_seed,
+                              wait_steps=int(e.wait_steps), wait_action=tuple(float(x) for x in e.wait_action))
+    if e.simulator == "calvin":
+        from vista_exp.envs.calvin_adapter import CalvinChainEnv
+
+        return CalvinChainEnv(e.dataset_path, image_size=render_size)
+    raise VistaError(f"eval.simulator={e.simulator!r} has no chain adapter", "use eval.simulator=libero or calvin")
+
+
+def plan_chains(e: DictConfig, world) -> list[Chain]:
+    if e.get("chains_file"):
+        return read_chains(e.chains_file, world)[: int(e.chains)]
+    return sample_chains(world, n=int(e.chains), length=int(e.chain_length), seed=int(e.chains_seed))
+
+
+class ChainsFile:
+    """chains.jsonl: one line per finished chain under the evaluation's settings key; resumable."""
+
+    def __init__(self, path: Path, settings: str):
+        self.path, self.settings = path, settings
+
+    def resume(self) -> dict[int, ChainResult]:
+        if not self.path.exists():
+            return {}
+        done, lines = {}, self.path.read_text().splitlines()
+        for n, line in enumerate(lines):
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                if n == len(lines) - 1:
+                    break  # cut by a kill: that chain is played again
+                raise VistaError(f"line {n + 1} of '{self.path}' is not JSON", "remove the damaged file to evaluate afresh") from None
+            if row.get("settings") != self.settings:
+                raise VistaError(f"'{self.path}' holds chains of another evaluation (other policy or settings)",
+                                 "evaluate into another folder (hydra.run.dir=...), or remove that file")
+            done[int(row["number"])] = ChainResult(int(row["number"]), tuple(row["tasks"]), tuple(row["successes"]), tuple(row["steps"]))
+        with atomic_path(self.path) as tmp:  # drop a cut last line
+            tmp.write_text("".join(self._line(r) for r in done.values()))
+        return done
+
+    def _line(self, result: ChainResult) -> str:
+        return json.dumps({"settings": self.settings, **asdict(result)}) + "\n"
+
+    def append(self, result: ChainResult) -> None:
+        with open(self.path, "a") as f:
+            f.write(self._line(result))
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def controller_for(policy, env, execute_horizon: int):
+    """controller(task, instruction) -> act(image) -> action, fresh for every subtask."""
+    if policy == EXPERT:
+        def expert(task: str, instruction: str):
+            planner = env.expert(task, env.earlier)
+            return lambda image: planner({})
+        return expert
+    from vista_exp.eval.runner import RecedingHorizonPolicy
+
+    def rhc(task: str, instruction: str):
+        control = RecedingHorizonPolicy(policy, instruction, execute_horizon)
+        act = lambda image: control({"image": image})  # noqa: E731
+        act.looks_next = lambda: not control.queue  # the next step's frame is looked at only before a query
+        return act
+    return rhc
+
+
+def run_chain_eval(cfg: DictConfig) -> dict:
+    from tqdm import tqdm
+
+    e = cfg.eval
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    expert = str(cfg.policy) == EXPERT
+    if expert:
+        policy, render = EXPERT, int(e.render_size or 128)
+    else:
+        from vista_exp.evaluate import eval_device, render_size
+        from vista_exp.models import load_policy
+        from vista_exp.models.policy import policy_info
+
+        info = policy_info(Path(str(cfg.policy))).get("data", {})
+        render = render_size(info, e.render_size)
+        policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)))
+    env = make_chain_env(e, render)
+    try:
+        env.render = not expert  # the planner reads the simulator's state, not images
+        chains = plan_chains(e, env.world)
+        write_chains(chains, out / "chains.json")
+        settings = hashlib.sha256(json.dumps([str(cfg.policy), OmegaConf.to_container(e, resolve=True), render],
+                                             sort_keys=True, default=str).encode()).hexdigest()[:16]
+        log = ChainsFile(out / "chains.jsonl", settings)
+        done = log.resume()
+        if done:
+            print(f"evaluation: resumed after {len(done)} finished chain(s) in {log.path}, {len(chains) - len(done)} to play")
+        control = controller_for(policy, env, int(e.execute_horizon))
+        bar = tqdm(total=len(chains), initial=len(done), desc="chains", unit="chain")
+        for number, chain in enumerate(chains):
+            if number in done:
+                continue
+            result = play_chain(env, chain, number, control, int(e.steps_per_subtask))
+            log.append(result)
+            done[number] = result
+            bar.update(1)
+            scores = chain_scores([r.length for r in done.values()], int(e.chain_length), resamples=200)
+            bar.set_postfix(avg_len=f"{scores.average_length:.2f}")
+        bar.close()
+    finally:
+        env.close()
+    return write_results(cfg, [done[n] for n in range(len(chains))], int(e.chain_length), out)
+
+
+def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out: Path) -> dict:
+    scores = chain_scores([r.length for r in results], length)
+    per_task: dict[str, list[int]] = {}
+    for r in results:
+        for task, ok in zip(r.tasks, r.successes):
+            per_task.setdefault(task, [0, 0])
+            per_task[task][0] += int(ok)
+            per_task[task][1] += 1
+    report = {"protocol": "chains", "simulator": str(cfg.eval.simulator), "policy": str(cfg.policy), "chains": scores.chains,
+              "chain_length": length, "success_at": list(scores.success_at), "average_length": scores.average_length,
+              "average_length_ci95": list(scores.interval), "steps_per_subtask": int(cfg.eval.steps_per_subtask),
+              "execute_horizon": int(cfg.eval.execute_horizon), "per_task": {t: {"successes": s, "played": n} for t, (s, n) in per_task.items()}}
+    write_json(out / "results.json", report)
+    header = "| policy | " + " | ".join(str(k) for k in range(1, length + 1)) + " | avg. len |"
+    row = f"| {Path(str(cfg.policy)).name} | " + " | ".join(f"{100 * s:.1f}" for s in scores.success_at) + \
+        f" | {scores.average_length:.2f} [{scores.interval[0]:.2f}, {scores.interval[1]:.2f}] |"
+    table = (f"## Chains ({cfg.eval.simulator}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
+             f"of {length}, {cfg.eval.steps_per_subtask} steps per subtask\n\nsuccess (%) at 1..{length} subtasks in a row, and the "
+             f"average length [bootstrap 95% interval]\n\n{header}\n|---|" + "---:|" * (length + 1) + f"\n{row}\n")
+    with atomic_path(out / "results.md") as tmp:
+        tmp.write_text(table)
+    print(table)
+    return report
