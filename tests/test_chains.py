@@ -136,6 +136,11 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
     second = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert second.returncode == 0 and "resumed after 1 finished chain" in second.stdout
     assert json.loads((run / "results.json").read_text()) == results
+    from vista_exp.report.cli import write_report
+
+    report = write_report(run).read_text()
+    assert "## Chains: libero LIVING_ROOM_SCENE2 (2 chains)" in report and "| expert (8-4) |" in report
+    assert f"{results['average_length']:.2f} [" in report
 
 
 def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):

@@ -139,10 +139,11 @@ def run_chain_eval(cfg: DictConfig) -> dict:
         bar.close()
     finally:
         env.close()
-    return write_results(cfg, [done[n] for n in range(len(chains))], int(e.chain_length), out)
+    horizon = 8 if expert else int(policy.horizon)
+    return write_results(cfg, [done[n] for n in range(len(chains))], int(e.chain_length), out, horizon)
 
 
-def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out: Path) -> dict:
+def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out: Path, horizon: int) -> dict:
     scores = chain_scores([r.length for r in results], length)
     per_task: dict[str, list[int]] = {}
     for r in results:
@@ -150,7 +151,8 @@ def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out:
             per_task.setdefault(task, [0, 0])
             per_task[task][0] += int(ok)
             per_task[task][1] += 1
-    report = {"protocol": "chains", "simulator": str(cfg.eval.simulator), "policy": str(cfg.policy), "chains": scores.chains,
+    report = {"protocol": "chains", "simulator": str(cfg.eval.simulator), "scene": cfg.eval.get("scene"), "policy": str(cfg.policy),
+              "horizon": horizon, "chains": scores.chains,
               "chain_length": length, "success_at": list(scores.success_at), "average_length": scores.average_length,
               "average_length_ci95": list(scores.interval), "steps_per_subtask": int(cfg.eval.steps_per_subtask),
               "execute_horizon": int(cfg.eval.execute_horizon), "per_task": {t: {"successes": s, "played": n} for t, (s, n) in per_task.items()}}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vista_exp.errors import exit_on_user_error
+from vista_exp.errors import VistaError, exit_on_user_error
 from vista_exp.fileio import atomic_path
 from vista_exp.report import plots
 from vista_exp.report.tables import (
@@ -20,14 +20,20 @@ from vista_exp.report.tables import (
 
 def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     """report.md, report.tex and the PNG figures for every vista-run result below `root`."""
-    results = collect(root)
+    from vista_exp.report.chains import chain_tables, collect_chains
+
+    results, chains = collect(root, required=False), collect_chains(root)
+    if not results and not chains:
+        raise VistaError(f"no results.json below '{root}'", "run `vista-run ...` or `vista-eval ...` (each writes results.json)")
     out = Path(out or root)
-    suites = sorted({r.suite for r in results})
-    md = [f"# Results: {', '.join(suites)}", "",
-          f"{len(results)} evaluated jobs under `{root}`. Success rate in %, (difference to OpenVLA-8step).", "",
-          "## Methods by receding horizon control", "",
-          "[Wilson 95% interval] (successes/episodes)", "", method_table_markdown(results), ""]
-    tex = ["% Methods by receding horizon control", method_table_latex(results), ""]
+    suites = sorted({r.suite for r in results} | {c.benchmark for c in chains})
+    md = [f"# Results: {', '.join(suites)}", ""]
+    tex = []
+    if results:
+        md += [f"{len(results)} evaluated jobs under `{root}`. Success rate in %, (difference to OpenVLA-8step).", "",
+               "## Methods by receding horizon control", "",
+               "[Wilson 95% interval] (successes/episodes)", "", method_table_markdown(results), ""]
+        tex += ["% Methods by receding horizon control", method_table_latex(results), ""]
     sections = [("LIBERO (RHC 8-4)", lambda latex: libero_table(results, "8-4", latex)),
                 ("LIBERO (RHC 8-8)", lambda latex: libero_table(results, "8-8", latex)),
                 ("Plan-execute horizon", lambda latex: rhc_table(results, latex)),
@@ -37,10 +43,17 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
         if text:
             md += [f"## {title}", "", text, ""]
             tex += [f"% {title}", table(True), ""]
-    md += ["## CALVIN ABC->D", "", "No CALVIN results: the project has no CALVIN simulator or data (see experiments/calvin_table).", ""]
+    for title, table in chain_tables(chains):
+        md += [f"## {title}", "", "success (%) at 1..L subtasks in a row; average length [bootstrap 95% interval]", "", table, ""]
+    for title, table in chain_tables(chains, latex=True):
+        tex += [f"% {title}", table, ""]
+    if not any(c.benchmark == "calvin" for c in chains):
+        md += ["## CALVIN ABC->D", "", "No CALVIN results here (eval=calvin needs calvin_env and the dataset: see experiments/calvin_table).", ""]
     figures = [plots.success_rates(results, out / "success_rates.png"), plots.vc_per_token(results, out / "vc_per_token.png"),
-               plots.vc_success_failure(results, out / "vc_success_failure.png"), plots.vc_per_stage(results, out / "vc_per_stage.png")]
-    md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures if f is not None]
+               plots.vc_success_failure(results, out / "vc_success_failure.png"),
+               plots.vc_per_stage(results, out / "vc_per_stage.png")] if results else []
+    if figures:
+        md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures if f is not None]
     missing = [name for name, f in zip(("success rates", "VC per token", "VC success vs failure", "VC per stage"), figures) if f is None]
     if missing:
         md += ["", f"Not drawn for lack of data: {', '.join(missing)} (VC in rollouts needs eval.record_vc=true; "

@@ -65,16 +65,17 @@ def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
     return whole
 
 
-def collect(root: str | os.PathLike) -> list[Result]:
-    """Every results.json below `root`: vista-run jobs (with their method settings) and plain vista-eval
-    folders (named by their policy folder), shards of one evaluation merged."""
+def collect(root: str | os.PathLike, required: bool = True) -> list[Result]:
+    """Every episode evaluation's results.json below `root`: vista-run jobs (with their method settings) and plain
+    vista-eval folders (named by their policy folder), shards of one evaluation merged. Chain evaluations are
+    report/chains.py's. required: none found is an error."""
     root = Path(root)
     if not root.exists():
         raise VistaError(f"no run folder at '{root}'", "pass the folder of a vista-run job or multirun (hydra.sweep.dir)")
     # evaluation artifacts (<artifacts>/eval-*/, with a COMPLETE marker) are reported through the jobs that used them
     found = [(path, read_json(path)) for path in sorted(root.rglob("results.json")) if not (path.parent / "COMPLETE").exists()]
     results = []
-    for path, r in merge_shards([(p, r) for p, r in found if "per_task" in r]):
+    for path, r in merge_shards([(p, r) for p, r in found if "per_task" in r and r.get("protocol") != "chains"]):
         p = r.get("pipeline")
         # a plain vista-eval folder: the method is its policy's folder (…/<name>/policy -> <name>)
         s = p["settings"] if p else {"experiment": Path(str(r.get("policy", "policy"))).parent.name or "policy"}
@@ -85,7 +86,7 @@ def collect(root: str | os.PathLike) -> list[Result]:
                               s.get("distill_loss"), s.get("head", "discrete"), k, n, float(variant["success_rate"]),
                               tuple(variant["ci95"]), r["per_task"], int(r.get("horizon", 8)),
                               tuple(e for e in r.get("episodes", []) if not e.get("blind")), tuple((p or {}).get("stages", []))))
-    if not results:
+    if not results and required:
         raise VistaError(f"no results.json below '{root}'", "run `vista-run ...` or `vista-eval ...` (each writes results.json)")
     return label_variants(results)
 
@@ -212,7 +213,7 @@ def libero_table(results: list[Result], rhc: str = "8-4", latex: bool = False) -
     for m in methods:
         cells = [_fmt(v, None if base is None or m == BASELINE else base[i]) for i, v in enumerate(table[m])]
         rows.append((m, cells))
-    return _render(["Method", *columns], rows, latex)
+    return render_table(["Method", *columns], rows, latex)
 
 
 def rhc_table(results: list[Result], latex: bool = False) -> str | None:
@@ -227,7 +228,7 @@ def rhc_table(results: list[Result], latex: bool = False) -> str | None:
             lines.append((m, [h, *cells]))
     if not lines:
         return None
-    return _render(["Method", "Plan-Execute", *columns], lines, latex)
+    return render_table(["Method", "Plan-Execute", *columns], lines, latex)
 
 
 def gamma_table(results: list[Result], latex: bool = False) -> str | None:
@@ -242,10 +243,10 @@ def gamma_table(results: list[Result], latex: bool = False) -> str | None:
             cells = [_fmt(_rate(_cell([r for r in vista if r.suite == suite and r.rhc == h and r.gamma == g])), None)
                      for g in gammas]
             rows.append((f"{suite} {h}", cells))
-    return _render(["Suite, Plan-Execute", *[f"gamma={g:g}" for g in gammas]], rows, latex)
+    return render_table(["Suite, Plan-Execute", *[f"gamma={g:g}" for g in gammas]], rows, latex)
 
 
-def _render(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
+def render_table(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
     if latex:
         out = [r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule", " & ".join(map(latex_escape, header)) + r" \\",
                r"\midrule"]
