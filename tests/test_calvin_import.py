@@ -96,3 +96,27 @@ def test_the_command_line(tmp_path, capsys):
     src = write_calvin(tmp_path / "calvin", split="validation")
     main(["calvin", str(src), str(tmp_path / "store"), "--split", "validation", "--max-frames", "8"])
     assert "imported 4 episodes (32 frames)" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_data_calvin_abc_tracks_whole_windows_and_trains_in_epochs(tmp_path):
+    """The imported store through vista-annotate (whole windows) and a stage given in epochs (profile=paper's
+    CALVIN Stages 1-2): steps = ceil(epochs x samples / global batch)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bin_dir = Path(sys.executable).parent
+    store = import_calvin(write_calvin(tmp_path / "calvin"), tmp_path / "store", progress=False)
+    annotate = subprocess.run([str(bin_dir / "vista-annotate"), "data=calvin_abc", f"data.path={store}",
+                               f"hydra.run.dir={tmp_path / 'annotate'}"], capture_output=True, text=True, timeout=600)
+    assert annotate.returncode == 0, annotate.stderr[-2000:]
+    meta = json.loads((store / "tracks" / "lk" / "meta.json").read_text())
+    assert meta["settings"]["segment_length"] is None  # each window tracked whole
+    train = subprocess.run([str(bin_dir / "vista-train"), "profile=smoke", "data=calvin_abc", f"data.path={store}",
+                            "stage.epochs=0.1", "logger=csv", "trainer.progress_bar=none", "vc.enabled=false",
+                            f"hydra.run.dir={tmp_path / 'train'}"], capture_output=True, text=True, timeout=600)
+    assert train.returncode == 0, train.stderr[-2000:]
+    summary = json.loads((tmp_path / "train" / "train_summary.json").read_text())
+    assert summary["steps"] == 3  # ceil(0.1 x 92 frames / batch 4)

@@ -117,6 +117,23 @@ def test_the_paper_profile_is_the_appendix_per_suite():
         assert cfg.data.val_fraction == 0 and cfg.data.render_size == 256 and cfg.model.image_size == 224
 
 
+def test_the_paper_profile_gives_calvin_its_appendix_rows_in_epochs():
+    from vista_exp.train import stage_steps
+
+    cfg = compose_job("profile=paper", "data=calvin_abc")
+    assert cfg.stage0.max_steps == 200000 and cfg.data.batch_size == 128
+    assert (cfg.stage1.epochs, cfg.stage1.batch_size, cfg.stage2.epochs, cfg.stage2.batch_size) == (5, 48, 12, 96)
+    assert cfg.data.render_size == 200 and cfg.tracks.segment_length is None  # whole windows tracked
+    # epochs become steps from the store's sample count: 5 passes over 10,000 samples at 48
+    assert stage_steps(cfg, cfg.stage1, samples=10_000) == 1042 and stage_steps(cfg, cfg.stage2, samples=10_000) == 1250
+    oft = compose_job("profile=paper", "data=calvin_abc", "head=oft")
+    assert (oft.stage2.epochs, oft.stage2.batch_size) == (6, 64)
+    libero = compose_job("profile=paper", "data=libero_spatial")
+    assert libero.stage1.epochs is None and libero.stage2.epochs is None and libero.tracks.segment_length == 32
+    with pytest.raises(ValueError, match="epochs"):
+        stage_steps(cfg, cfg.stage1)
+
+
 def test_experiment_values_win_over_the_profile_and_the_command_line_over_both(tmp_path):
     (tmp_path / "experiment").mkdir()
     (tmp_path / "experiment" / "lr_ablation.yaml").write_text(textwrap.dedent("""\

@@ -8,6 +8,7 @@ schedule: constant              # constant (the paper) | cosine (linear warm-up,
 warmup_steps: 0                 # cosine only: steps of linear warm-up
 min_lr_ratio: 0.1               # cosine only: final learning rate as a fraction of lr
 max_steps: null                 # optimizer steps; null = trainer.max_steps
+epochs: null                    # passes over the stage's training samples instead (the paper's CALVIN Stages 1-2); steps = ceil(epochs x samples / global batch)
 batch_size: null                # samples per step per device; null = data.batch_size
 checkpoint_every: 1000          # optimizer steps between mid-stage checkpoints (a killed stage resumes from the last); null = only on SIGTERM
 val_decode: true                # also decode greedily on validation and log the action L1 error

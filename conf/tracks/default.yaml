@@ -1,7 +1,7 @@
 # Track annotation and the track-following view (paper section 4.1 and the appendix "Visual Track Generation").
 path: ${data.path}/tracks/${tracker.name}   # the track store, beside the episode store it annotates
 camera: null                    # camera to track and overlay; null = the store's first camera
-segment_length: 32              # frames tracked together (LIBERO style); null = the whole episode (CALVIN style)
+segment_length: ${oc.select:data.track_segment_length,32}   # frames tracked together (LIBERO style: 32); null = the whole episode (CALVIN style: data=calvin_abc sets it)
 segment_stride: 16              # frames between segment starts; frame t uses the segment whose first half holds it
 max_whole_episode: 64           # frames: the longest episode tracked whole when segment_length is null
 grid: 30                        # query grid side on each segment's first frame (30 -> N = 900 points)

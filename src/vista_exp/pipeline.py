@@ -77,7 +77,9 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
         "data": {k: v for k, v in _plain(cfg.data).items() if k not in NOT_WEIGHTS["data"]},
         "data_fingerprint": data_fingerprint,
         "trainer": {k: _plain(cfg.trainer.get(k)) for k in TRAINER_KEYS},
-        "max_steps": stage_steps(cfg, stage), "batch": stage_plan(cfg, stage).record(),
+        # epochs: the step count follows from the store (in the hash through its fingerprint)
+        **({"epochs": float(stage.epochs)} if stage.get("epochs") else {"max_steps": stage_steps(cfg, stage)}),
+        "batch": stage_plan(cfg, stage).record(),
         "parent": parent_hash,
     }
     if stage.name in NEEDS_TRACKS:

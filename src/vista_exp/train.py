@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -82,8 +83,15 @@ def stage_head(cfg: DictConfig, stage: DictConfig) -> DictConfig:
     return OmegaConf.load(path)
 
 
-def stage_steps(cfg: DictConfig, stage: DictConfig) -> int:
-    steps = int(stage.max_steps or cfg.trainer.max_steps)
+def stage_steps(cfg: DictConfig, stage: DictConfig, samples: int | None = None) -> int:
+    """Optimizer steps: stage.epochs passes over the stage's `samples` training samples at its global batch
+    (rounded up), where set; else stage.max_steps, or trainer.max_steps. Then times stage.steps_scale."""
+    if stage.get("epochs"):
+        if samples is None:
+            raise ValueError("stage.epochs needs the size of the stage's training set")
+        steps = math.ceil(float(stage.epochs) * int(samples) / stage_batch_size(cfg, stage))
+    else:
+        steps = int(stage.max_steps or cfg.trainer.max_steps)
     return int(round(steps * float(stage.get("steps_scale", 1.0))))
 
 
@@ -309,7 +317,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     check_memory(cfg, stage, vla, dm)
     plan = stage_plan(cfg, stage)
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation)
-    trainer = build_trainer(cfg, out, stage_steps(cfg, stage), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
+    trainer = build_trainer(cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
                             model=vla)
     resume = checkpoints.resume_from()
     quiet_resume_warning()
