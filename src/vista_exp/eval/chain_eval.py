@@ -158,7 +158,9 @@ def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out:
               "execute_horizon": int(cfg.eval.execute_horizon), "per_task": {t: {"successes": s, "played": n} for t, (s, n) in per_task.items()}}
     write_json(out / "results.json", report)
     header = "| policy | " + " | ".join(str(k) for k in range(1, length + 1)) + " | avg. len |"
-    row = f"| {Path(str(cfg.policy)).name} | " + " | ".join(f"{100 * s:.1f}" for s in scores.success_at) + \
+    folder = Path(str(cfg.policy))
+    label = folder.parent.name if folder.name == "policy" and folder.parent.name else folder.name  # …/<job>/policy -> <job>
+    row = f"| {label} | " + " | ".join(f"{100 * s:.1f}" for s in scores.success_at) + \
         f" | {scores.average_length:.2f} [{scores.interval[0]:.2f}, {scores.interval[1]:.2f}] |"
     table = (f"## Chains ({cfg.eval.simulator}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
              f"of {length}, {cfg.eval.steps_per_subtask} steps per subtask\n\nsuccess (%) at 1..{length} subtasks in a row, and the "
