@@ -57,8 +57,9 @@ def run_args(store: Path, artifacts: Path, job: Path, *extra: str, evaluate: boo
 
 
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
+    # a session of its own: a trial that hangs is ended with everything it started
     return subprocess.Popen([str(BIN / args[0]), *args[1:]], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=ENV)
+                            text=True, env=ENV, start_new_session=True)
 
 
 def finish(args: list[str], cwd: Path, timeout: float = 1200) -> tuple[int, str]:
@@ -119,7 +120,13 @@ def trial(name: str, kind: str, args_for, root: Path, sig: int, delay: float, ta
     killed = proc.poll() is None
     if killed:
         proc.send_signal(sig)
-    proc.communicate(timeout=600)
+    try:
+        proc.communicate(timeout=600)  # returns when every process holding its output has ended
+    except subprocess.TimeoutExpired:  # a hang: something it started outlived it (or it ignored the signal)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return {"point": name, "signal": signal.Signals(sig).name, "killed": killed, "exit": "hung 600 s", "resumed": False,
+                "reused": False, "equal": False, "rerun exit": "-", "lost": "-"}
     reached = {p.parent.parent.name.split("-")[0].lstrip("."): last_logged_step(p)
                for p in (root / "artifacts").glob(".stage*.staging/csv/metrics.csv")}
     code, out = finish(args_for(root), root)
