@@ -1,6 +1,9 @@
 """Visual conditioning cost per frame: one teacher-forced pass per image (clean, noised) over the sampled
 prefix, against the naive per-position recomputation (two full passes for each of the M positions).
-Both include sampling the prefix from the clean-image policy with the KV cache.
+Both include sampling the prefix from the clean-image policy with the KV cache. Then a policy query of an
+evaluation that records VC, for a batch of `--frames` observations: the chunks and the VC decoded apart
+(act, then visual_conditioning sampling its own prefixes) against together (act_and_measure: one prompt
+pass, one decoding loop for the greedy chunks and the sampled prefixes).
 Usage: python benchmarks/visual_conditioning.py [--frames 8] [--size 128]
 """
 
@@ -47,6 +50,31 @@ def main() -> None:
     start = time.perf_counter()
     visual_conditioning(vla, frames, torch.Generator().manual_seed(0))
     batched = (time.perf_counter() - start) / args.frames
+    images = [dm.store.frame(e % len(dm.store), 0) for e in range(args.frames)]
+    tasks = [dm.store.attrs(e % len(dm.store))["language"] for e in range(args.frames)]
+    rows = list(range(args.frames))
+
+    def gens():
+        return [torch.Generator().manual_seed(i) for i in rows]
+
+    def apart():
+        vla.act(images, tasks)
+        visual_conditioning(vla, vla.prompt_batch(images, tasks), gens())
+
+    def together():
+        vla.act_and_measure(images, tasks, rows, gens())
+
+    def best_of(fn, repeats: int = 3) -> float:
+        fn()  # warm-up
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    t_act = best_of(lambda: vla.act(images, tasks))
+    t_apart, t_together = best_of(apart), best_of(together)
     m = vla.n_action_tokens
     md = [f"## Visual conditioning per frame (`python benchmarks/visual_conditioning.py --size {args.size}`)", "",
           f"Tiny Llava at {args.size} px, M = {m} action tokens, full-vocabulary KL; {args.frames} frames; {machine()}.", "",
@@ -55,7 +83,13 @@ def main() -> None:
           f"| ours: one batched teacher-forced pass (clean + noised), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
           f"| the same, {args.frames} frames batched | {batched:.3f} | {base / batched:.1f}x |", "",
           f"Goal: at least 10x. {'Met' if base / ours >= 10 else 'NOT met'} one frame at a time. Both include sampling "
-          f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up."]
+          f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up.", "",
+          f"A policy query of an evaluation with VC recorded, {args.frames} observations in one batch (best of 3):", "",
+          "| query | s | VC's added cost over the chunks alone |", "|---|---:|---:|",
+          f"| chunks alone (act) | {t_act:.3f} | - |",
+          f"| chunks, then VC with its own prefix decoding | {t_apart:.3f} | {t_apart / t_act - 1:+.0%} |",
+          f"| chunks and VC prefixes in one decoding loop (act_and_measure) | {t_together:.3f} | {t_together / t_act - 1:+.0%} |", "",
+          f"Shared decoding: {t_apart / t_together:.2f}x faster per VC-recording query."]
     write_section("visual_conditioning", "\n".join(md) + "\n")
 
 
