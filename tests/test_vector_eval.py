@@ -213,3 +213,19 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     assert strip(merged.episodes_detail) == strip(whole.episodes_detail) and merged.method == "discrete"
     bad = subprocess.run(vista_eval(policies["discrete"], tmp_path / "bad", "eval.shard=2/2"), capture_output=True, text=True)
     assert bad.returncode == 2 and "no shard 2 among 2" in bad.stderr
+
+
+def test_failure_videos_on_request_from_both_runners(tmp_path):
+    """eval.video_failures: every failed episode is written to videos/failures/, beside the first episode's video."""
+    seeds = [10**9, 10**9 + 1]
+    for name, runner in (("seq", sequential), ("vec", vectorised)):
+        videos = tmp_path / name
+        # 6 steps: too few for the expert, so every episode fails
+        jobs = [job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(videos), video_failures=True)]
+        results = runner(jobs, "expert")
+        assert not any(r.success for r in results)
+        assert sorted(p.relative_to(videos).as_posix() for p in videos.rglob("*.mp4")) == \
+            ["failures/reach-v3_failed_1000000000.mp4", "failures/reach-v3_failed_1000000001.mp4", "reach-v3.mp4"]
+    plain = tmp_path / "plain"
+    vectorised([job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(plain))], "expert")
+    assert [p.name for p in plain.rglob("*.mp4")] == ["reach-v3.mp4"]  # off by default: the first episode only

@@ -18,6 +18,7 @@ device: auto                    # where the policy runs: auto = cuda when availa
 workers: 2                      # num_envs=0 only: parallel processes, one environment and one policy copy each
 threads: 1                      # num_envs=0 only: torch threads per worker
 video: true                     # write one rollout video per task
+video_failures: false           # also write every failed episode to videos/failures/ (renders every frame of every episode)
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame
 unnorm_key: null                # a released OpenVLA snapshot as policy: its statistics key; null = <suite> or <suite>_no_noops
 record_vc: false                # also record visual conditioning at every policy query (success vs failure, Figure 3)

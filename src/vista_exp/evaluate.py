@@ -56,7 +56,8 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     jobs = [EvalJob(str(policy_dir), suite, t, seeds, protocol["init_states"], render, int(e.execute_horizon),
                     protocol["policy_steps"], protocol["wait_steps"], tuple(protocol["wait_action"]), gripper, blind,
                     video_dir, int(e.threads), bool(e.get("record_vc", False)), protocol["fast_render"],
-                    protocol["center_crop"], protocol["env_seed"], meta.get("unnorm_key"))
+                    protocol["center_crop"], protocol["env_seed"], meta.get("unnorm_key"),
+                    bool(e.get("video_failures", False)) and bool(e.video))
             for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
     jobs = take_shard(jobs, e.get("shard"), env_class(suite).episodes_independent)
     return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"],
@@ -112,7 +113,7 @@ def settings_key(jobs: list[EvalJob], setup: dict) -> str:
     import json
     from dataclasses import asdict
 
-    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir")} for j in jobs]
+    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir", "video_failures")} for j in jobs]
     return hashlib.sha256(json.dumps([plan, setup["protocol"]], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

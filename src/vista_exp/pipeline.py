@@ -193,7 +193,7 @@ def ensure_tracks(cfg: DictConfig) -> None:
 
 
 # evaluation settings that change how fast episodes run, not what they are (the runners give the same episodes)
-NOT_RESULTS = ("workers", "threads", "num_envs", "batch_size")
+NOT_RESULTS = ("workers", "threads", "num_envs", "batch_size", "video_failures")
 
 
 def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:

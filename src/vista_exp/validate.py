@@ -114,7 +114,7 @@ TRACK_FILTERS = {"reference_size": COUNT, "min_mean_disp": real(0), "min_moving_
 EVAL = {"episodes_per_task": COUNT, "execute_horizon": COUNT, "max_steps": integer(1, optional=True), "seed_base": integer(0),
         "wait_steps": integer(0), "num_envs": integer(0), "batch_size": integer(1, optional=True), "workers": COUNT,
         "threads": COUNT, "render_size": integer(8, optional=True), "env_seed": integer(0, optional=True),
-        "gripper": choice("env", "openvla", optional=True), "device": Rule(_device), "video": flag(),
+        "gripper": choice("env", "openvla", optional=True), "device": Rule(_device), "video": flag(), "video_failures": flag(),
         "blind_baseline": flag(), "record_vc": flag(), "init_states": flag()}
 CHAINS = {"chains": COUNT, "chain_length": COUNT, "steps_per_subtask": COUNT, "chains_seed": integer(0),
           "simulator": choice("libero", "calvin")}

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +38,7 @@ class EvalJob:
     center_crop: bool = False       # OpenVLA's evaluation crop, for a policy trained with image augmentation
     env_seed: int | None = None     # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
     unnorm_key: str | None = None   # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
+    video_failures: bool = False    # also write a video of every failed episode (every frame of every episode is rendered)
 
 
 @dataclass
@@ -119,7 +119,7 @@ class RecedingHorizonPolicy:
 
 def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
     """Run job.seeds episodes of `policy` (anything with .horizon and .act(images, instructions)) in `env`."""
-    from vista_exp.eval.video import write_video
+    from vista_exp.eval.video import records_video, write_episode_videos
 
     blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
     rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind,
@@ -136,7 +136,7 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
             obs, _, _, _ = env.step(np.asarray(job.wait_action))
         sim_s += time.perf_counter() - t0
         rhc.reset(seed)
-        frames = [obs["image"]] if job.video_dir and i == 0 else None
+        frames = [obs["image"]] if records_video(job, i == 0) else None
         success, steps, executed = False, 0, []
         while True:
             t0 = time.perf_counter()
@@ -152,8 +152,7 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
                 frames.append(obs["image"])
             if done:
                 break
-        if frames is not None:
-            write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", frames)
+        write_episode_videos(job, seed, i == 0, bool(success), frames)
         results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind,
                                      vc=list(rhc.vc) if rhc.record_vc else None, actions=action_digest(executed)))
     return results

@@ -19,7 +19,6 @@ import functools
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
@@ -34,6 +33,7 @@ from vista_exp.eval.runner import (
     openvla_gripper,
     vc_generator,
 )
+from vista_exp.eval.video import records_video
 
 EXPERT = "expert"  # policy=EXPERT: each slot's scripted expert acts (checks the loop itself, no model)
 
@@ -152,7 +152,7 @@ class VectorRunner:
                 obs, instruction, seconds = started
                 slot = slots[i]
                 slot.image, slot.instruction, slot.sim_seconds = obs["image"], instruction, seconds
-                slot.frames = [obs["image"]] if slot.job.video_dir and slot.first else None
+                slot.frames = [obs["image"]] if records_video(slot.job, slot.first) else None
 
     def _serve(self, vec, slots: list[Slot | None], need: list[int]) -> None:
         """Fill the queues of the slots in `need` with one batched policy call (and one batched VC measurement)."""
@@ -190,7 +190,7 @@ class VectorRunner:
         return self.rhc.view(slot.image)
 
     def _loop(self, vec, pending: deque, on_result, progress) -> None:
-        from vista_exp.eval.video import write_video
+        from vista_exp.eval.video import write_episode_videos
 
         vec.reset()
         self.owned: dict[int, deque] = {}  # slot -> the seeds of its job still to play
@@ -243,8 +243,7 @@ class VectorRunner:
                     result = EpisodeResult(job.task, slot.seed, bool(info["success"][i]), slot.steps, slot.policy_seconds,
                                            slot.sim_seconds, job.blind, vc=list(slot.vc) if job.record_vc and not job.blind else None,
                                            actions=action_digest(slot.executed))
-                    if slot.frames is not None:
-                        write_video(Path(job.video_dir) / f"{job.task}{'_blind' if job.blind else ''}.mp4", slot.frames)
+                    write_episode_videos(job, slot.seed, slot.first, result.success, slot.frames)
                     on_result(result)
                     if progress is not None:
                         progress(result)

@@ -31,3 +31,20 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 20, scale
             writer.close()
         out.replace(tmp)
     return path
+
+
+def records_video(job, first: bool) -> bool:
+    """Whether an episode's frames are kept: the first of its (task, variant) always, every one with
+    eval.video_failures (a failure is known only at the end)."""
+    return bool(job.video_dir) and (first or bool(getattr(job, "video_failures", False)))
+
+
+def write_episode_videos(job, seed: int, first: bool, success: bool, frames) -> None:
+    """<task>[_blind].mp4 for the first episode; <task>[_blind]_failed_<seed>.mp4 for each failure on request."""
+    if frames is None:
+        return
+    stem = f"{job.task}{'_blind' if job.blind else ''}"
+    if first:
+        write_video(Path(job.video_dir) / f"{stem}.mp4", frames)
+    if not success and getattr(job, "video_failures", False):
+        write_video(Path(job.video_dir) / "failures" / f"{stem}_failed_{seed}.mp4", frames)
