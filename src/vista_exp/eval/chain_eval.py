@@ -84,7 +84,7 @@ def controller_for(policy, env, execute_horizon: int):
     """controller(task, instruction) -> act(image) -> action, fresh for every subtask."""
     if policy == EXPERT:
         def expert(task: str, instruction: str):
-            planner = env.expert(task, env.earlier)
+            planner = env.expert(task, getattr(env, "earlier", ()))
             return lambda image: planner({})
         return expert
     from vista_exp.eval.runner import RecedingHorizonPolicy
