@@ -35,7 +35,7 @@ def make_chain_env(e: DictConfig, render_size: int):
     if e.simulator == "calvin":
         from vista_exp.envs.calvin_adapter import CalvinChainEnv
 
-        return CalvinChainEnv(e.dataset_path, image_size=render_size)
+        return CalvinChainEnv(None if OmegaConf.is_missing(e, "dataset_path") else e.dataset_path, image_size=render_size)
     raise VistaError(f"eval.simulator={e.simulator!r} has no chain adapter", "use eval.simulator=libero or calvin")
 
 
