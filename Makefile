@@ -8,7 +8,8 @@ STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1
 DEMO_DIR ?= outputs/demo
 LIBERO_DIR ?= outputs/libero_spatial
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (README): 10 demonstrations and
-# 4 evaluation episodes per task; with a GPU, 20 demonstrations and the suite's 50 episodes
+# 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks; 10 LIBERO simulators, about 2.3 GiB
+# each, ran out of memory on 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
 LIBERO_DEMOS ?= $(if $(filter cpu,$(PROFILE)),10,20)
 LIBERO_EPISODES ?= $(if $(filter cpu,$(PROFILE)),4,50)
 # with CUDA the single-GPU profile, without it the CPU profile; PROFILE=paper applies the appendix's settings
@@ -52,7 +53,7 @@ libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA an
 	$(BIN)/vista-demos data=libero_spatial demos.per_task=$(LIBERO_DEMOS) data.path=$(LIBERO_DIR)/store
 	$(BIN)/vista-run -m experiment=vista,openvla_8step data=libero_spatial eval=libero data.path=$(LIBERO_DIR)/store \
 		pipeline.artifacts=$(LIBERO_DIR)/artifacts trainer=$(if $(filter cpu,$(PROFILE)),cpu,gpu) profile=$(PROFILE) logger=csv \
-		eval.execute_horizon=4,8 eval.record_vc=true eval.episodes_per_task=$(LIBERO_EPISODES) eval.num_envs=10 \
+		eval.execute_horizon=4,8 eval.record_vc=true eval.episodes_per_task=$(LIBERO_EPISODES) eval.num_envs=5 \
 		hydra.sweep.dir=$(LIBERO_DIR)/runs $(RUN_ARGS)
 	$(BIN)/vista-report $(LIBERO_DIR)/runs
 

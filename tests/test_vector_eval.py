@@ -229,3 +229,29 @@ def test_failure_videos_on_request_from_both_runners(tmp_path):
     plain = tmp_path / "plain"
     vectorised([job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(plain))], "expert")
     assert [p.name for p in plain.rglob("*.mp4")] == ["reach-v3.mp4"]  # off by default: the first episode only
+
+
+def test_a_simulator_killed_mid_evaluation_is_one_message_naming_it(tmp_path):
+    """An out-of-memory kill of a simulator subprocess (seen with 10 LIBERO simulators on 24 GiB) closes its pipe:
+    the evaluation stops with a message naming the slot and the signal, not an EOFError traceback."""
+    import threading
+
+    import psutil
+
+    from vista_exp.errors import VistaError
+
+    def kill_a_simulator():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            sims = [c for c in psutil.Process().children() if "spawn_main" in " ".join(c.cmdline())]
+            if len(sims) == 2:
+                time.sleep(1.0)  # starting or stepping: both calls must end the same way
+                sims[1].kill()
+                return
+            time.sleep(0.1)
+
+    threading.Thread(target=kill_a_simulator, daemon=True).start()
+    jobs = [job("metaworld_mt10", t, [10**9 + i for i in range(30)], max_steps=500) for t in MW]
+    with pytest.raises(VistaError, match=r"simulator process died during evaluation \(slot 1: killed by signal SIGKILL\)") as err:
+        vectorised(jobs, "expert")
+    assert "eval.num_envs" in err.value.fix

@@ -67,6 +67,20 @@ def make_vector_env(job: EvalJob, num_envs: int):
     return gym.vector.AsyncVectorEnv(make, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
 
 
+def simulator_died(vec, suite: str) -> VistaError:
+    """The error for a vector env whose simulator subprocess died (its pipe closed mid-call): which one and how.
+    Finished episodes are in the episodes file already, so the fix says a re-run resumes."""
+    from vista_exp.workers import exit_description
+
+    deaths = [(i, p.exitcode) for i, p in enumerate(vec.processes) if p.exitcode not in (None, 0)]
+    how = ", ".join(f"slot {i}: {exit_description(code)}" for i, code in deaths) or "its exit status is unknown"
+    oom = any(code == -9 for _, code in deaths)
+    return VistaError(f"a {suite} simulator process died during evaluation ({how})",
+                      ("killed with SIGKILL, most likely by the kernel's out-of-memory killer: " if oom else "") +
+                      "run fewer simulators at once (e.g. eval.num_envs=4; a LIBERO simulator takes about 2 GiB) and re-run: "
+                      "finished episodes are kept and the evaluation resumes after them")
+
+
 def check_jobs(jobs: list[EvalJob]) -> None:
     keys = {(j.policy, j.suite, j.render_size, j.execute_horizon, j.max_steps, j.wait_steps, j.init_states, j.env_seed,
              j.fast_render, j.gripper) for j in jobs}
@@ -120,6 +134,8 @@ class VectorRunner:
         vec = make_vector_env(self.jobs[0], min(self.num_envs, len(pending)))
         try:
             self._loop(vec, pending, on_result, progress)
+        except (EOFError, BrokenPipeError, ConnectionResetError):  # a simulator process is gone
+            raise simulator_died(vec, self.jobs[0].suite) from None
         finally:
             vec.close(terminate=True)
 
