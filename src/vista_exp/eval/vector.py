@@ -72,7 +72,13 @@ def simulator_died(vec, suite: str) -> VistaError:
     Finished episodes are in the episodes file already, so the fix says a re-run resumes."""
     from vista_exp.workers import exit_description
 
-    deaths = [(i, p.exitcode) for i, p in enumerate(vec.processes) if p.exitcode not in (None, 0)]
+    # the pipe can close a moment before the exit status exists: wait up to 2 s for one (as workers.dead_workers)
+    deadline = time.monotonic() + 2.0
+    while True:
+        deaths = [(i, p.exitcode) for i, p in enumerate(vec.processes) if p.exitcode not in (None, 0)]
+        if deaths or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
     how = ", ".join(f"slot {i}: {exit_description(code)}" for i, code in deaths) or "its exit status is unknown"
     oom = any(code == -9 for _, code in deaths)
     return VistaError(f"a {suite} simulator process died during evaluation ({how})",
