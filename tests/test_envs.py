@@ -36,6 +36,26 @@ def test_metaworld_adapter_resets_steps_renders_deterministically():
 
 
 @pytest.mark.slow
+def test_metaworld_seed_whose_first_draw_the_task_rejects_resets_with_its_redrawn_vector():
+    """reach-v3 rejects object and goal closer than 0.15 and draws again inside reset_model: seed 2000000006's
+    first draw is 0.137 apart. Handed that vector frozen, the reset looped forever (an evaluation hung)."""
+    seed = 2000000006
+    with make_env("metaworld_mt10", "reach-v3", image_size=32) as env:
+        space = env._env._random_reset_space
+        first = np.random.default_rng(seed).uniform(space.low, space.high, size=space.low.size)
+        assert np.linalg.norm(first[:2] - first[3:5]) < 0.15           # the case this test is about
+        vec = env.random_init_state(seed)
+        assert np.linalg.norm(vec[:2] - vec[3:5]) >= 0.15 and not np.array_equal(vec, first)
+        np.testing.assert_array_equal(vec, env.random_init_state(seed))  # still a function of the seed
+        obs = env.reset(seed=seed)                                      # returns (it used to spin here)
+        np.testing.assert_allclose(env._env._target_pos, vec[3:], atol=1e-9)
+        # a seed the task accepts at once keeps the plain first draw (stores made before stay valid)
+        ok = np.random.default_rng(seed + 1).uniform(space.low, space.high, size=space.low.size)
+        np.testing.assert_array_equal(env.random_init_state(seed + 1), ok)
+        assert obs["image"].shape == (32, 32, 3)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("task", MW_TASKS)
 def test_metaworld_expert_solves_a_seeded_episode(task):
     with make_env("metaworld_mt10", task, image_size=32) as env:

@@ -86,9 +86,21 @@ class MetaWorldEnv(SimEnv):
         self._state = None
 
     def random_init_state(self, seed: int) -> np.ndarray:
-        """The task's random vector (object / goal positions) for `seed`."""
-        space = self._env._random_reset_space
-        return np.random.default_rng(seed).uniform(space.low, space.high, size=space.low.size)
+        """The task's random vector (object / goal positions) for `seed`: Meta-World's own draw, a uniform
+        vector over the task's reset space redrawn from the same seeded stream until the task accepts it.
+
+        21 tasks (reach, push, pick-place, ...) reject vectors whose object and goal lie too close and draw
+        again inside reset_model; handed such a vector frozen, their reset loops forever. So the draw runs
+        through the task's own reset_model with a seeded generator, as Meta-World's benchmark builds its
+        tasks, and keeps the last vector drawn. A vector accepted at once is the plain first draw."""
+        env = self._env
+        saved = (env._np_random, env._freeze_rand_vec, env.seeded_rand_vec, env._last_rand_vec)
+        try:
+            env._np_random, env._freeze_rand_vec, env.seeded_rand_vec = np.random.default_rng(seed), False, True
+            env.reset_model()
+            return np.array(env._last_rand_vec, dtype=np.float64)
+        finally:
+            env._np_random, env._freeze_rand_vec, env.seeded_rand_vec, env._last_rand_vec = saved
 
     def _render(self, camera: str) -> np.ndarray:
         renderer = self._env.mujoco_renderer
