@@ -7,6 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1-8)
 DEMO_DIR ?= outputs/demo
 LIBERO_DIR ?= outputs/libero_spatial
+STUDY_DIR ?= outputs/study
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (README): 10 demonstrations and
 # 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks; 10 LIBERO simulators, about 2.3 GiB
 # each, ran out of memory on 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
@@ -24,7 +25,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install test demo libero-spatial libero-table bench faults clean
+.PHONY: help install test demo study libero-spatial libero-table bench faults clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -47,6 +48,9 @@ demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA a
 		data.path=$(DEMO_DIR)/store pipeline.artifacts=$(DEMO_DIR)/artifacts profile=cpu logger=csv \
 		eval.execute_horizon=4,8 eval.episodes_per_task=10 eval.max_steps=200 eval.record_vc=true hydra.sweep.dir=$(DEMO_DIR)/runs $(RUN_ARGS)
 	$(BIN)/vista-report $(DEMO_DIR)/runs
+
+study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable
+	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR)
 
 libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA and OpenVLA-8step at 8-4 and 8-8 -> report
 	@echo "profile: $(PROFILE) ($(if $(filter command line,$(origin PROFILE)),set on the command line,$(if $(filter gpu,$(PROFILE)),CUDA is available,no CUDA device: the CPU profile; PROFILE=paper for the appendix's settings)))"

@@ -175,9 +175,13 @@ def run(cfg: DictConfig) -> dict:
         from vista_exp.eval.chain_eval import run_chain_eval
 
         return run_chain_eval(cfg)
+    import time
+
     jobs, setup = plan(cfg)
     out = Path(cfg.output_dir)
+    start = time.monotonic()
     results = evaluate_episodes(cfg, jobs, setup, out)
+    wall = time.monotonic() - start
     summaries = {"policy": summarize([r for r in results if not r.blind])}
     if cfg.eval.blind_baseline:
         summaries["blind (blank image)"] = summarize([r for r in results if r.blind])
@@ -188,8 +192,11 @@ def run(cfg: DictConfig) -> dict:
               "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}", "episodes_per_task": int(e.episodes_per_task),
               "protocol": setup["protocol"], "policy": str(cfg.policy), "shard": e.get("shard"),
               "evaluation_key": settings_key(jobs_unsharded(cfg), setup), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
+              # this invocation's wall time (a resumed evaluation's earlier episodes ran in another)
+              "wall_seconds": round(wall, 1),
               "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
-              "episodes": main["episodes_detail"]}
+              # every episode, the blind baseline's too (flagged): paired comparisons match them by task and seed
+              "episodes": [d for v in summaries.values() for d in v["episodes_detail"]]}
     write_json(out / "results.json", report)
     table = (f"## {setup['suite']}, RHC {report['rhc']}, {e.episodes_per_task} episodes per task\n\n"
              f"success rate [Wilson 95% interval] (successes/episodes)\n\n{markdown_table(summaries)}\n\n"

@@ -174,6 +174,13 @@ def decide(ranks: RankChannel | None, key: str, action: str) -> None:
         ranks.decide(key, {"action": action})
 
 
+def lora_label(lora: DictConfig) -> str:
+    """all_linear; lm_only for a target regex over the language model's layers (conf/model/lora/lm_only.yaml);
+    any other regex as written."""
+    target = str(lora.target_modules)
+    return "lm_only" if target.startswith(".*language_model") else target
+
+
 def ensure_tracks(cfg: DictConfig) -> None:
     """Annotate the episode store if its track store is missing or incomplete (resumable, locked)."""
     from vista_exp.data.datamodule import open_store
@@ -293,7 +300,11 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
                          "head": stage_head(cfg, cfg[keys[-1]]).name,
                          "gamma": float(cfg.stage2.gamma) if "stage2" in keys else None,
                          "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
-                         "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name}}
+                         "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name,
+                         # what a multi-seed study groups and pairs runs by (vista-report's study tables)
+                         "seed": int(cfg.seed),
+                         "tracker": cfg.tracker.name if any(cfg[k].name in NEEDS_TRACKS for k in keys) else None,
+                         "stage1_lora": lora_label(cfg.stage1.lora) if "stage1" in keys else None}}
     write_json(job / "pipeline.json", info)
     if cfg.pipeline.evaluate:
         report = ensure_evaluation(cfg, info["policy"], parent_hash)

@@ -13,6 +13,7 @@ The vector env runs with autoreset disabled: the runner, not gymnasium, decides 
 
 from __future__ import annotations
 
+import os
 import time
 
 import gymnasium as gym
@@ -26,8 +27,15 @@ class EvalSlotEnv(gym.Env):
 
     def __init__(self, slot: int, suite: str, render_size: int, env_options: dict, init_states: bool,
                  env_seed: int | None, wait_steps: int, wait_action: tuple[float, ...]):
-        from vista_exp.envs import env_class
+        import multiprocessing
 
+        from vista_exp.envs import env_class
+        from vista_exp.workers import exit_when_orphaned
+
+        if multiprocessing.parent_process() is not None:
+            # in an AsyncVectorEnv subprocess: a dead parent reads as EOF only while the slot waits on its pipe,
+            # so a simulator stuck inside a step or reset would outlive the evaluation and hold a core
+            exit_when_orphaned(os.getppid())
         self.slot, self.suite, self.render_size, self.env_options = slot, suite, int(render_size), dict(env_options)
         self.init_states, self.env_seed = bool(init_states), env_seed
         self.wait_steps, self.wait_action = int(wait_steps), np.asarray(wait_action)

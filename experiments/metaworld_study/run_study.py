@@ -1,0 +1,105 @@
+"""`make study`: the multi-seed Meta-World study, one phase after another, resumable.
+
+Each phase is one command (the demonstrations, then one `vista-run -m` sweep per group of runs). Every
+phase is run again on each invocation: finished stages and evaluations are reused by their hashes and
+cost seconds, a cut-off stage resumes from its last checkpoint and a cut-off evaluation from its episodes
+file, so a study stopped anywhere (Ctrl-C, a closed session) is finished by running the same command again.
+The wall time of every phase is summed over invocations in <out>/phases.json; `vista-report <out>/runs`
+turns the runs into the study's tables, the forest plot and the verdicts.
+
+Usage: python experiments/metaworld_study/run_study.py [--out outputs/study] [--only PHASE ...] [--list]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from vista_exp.fileio import read_json, write_json
+
+HERE = Path(__file__).resolve().parent
+BIN = Path(sys.executable).parent
+
+# The tasks where vision matters (README: the pilot). Blind success at most a quarter of the policy's and
+# at least 40 points below it: button-press-topdown 60% vs 0%, window-open 80% vs 0% kept; drawer-close
+# (100% vs 100%) and reach (40% vs 20%) dropped.
+TASKS = "[button-press-topdown-v3,window-open-v3]"
+SEEDS = "0,1,2"
+
+
+def phases(out: Path) -> list[tuple[str, list[str]]]:
+    """(name, argv) of every phase, in the order they run: all three seeds of the baseline first, so a study
+    cut short still pairs what it has."""
+    store, artifacts = out / "store", out / "artifacts"
+    data = [f"data.tasks={TASKS}", "data=metaworld_mt10", "data.render_size=128", f"data.path={store}"]
+    common = data + [
+        f"pipeline.artifacts={artifacts}", "profile=cpu", "logger=csv",
+        "data.batch_size=16",            # Stages 0 and 2 and Co-SFT (Stage 1 is 16 already): half of make demo's
+                                         # 32 on half its tasks, the same samples per task per step
+        "eval.episodes_per_task=20", "eval.max_steps=200", "eval.record_vc=true",
+        "eval.video=false",              # no rollout videos: the study is read from its tables
+    ]
+
+    def sweep(name: str, *overrides: str) -> tuple[str, list[str]]:
+        return name, [str(BIN / "vista-run"), "-m", *overrides, *common, f"hydra.sweep.dir={out / 'runs' / name}"]
+
+    return [
+        ("demonstrations", [str(BIN / "vista-demos"), *data, "demos.per_task=20",
+                            "demos.oracle=true"]),   # exact tracks for the sim_oracle runs need the simulator state
+        sweep("openvla_8step", f"seed={SEEDS}", "experiment=openvla_8step", "eval.execute_horizon=4,8",
+              "eval.blind_baseline=true"),
+        sweep("methods", f"seed={SEEDS}", "experiment=vista,dpo_then_sft,co_sft", "eval.execute_horizon=4,8"),
+        # one seed, RHC 8-4 (the paper's main setting), against VISTA's own seed-0 runs above
+        sweep("gamma", "seed=0", "experiment=vista", "stage2.gamma=0.01,1", "eval.execute_horizon=4"),
+        sweep("distill_l2", "seed=0", "experiment=vista", "distill_loss=l2", "eval.execute_horizon=4"),
+        sweep("stage1_lm_only", "seed=0", "experiment=vista", "model/lora@stage1.lora=lm_only", "eval.execute_horizon=4"),
+        sweep("sim_oracle", "seed=0", "experiment=vista", "tracker=sim_oracle", "eval.execute_horizon=4"),
+        ("report", [str(BIN / "vista-report"), str(out / "runs")]),
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
+    parser.add_argument("--only", nargs="*", default=None, help="run only these phases (names as --list prints them)")
+    parser.add_argument("--list", action="store_true", help="print the phases and their commands, run nothing")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    plan = phases(out)
+    names = [n for n, _ in plan]
+    unknown = sorted(set(args.only or []) - set(names))
+    if unknown:
+        print(f"error: unknown phase(s) {', '.join(unknown)}; the phases are: {', '.join(names)}", file=sys.stderr)
+        return 2
+    if args.list:
+        for name, cmd in plan:
+            print(f"{name}:\n  {' '.join(cmd)}")
+        return 0
+    log = out / "phases.json"
+    times = read_json(log) if log.exists() else {}
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    for name, cmd in plan:
+        if args.only is not None and name not in args.only:
+            continue
+        print(f"== study phase {name} ==", flush=True)
+        start = time.monotonic()
+        rc = subprocess.run(cmd, env=env).returncode
+        entry = times.get(name, {"seconds": 0.0, "invocations": 0})
+        entry.update(seconds=round(entry["seconds"] + time.monotonic() - start, 1), invocations=entry["invocations"] + 1,
+                     finished=rc == 0)
+        times[name] = entry
+        write_json(log, times)
+        if rc != 0:
+            print(f"study phase {name} failed (exit {rc}); run the same command again to resume", file=sys.stderr)
+            return rc
+    total = sum(v["seconds"] for v in times.values())
+    print(f"study: {total / 60:.1f} min of phases so far ({log})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
