@@ -21,6 +21,7 @@ from vista_exp.report.tables import (
 def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     """report.md, report.tex and the PNG figures for every vista-run result below `root`."""
     from vista_exp.report.chains import chain_tables, collect_chains
+    from vista_exp.report.study import study_sections
 
     results, chains = collect(root, required=False), collect_chains(root)
     if not results and not chains:
@@ -43,6 +44,8 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
         if text:
             md += [f"## {title}", "", text, ""]
             tex += [f"% {title}", table(True), ""]
+    study, forest = study_sections(results, out) if results else ([], None)
+    md += study
     for title, table in chain_tables(chains):
         md += [f"## {title}", "", "success (%) at 1..L subtasks in a row; average length [bootstrap 95% interval]", "", table, ""]
     for title, table in chain_tables(chains, latex=True):
@@ -53,7 +56,7 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
                plots.vc_success_failure(results, out / "vc_success_failure.png"),
                plots.vc_per_stage(results, out / "vc_per_stage.png")] if results else []
     if figures:
-        md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures if f is not None]
+        md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures + [forest] if f is not None]
     missing = [name for name, f in zip(("success rates", "VC per token", "VC success vs failure", "VC per stage"), figures) if f is None]
     if missing:
         md += ["", f"Not drawn for lack of data: {', '.join(missing)} (VC in rollouts needs eval.record_vc=true; "

@@ -36,6 +36,10 @@ class Result:
     horizon: int = 8
     episodes_detail: tuple = ()     # per episode: task, seed, success, steps, vc (per query, [M] each) or None
     stages: tuple = ()              # the pipeline's artifacts: ({"stage", "name", "artifact", ...}, ...)
+    seed: int | None = None         # the training seed (initialisation and data order); None for a plain vista-eval
+    tracker: str | None = None      # the tracks a track stage read (lk, sim_oracle, ...); None without one
+    stage1_lora: str | None = None  # Stage 1's adapter targets (all_linear, lm_only); None without Stage 1
+    blind: bool = False             # the blind baseline's episodes (image replaced by a blank frame)
 
 
 def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
@@ -79,32 +83,47 @@ def collect(root: str | os.PathLike, required: bool = True) -> list[Result]:
         p = r.get("pipeline")
         # a plain vista-eval folder: the method is its policy's folder (…/<name>/policy -> <name>)
         s = p["settings"] if p else {"experiment": Path(str(r.get("policy", "policy"))).parent.name or "policy"}
-        variant = r["variants"]["policy"] if "variants" in r else r
-        n = sum(t["episodes"] for t in r["per_task"].values())
-        k = sum(t["successes"] for t in r["per_task"].values())
-        results.append(Result(str(path.parent), s.get("experiment") or "run", r["suite"], r["rhc"], s.get("gamma"),
-                              s.get("distill_loss"), s.get("head", "discrete"), k, n, float(variant["success_rate"]),
-                              tuple(variant["ci95"]), r["per_task"], int(r.get("horizon", 8)),
-                              tuple(e for e in r.get("episodes", []) if not e.get("blind")), tuple((p or {}).get("stages", []))))
+        variants = r.get("variants") or {"policy": r}
+        for name, variant in variants.items():
+            blind = name != "policy"
+            per_task = variant.get("per_task", r["per_task"])
+            n = sum(t["episodes"] for t in per_task.values())
+            k = sum(t["successes"] for t in per_task.values())
+            method = s.get("experiment") or "run"
+            results.append(Result(str(path.parent), f"{method} (blind)" if blind else method, r["suite"], r["rhc"],
+                                  s.get("gamma"), s.get("distill_loss"), s.get("head", "discrete"), k, n,
+                                  float(variant["success_rate"]), tuple(variant["ci95"]), per_task, int(r.get("horizon", 8)),
+                                  tuple(e for e in r.get("episodes", []) if bool(e.get("blind")) == blind),
+                                  tuple((p or {}).get("stages", [])), s.get("seed"), s.get("tracker"), s.get("stage1_lora"),
+                                  blind))
     if not results and required:
         raise VistaError(f"no results.json below '{root}'", "run `vista-run ...` or `vista-eval ...` (each writes results.json)")
     return label_variants(results)
 
 
+LABELLED = (("gamma", lambda v: f"gamma={v:g}"), ("distill_loss", str), ("head", str), ("tracker", str),
+            ("stage1_lora", lambda v: f"stage1 {v}"))
+
+
 def label_variants(results: list[Result]) -> list[Result]:
-    """Within one method, name the settings that differ between jobs (a gamma or loss sweep) in its label."""
+    """Within one method, name the settings that differ between jobs (a gamma or loss sweep) in its label. A
+    value held by more jobs than any other (a study's main runs, repeated over seeds and RHC settings) stays
+    unnamed, so `vista` is the main runs and `vista (gamma=0.01)` the one-seed ablation beside them."""
     import dataclasses
+    from collections import Counter
 
     out = []
     for r in results:
         same = [x for x in results if x.method == r.method]
         parts = []
-        if len({x.gamma for x in same}) > 1:
-            parts.append(f"gamma={r.gamma:g}")
-        if len({x.distill_loss for x in same}) > 1:
-            parts.append(str(r.distill_loss))
-        if len({x.head for x in same}) > 1:
-            parts.append(r.head)
+        for key, fmt in LABELLED:
+            counts = Counter(getattr(x, key) for x in same).most_common()
+            if len(counts) < 2:
+                continue
+            modal = counts[0][0] if counts[0][1] > counts[1][1] else object()
+            value = getattr(r, key)
+            if value != modal and value is not None:
+                parts.append(fmt(value))
         out.append(dataclasses.replace(r, method=f"{r.method} ({', '.join(parts)})") if parts else r)
     return out
 

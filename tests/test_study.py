@@ -1,0 +1,168 @@
+"""The multi-seed study's statistics: paired differences, intervals over seeds, verdicts, and the report."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vista_exp.report.study import (
+    Claim,
+    Interval,
+    claims,
+    over_seeds,
+    paired_difference,
+    questions,
+    verdict,
+)
+from vista_exp.report.tables import collect
+
+BIN = Path(sys.executable).parent
+TASKS = ("button-press-topdown-v3", "window-open-v3")
+
+
+def write_run(folder: Path, method: str, seed: int, rhc: int, wins, blind_wins=None, gamma=0.1, loss="cosine",
+              tracker="lk", lora="all_linear", vc=(2.0, 1.0), stages=()):
+    """A vista-run job's results.json: wins[task] = the episode indices (of 10 per task) that succeed."""
+    folder.mkdir(parents=True)
+    episodes = []
+    for variant, won in (("policy", wins), ("blind", blind_wins)):
+        if won is None:
+            continue
+        for t in TASKS:
+            for i in range(10):
+                ok = i in won[t]
+                episodes.append({"task": t, "seed": 10**9 + i, "success": ok, "steps": 10, "blind": variant == "blind",
+                                 "vc": None if variant == "blind" else [[vc[0] if ok else vc[1]] * 32] * 2})
+    variants = {}
+    for name, blind in (("policy", False), ("blind (blank image)", True)):
+        mine = [e for e in episodes if e["blind"] == blind]
+        if not mine:
+            continue
+        per_task = {t: {"successes": sum(e["success"] for e in mine if e["task"] == t), "episodes": 10} for t in TASKS}
+        k = sum(v["successes"] for v in per_task.values())
+        variants[name] = {"success_rate": k / 20, "ci95": [0, 1], "per_task": per_task}
+    result = {**{k: variants["policy"][k] for k in ("success_rate", "ci95", "per_task")}, "suite": "metaworld_mt10",
+              "rhc": f"8-{rhc}", "horizon": 8, "variants": variants, "episodes": episodes,
+              "pipeline": {"stages": list(stages), "settings": {
+                  "experiment": method, "gamma": gamma if method in ("vista", "dpo_then_sft") else None,
+                  "distill_loss": loss if method in ("vista", "dpo_then_sft") else None, "head": "discrete",
+                  "execute_horizon": rhc, "seed": seed, "tracker": tracker if method != "openvla_8step" else None,
+                  "stage1_lora": lora if method in ("vista", "dpo_then_sft") else None}}}
+    (folder / "results.json").write_text(json.dumps(result))
+
+
+def all_tasks(indices):
+    return {t: set(indices) for t in TASKS}
+
+
+def test_paired_difference_matches_episodes_by_seed_task_and_episode_seed(tmp_path):
+    # seed s: the baseline wins episodes 0..4 of each task, VISTA the same plus episode 5 + s (s = 0, 1, 2)
+    for s in range(3):
+        write_run(tmp_path / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)))
+        write_run(tmp_path / f"v{s}", "vista", s, 4, all_tasks(list(range(5)) + [5 + s]))
+    results = collect(tmp_path)
+    d = paired_difference(results, "vista", "openvla_8step", "8-4")
+    assert d.seeds == 3 and d.n == 60 and d.per_seed == pytest.approx((10.0, 10.0, 10.0))
+    assert d.mean == pytest.approx(10.0)
+    assert 0 < d.lo <= 10.0 <= d.hi < 25      # every pair differs by 0 or +1: the interval stays positive
+    again = paired_difference(results, "vista", "openvla_8step", "8-4")
+    assert (again.lo, again.hi) == (d.lo, d.hi)  # seeded
+    assert paired_difference(results, "vista", "openvla_8step", "8-8") is None  # nothing played at 8-8
+
+
+def test_paired_bootstrap_carries_the_spread_between_seeds(tmp_path):
+    # the same +10 points on average, but +30 / -10 / +10 over the seeds: the seed level widens the interval
+    spread = {0: list(range(8)), 1: list(range(4)), 2: list(range(6))}
+    for s in range(3):
+        write_run(tmp_path / "even" / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)))
+        write_run(tmp_path / "even" / f"v{s}", "vista", s, 4, all_tasks(range(6)))
+        write_run(tmp_path / "spread" / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)))
+        write_run(tmp_path / "spread" / f"v{s}", "vista", s, 4, all_tasks(spread[s]))
+    even = paired_difference(collect(tmp_path / "even"), "vista", "openvla_8step", "8-4")
+    wide = paired_difference(collect(tmp_path / "spread"), "vista", "openvla_8step", "8-4")
+    assert even.mean == pytest.approx(10.0) and wide.mean == pytest.approx(10.0)
+    assert wide.per_seed == pytest.approx((30.0, -10.0, 10.0))
+    assert wide.hi - wide.lo > even.hi - even.lo and wide.lo < 0 < even.lo
+
+
+def test_over_seeds_is_students_t_and_one_seed_has_no_interval():
+    iv = over_seeds({0: 1.0, 1: 2.0, 2: 3.0})
+    assert iv.mean == pytest.approx(2.0)
+    assert iv.hi - iv.mean == pytest.approx(4.302653 * 1.0 / math.sqrt(3), rel=1e-5)
+    one = over_seeds({0: 0.5})
+    assert one.seeds == 1 and math.isnan(one.lo) and "one seed" in one.text()
+
+
+@pytest.mark.parametrize("lo, hi, effect, expected", [
+    (0.5, 9.0, 3.1, "reproduced"),
+    (-9.0, -0.5, 3.1, "not reproduced (the opposite)"),
+    (-9.0, 2.0, 3.1, "not reproduced (rules out the paper's +3.1)"),
+    (-9.0, 5.0, 3.1, "inconclusive"),
+    (-9.0, 2.0, None, "inconclusive"),
+])
+def test_verdict_rules(lo, hi, effect, expected):
+    claim = Claim("c", "p", effect, Interval((lo + hi) / 2, lo, hi, 3, 60, ()))
+    assert verdict(claim) == expected
+    assert verdict(Claim("c", "p", None, None)) == "not measured"
+
+
+def test_claims_name_the_one_seed_ablations_and_the_blind_baseline(tmp_path):
+    for s in range(3):
+        for rhc in (4, 8):
+            write_run(tmp_path / f"b{s}{rhc}", "openvla_8step", s, rhc, all_tasks(range(5)), blind_wins=all_tasks([0]))
+            write_run(tmp_path / f"v{s}{rhc}", "vista", s, rhc, all_tasks(range(6)))
+            write_run(tmp_path / f"d{s}{rhc}", "dpo_then_sft", s, rhc, all_tasks(range(4)), gamma=0.0)
+    write_run(tmp_path / "g", "vista", 0, 4, all_tasks(range(3)), gamma=0.01)
+    write_run(tmp_path / "l2", "vista", 0, 4, all_tasks(range(7)), loss="l2")
+    write_run(tmp_path / "lm", "vista", 0, 4, all_tasks(range(5)), lora="lm_only")
+    write_run(tmp_path / "or", "vista", 0, 4, all_tasks(range(8)), tracker="sim_oracle")
+    results = collect(tmp_path)
+    methods = {r.method for r in results}
+    assert {"vista", "vista (gamma=0.01)", "vista (l2)", "vista (stage1 lm_only)", "vista (sim_oracle)",
+            "openvla_8step (blind)"} <= methods
+    found = {c.text: c for c in claims(results)}
+    assert found["gamma 0.1 beats gamma 0.01, RHC 8-4"].measured.mean == pytest.approx(30.0)
+    assert found["cosine distillation beats L2, RHC 8-4"].measured.mean == pytest.approx(-10.0)
+    assert found["vista beats dpo_then_sft in success, RHC 8-8"].measured.mean == pytest.approx(20.0)
+    assert found["VC: successful rollouts above failed ones (vista)"].measured.mean == pytest.approx(1.0)
+    asked = dict(questions(results))
+    assert asked["OpenVLA-8step minus its blind baseline, RHC 8-4"].mean == pytest.approx(40.0)
+    assert asked["exact (sim_oracle) tracks minus LK tracks, RHC 8-4"].mean == pytest.approx(20.0)
+    assert asked["Stage 1 LoRA on all linear layers minus on the LM only, RHC 8-4"].mean == pytest.approx(10.0)
+
+
+def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
+    runs = tmp_path / "runs"
+    for s in range(3):
+        write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)), blind_wins=all_tasks([]))
+        write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(6)))
+    proc = subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    md = (runs / "report.md").read_text()
+    assert "## Success per training seed" in md and "| vista | 8-4 | 60 | 60 | 60 | 60.0 (36/60) |" in md
+    assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in md and "| reproduced |" in md
+    assert "openvla_8step (blind)" in md and (runs / "forest_plot.png").stat().st_size > 1000
+
+
+def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(tmp_path, capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
+    try:
+        import run_study
+    finally:
+        sys.path.pop(0)
+    assert run_study.main(["--out", str(tmp_path), "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "seed=0,1,2" in listed and "eval.blind_baseline=true" in listed and "tracker=sim_oracle" in listed
+    assert run_study.main(["--out", str(tmp_path), "--only", "nope"]) == 2
+    assert "unknown phase" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_rollout_vc_is_the_mean_over_queries_and_tokens():
+    from vista_exp.report.study import rollout_vc
+
+    assert rollout_vc({"vc": [[1.0, 3.0], [2.0, 2.0]]}) == pytest.approx(2.0)
+    assert rollout_vc({"vc": None}) is None and np.isfinite(rollout_vc({"vc": [[0.0]]}))
