@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from vista_exp.fileio import read_json, write_json
+from vista_exp.fileio import atomic_path, read_json, write_json
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
@@ -62,6 +62,47 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
     ]
 
 
+STAGE_NAMES = {"stage0-sft": "Stage 0 (SFT)", "stage0-co_sft": "Co-SFT", "stage1-track_dpo": "Stage 1 (track DPO)",
+               "stage2-distill": "Stage 2 (distillation; gamma 0 = DPO-then-SFT)"}
+
+
+def time_split(out: Path) -> str:
+    """The study's wall time by part (Markdown), from phases.json and what the artifacts recorded, and the
+    share of work that reuse saved: 1 - (work done once per artifact) / (work every job would have done alone)."""
+    times = read_json(out / "phases.json") if (out / "phases.json").exists() else {}
+    artifacts = out / "artifacts"
+    parts: dict[str, list[float]] = {}
+    train = {}
+    for summary in sorted(artifacts.glob("stage*/train_summary.json")):
+        name = STAGE_NAMES.get("-".join(summary.parent.name.split("-")[:2]), summary.parent.name)
+        train[str(summary.parent)] = float(read_json(summary)["train_seconds"])
+        parts.setdefault(name, []).append(train[str(summary.parent)])
+    wall = {}
+    for result in sorted(artifacts.glob("eval-*/results.json")):
+        wall[str(result.parent)] = float(read_json(result).get("wall_seconds") or 0.0)
+        parts.setdefault("evaluation", []).append(wall[str(result.parent)])
+    for summary in sorted((out / "store" / "tracks").glob("*/summary.json")):
+        parts[f"tracks ({summary.parent.name})"] = [float(read_json(summary).get("seconds") or 0.0)]
+    demand = 0.0
+    for result in sorted((out / "runs").glob("*/*/results.json")):
+        r = read_json(result)
+        demand += sum(train.get(s["artifact"], 0.0) for s in r.get("pipeline", {}).get("stages", []))
+        demand += wall.get(r.get("evaluation", ""), 0.0)
+    done = sum(train.values()) + sum(wall.values())
+    total = sum(v["seconds"] for v in times.values())
+    rows = [("demonstrations", [times.get("demonstrations", {}).get("seconds", 0.0)])] + sorted(
+        (k, v) for k, v in parts.items() if k != "evaluation") + [("evaluation", parts.get("evaluation", []))]
+    lines = ["| part | runs | minutes |", "|---|---:|---:|"]
+    lines += [f"| {name} | {len(v)} | {sum(v) / 60:.1f} |" for name, v in rows if v]
+    accounted = sum(sum(v) for _, v in rows)
+    lines += [f"| other (process starts, loading, validation, the report) | | {(total - accounted) / 60:.1f} |",
+              f"| **total** | | **{total / 60:.1f}** |", ""]
+    if demand:
+        lines.append(f"Reuse: the jobs' stages and evaluations add up to {demand / 60:.1f} min of training and evaluation; "
+                     f"each artifact was made once, {done / 60:.1f} min, so reuse saved {100 * (1 - done / demand):.0f}%.")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
@@ -96,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         if rc != 0:
             print(f"study phase {name} failed (exit {rc}); run the same command again to resume", file=sys.stderr)
             return rc
-    total = sum(v["seconds"] for v in times.values())
-    print(f"study: {total / 60:.1f} min of phases so far ({log})")
+    split = time_split(out)
+    with atomic_path(out / "time.md") as tmp:
+        tmp.write_text(split)
+    print(split)
     return 0
 
 

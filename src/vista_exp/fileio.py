@@ -8,7 +8,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 
 @contextlib.contextmanager
@@ -99,3 +99,40 @@ def read_json(path: str | os.PathLike, fix: str | None = None) -> Any:
     except json.JSONDecodeError as err:
         state = "empty" if not text.strip() else f"not valid JSON (truncated or overwritten? {err})"
         raise VistaError(f"'{path}' is {state}", fix) from None
+
+
+# JSON-lines result logs (episodes.jsonl, chains.jsonl): one finished unit per line, appended as it finishes
+
+def read_jsonl(path: str | os.PathLike) -> list[dict]:
+    """The rows of a JSON-lines log; a cut last line (a kill mid-write) is dropped, its unit is played again.
+    Any other bad line is a VistaError: the log was damaged, not cut."""
+    from vista_exp.errors import VistaError
+
+    path = Path(path)
+    if not path.exists():
+        return []
+    rows, lines = [], path.read_text().splitlines()
+    for n, line in enumerate(lines):
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if n == len(lines) - 1:
+                break
+            raise VistaError(f"line {n + 1} of '{path}' is not JSON", "remove the damaged file to evaluate afresh") from None
+    return rows
+
+
+def write_jsonl(path: str | os.PathLike, rows: Iterable[dict]) -> None:
+    """Rewrite a JSON-lines log atomically with exactly `rows` (a resume drops a cut last line this way)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def append_jsonl(path: str | os.PathLike, row: dict) -> None:
+    """Append one row, flushed and fsynced before the caller counts on it (a kill loses at most this line)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+        os.fsync(f.fileno())

@@ -71,15 +71,21 @@ def dead_workers(processes: dict, grace: float = 2.0) -> str:
     status exists, so this waits up to `grace` seconds for one; the executor itself sends SIGTERM to the other
     workers, so an exit by another cause names the one that died, and only failing that is every abnormal exit
     listed."""
+    procs = list(processes.values())
+    culprits = [c for _, c in abnormal_exits(procs, grace, ignore=(None, 0, -signal.SIGTERM))]
+    culprits = culprits or [c for _, c in abnormal_exits(procs, 0.0)]
+    return ", ".join(sorted({exit_description(c) for c in culprits})) or "its exit status is unknown"
+
+
+def abnormal_exits(processes: list, grace: float = 2.0, ignore: tuple = (None, 0)) -> list[tuple[int, int]]:
+    """(index, exit code) of the processes whose exit code is not in `ignore` (None: still running), waiting up
+    to `grace` seconds for at least one: a process that died can close its pipe before its exit status exists."""
     deadline = time.monotonic() + grace
     while True:
-        codes = [p.exitcode for p in list(processes.values())]
-        culprits = [c for c in codes if c not in (None, 0, -signal.SIGTERM)]
-        if culprits or time.monotonic() > deadline:
-            break
+        found = [(i, p.exitcode) for i, p in enumerate(processes) if p.exitcode not in ignore]
+        if found or time.monotonic() >= deadline:
+            return found
         time.sleep(0.05)
-    culprits = culprits or [c for c in codes if c not in (None, 0)]
-    return ", ".join(sorted({exit_description(c) for c in culprits})) or "its exit status is unknown"
 
 
 def stop_workers(processes: dict, grace: float = 2.0) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.errors import VistaError
 from vista_exp.eval.chains import Chain, ChainResult, chain_scores, play_chain, read_chains, sample_chains, write_chains
-from vista_exp.fileio import atomic_path, write_json
+from vista_exp.fileio import append_jsonl, atomic_path, read_jsonl, write_json, write_jsonl
 
 EXPERT = "expert"
 
@@ -52,32 +51,21 @@ class ChainsFile:
         self.path, self.settings = path, settings
 
     def resume(self) -> dict[int, ChainResult]:
-        if not self.path.exists():
-            return {}
-        done, lines = {}, self.path.read_text().splitlines()
-        for n, line in enumerate(lines):
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                if n == len(lines) - 1:
-                    break  # cut by a kill: that chain is played again
-                raise VistaError(f"line {n + 1} of '{self.path}' is not JSON", "remove the damaged file to evaluate afresh") from None
+        done = {}
+        for row in read_jsonl(self.path):
             if row.get("settings") != self.settings:
                 raise VistaError(f"'{self.path}' holds chains of another evaluation (other policy or settings)",
                                  "evaluate into another folder (hydra.run.dir=...), or remove that file")
             done[int(row["number"])] = ChainResult(int(row["number"]), tuple(row["tasks"]), tuple(row["successes"]), tuple(row["steps"]))
-        with atomic_path(self.path) as tmp:  # drop a cut last line
-            tmp.write_text("".join(self._line(r) for r in done.values()))
+        if self.path.exists():
+            write_jsonl(self.path, (self._row(r) for r in done.values()))  # drop a cut last line
         return done
 
-    def _line(self, result: ChainResult) -> str:
-        return json.dumps({"settings": self.settings, **asdict(result)}) + "\n"
+    def _row(self, result: ChainResult) -> dict:
+        return {"settings": self.settings, **asdict(result)}
 
     def append(self, result: ChainResult) -> None:
-        with open(self.path, "a") as f:
-            f.write(self._line(result))
-            f.flush()
-            os.fsync(f.fileno())
+        append_jsonl(self.path, self._row(result))
 
 
 def controller_for(policy, env, execute_horizon: int):

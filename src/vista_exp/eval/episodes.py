@@ -9,14 +9,13 @@ that was cut off midway is played again from its first episode, so the results e
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict
 from pathlib import Path
 
 from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EpisodeResult, EvalJob
-from vista_exp.fileio import atomic_path
+from vista_exp.fileio import append_jsonl, read_jsonl, write_jsonl
 
 
 def key_of(blind: bool, task: str, seed: int) -> tuple[bool, str, int]:
@@ -28,22 +27,9 @@ class EpisodesFile:
         self.path, self.settings = Path(path), settings
         self.rows: dict[tuple[bool, str, int], EpisodeResult] = {}
 
-    def _read(self) -> list[dict]:
-        if not self.path.exists():
-            return []
-        rows, lines = [], self.path.read_text().splitlines()
-        for n, line in enumerate(lines):
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                if n == len(lines) - 1:
-                    break  # the last line of a killed run may be cut: that episode is played again
-                raise VistaError(f"line {n + 1} of '{self.path}' is not JSON", "remove the damaged file to evaluate afresh") from None
-        return rows
-
     def resume(self, jobs: list[EvalJob], independent: bool) -> set[tuple[bool, str, int]]:
         """The planned episodes already in the file (their results kept); rewrites the file with exactly them."""
-        rows = self._read()
+        rows = read_jsonl(self.path)
         mine = [r for r in rows if r.get("settings") == self.settings]
         if rows and not mine:
             raise VistaError(f"'{self.path}' holds episodes of another evaluation (other policy or settings)",
@@ -60,21 +46,16 @@ class EpisodesFile:
                 if not all(k in self.rows for k in keys):
                     for k in keys:
                         self.rows.pop(k, None)
-        with atomic_path(self.path) as tmp:
-            tmp.write_text("".join(self._line(r) for r in self.rows.values()))
+        write_jsonl(self.path, (self._row(r) for r in self.rows.values()))
         return set(self.rows)
 
-    def _line(self, result: EpisodeResult) -> str:
-        return json.dumps({"settings": self.settings, **asdict(result)}) + "\n"
+    def _row(self, result: EpisodeResult) -> dict:
+        return {"settings": self.settings, **asdict(result)}
 
     def append(self, result: EpisodeResult) -> None:
         """Record a finished episode: one line, flushed to disk before the next episode counts on it."""
         self.rows[key_of(result.blind, result.task, result.seed)] = result
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a") as f:
-            f.write(self._line(result))
-            f.flush()
-            os.fsync(f.fileno())
+        append_jsonl(self.path, self._row(result))
 
     def results(self, jobs: list[EvalJob]) -> list[EpisodeResult]:
         """Every planned episode's result, in the fixed order (variant, task, seed)."""

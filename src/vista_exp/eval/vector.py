@@ -70,15 +70,9 @@ def make_vector_env(job: EvalJob, num_envs: int):
 def simulator_died(vec, suite: str) -> VistaError:
     """The error for a vector env whose simulator subprocess died (its pipe closed mid-call): which one and how.
     Finished episodes are in the episodes file already, so the fix says a re-run resumes."""
-    from vista_exp.workers import exit_description
+    from vista_exp.workers import abnormal_exits, exit_description
 
-    # the pipe can close a moment before the exit status exists: wait up to 2 s for one (as workers.dead_workers)
-    deadline = time.monotonic() + 2.0
-    while True:
-        deaths = [(i, p.exitcode) for i, p in enumerate(vec.processes) if p.exitcode not in (None, 0)]
-        if deaths or time.monotonic() > deadline:
-            break
-        time.sleep(0.05)
+    deaths = abnormal_exits(list(vec.processes))
     how = ", ".join(f"slot {i}: {exit_description(code)}" for i, code in deaths) or "its exit status is unknown"
     oom = any(code == -9 for _, code in deaths)
     return VistaError(f"a {suite} simulator process died during evaluation ({how})",

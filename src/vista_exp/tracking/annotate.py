@@ -10,6 +10,7 @@ whether training skips them or shows the plain image).
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -214,6 +215,7 @@ def run(cfg: DictConfig) -> dict:
     jobs = [EpisodeJob(str(store.root), e, store.key(e), str(root), cfg.tracks.camera, tracker_cfg, settings)
             for e in range(len(store)) if not episode_file(root, store.key(e)).exists()]
     print(f"{len(store) - len(jobs)} episode(s) already annotated, {len(jobs)} to track into {root}")
+    start = time.monotonic()
     try:
         with tqdm(total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame",
                   disable=not jobs) as bar:
@@ -230,7 +232,9 @@ def run(cfg: DictConfig) -> dict:
     summary = {"tracker": cfg.tracker.name, "episodes": len(store), "frames": int(len(counts)),
                "frames_without_tracks": int((counts == 0).sum()), "share_without_tracks": float(np.mean(counts == 0)),
                "mean_tracks_per_frame": float(counts.mean()),
-               "histogram": np.bincount(counts, minlength=settings.n_tracks + 1).tolist(), "on_empty": cfg.tracks.on_empty}
+               "histogram": np.bincount(counts, minlength=settings.n_tracks + 1).tolist(), "on_empty": cfg.tracks.on_empty,
+               # tracking time of the run that finished the store (a resumed one's earlier episodes are not in it)
+               "seconds": round(time.monotonic() - start, 1)}
     write_json(root / "summary.json", summary)
     write_histogram(root / "histogram.png", counts, settings.n_tracks)
     summary["previews"] = write_previews(root, store, cfg.tracks.camera, int(cfg.tracks.previews), int(cfg.tracks.line_width),
