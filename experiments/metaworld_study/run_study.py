@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -103,6 +104,26 @@ def time_split(out: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+STOPPED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
+
+
+def run_phase(cmd: list[str], env: dict) -> int:
+    """Run one phase; SIGINT / SIGTERM to this driver reach the phase (a stage saves a checkpoint at its next
+    step, an evaluation keeps its finished episodes), and the driver waits for it to stop."""
+    child = subprocess.Popen(cmd, env=env)
+
+    def forward(signum, frame):
+        if child.poll() is None:
+            child.send_signal(signal.SIGTERM)   # the stage saves at its next step (a Ctrl-C may have reached it too)
+
+    previous = {sig: signal.signal(sig, forward) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return child.wait()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
@@ -128,14 +149,15 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"== study phase {name} ==", flush=True)
         start = time.monotonic()
-        rc = subprocess.run(cmd, env=env).returncode
+        rc = run_phase(cmd, env)
         entry = times.get(name, {"seconds": 0.0, "invocations": 0})
         entry.update(seconds=round(entry["seconds"] + time.monotonic() - start, 1), invocations=entry["invocations"] + 1,
                      finished=rc == 0)
         times[name] = entry
-        write_json(log, times)
+        write_json(log, times)   # an interrupted phase's time counts too: the next invocation adds the rest
         if rc != 0:
-            print(f"study phase {name} failed (exit {rc}); run the same command again to resume", file=sys.stderr)
+            print(f"study phase {name} {'was stopped' if rc in STOPPED else f'failed (exit {rc})'}; "
+                  "run the same command again to resume", file=sys.stderr)
             return rc
     split = time_split(out)
     with atomic_path(out / "time.md") as tmp:

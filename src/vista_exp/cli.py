@@ -37,5 +37,14 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             print("interrupted: run the same command again to resume (finished stages, shards and episodes are kept)",
                   file=sys.stderr)
             sys.exit(130)
+        except Exception as err:
+            # Hydra's multirun keeps a failed job's error until the whole sweep has run: say so now
+            from hydra.core.hydra_config import HydraConfig
+            from hydra.types import RunMode
+
+            if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+                print(f"error: this job failed ({type(err).__name__}: {err}); the sweep goes on with the next job "
+                      "and raises this error when all have run", file=sys.stderr, flush=True)
+            raise
 
     return main
