@@ -50,7 +50,7 @@ demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA a
 	$(BIN)/vista-report $(DEMO_DIR)/runs
 
 study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable
-	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR)
+	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR) --publish
 
 libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA and OpenVLA-8step at 8-4 and 8-8 -> report
 	@echo "profile: $(PROFILE) ($(if $(filter command line,$(origin PROFILE)),set on the command line,$(if $(filter gpu,$(PROFILE)),CUDA is available,no CUDA device: the CPU profile; PROFILE=paper for the appendix's settings)))"

@@ -166,3 +166,26 @@ def test_rollout_vc_is_the_mean_over_queries_and_tokens():
 
     assert rollout_vc({"vc": [[1.0, 3.0], [2.0, 2.0]]}) == pytest.approx(2.0)
     assert rollout_vc({"vc": None}) is None and np.isfinite(rollout_vc({"vc": [[0.0]]}))
+
+
+def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
+    try:
+        import run_study
+    finally:
+        sys.path.pop(0)
+    runs = tmp_path / "out" / "runs"
+    for s in range(2):
+        write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)), blind_wins=all_tasks([]))
+        write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(6)))
+    assert subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True).returncode == 0
+    (tmp_path / "out" / "time.md").write_text("| part | runs | minutes |\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("# Study\n\n<!-- verdicts:start -->\nold\n<!-- verdicts:end -->\n\nkept\n<!-- time:start -->\n<!-- time:end -->\n")
+    run_study.publish(tmp_path / "out", tmp_path / "results", readme)
+    text = readme.read_text()
+    assert "old" not in text and "| VISTA beats OpenVLA-8step, RHC 8-4 |" in text and "kept" in text
+    assert "| part | runs | minutes |" in text and text.count("<!-- verdicts:start -->") == 1
+    assert (tmp_path / "results" / "report.md").exists() and (tmp_path / "results" / "forest_plot.png").exists()
+    run_study.publish(tmp_path / "out", tmp_path / "results", readme)
+    assert readme.read_text() == text  # publishing again changes nothing

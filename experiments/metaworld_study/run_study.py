@@ -7,7 +7,7 @@ file, so a study stopped anywhere (Ctrl-C, a closed session) is finished by runn
 The wall time of every phase is summed over invocations in <out>/phases.json; `vista-report <out>/runs`
 turns the runs into the study's tables, the forest plot and the verdicts.
 
-Usage: python experiments/metaworld_study/run_study.py [--out outputs/study] [--only PHASE ...] [--list]
+Usage: python experiments/metaworld_study/run_study.py [--out outputs/study] [--only PHASE ...] [--list] [--publish]
 """
 
 from __future__ import annotations
@@ -61,6 +61,46 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
         sweep("sim_oracle", "seed=0", "experiment=vista", "tracker=sim_oracle", "eval.execute_horizon=4"),
         ("report", [str(BIN / "vista-report"), str(out / "runs")]),
     ]
+
+
+MARKERS = {"verdicts": "## The paper's claims", "comparisons": "## The study's own comparisons"}
+
+
+def section(markdown: str, heading: str) -> str | None:
+    """The body of one `## ` section of a report (its text up to the next section), or None."""
+    if heading not in markdown:
+        return None
+    body = markdown.split(heading, 1)[1].split("\n## ", 1)[0]
+    return body.strip() + "\n"
+
+
+def publish(out: Path, dest: Path = HERE / "results", readme: Path = HERE / "README.md") -> None:
+    """Copy the generated report, figures and time split into `dest` and put the generated tables into the
+    README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time): the
+    committed numbers are the code's, never typed in."""
+    import shutil
+
+    report = out / "runs" / "report.md"
+    if not report.exists():
+        print(f"nothing to publish: {report} is missing (the report phase writes it)", file=sys.stderr)
+        return
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in [report, *sorted((out / "runs").glob("*.png")), out / "time.md"]:
+        if f.exists():
+            with atomic_path(dest / f.name) as tmp:
+                shutil.copyfile(f, tmp)
+    md = report.read_text()
+    blocks = {name: section(md, heading) for name, heading in MARKERS.items()}
+    blocks["time"] = (out / "time.md").read_text() if (out / "time.md").exists() else None
+    text = readme.read_text()
+    for name, body in blocks.items():
+        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+        if body and start in text and end in text:
+            head, rest = text.split(start, 1)
+            text = head + start + "\n" + body + end + rest.split(end, 1)[1]
+    with atomic_path(readme) as tmp:
+        tmp.write_text(text)
+    print(f"published: {dest} and the tables in {readme}")
 
 
 STAGE_NAMES = {"stage0-sft": "Stage 0 (SFT)", "stage0-co_sft": "Co-SFT", "stage1-track_dpo": "Stage 1 (track DPO)",
@@ -129,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
     parser.add_argument("--only", nargs="*", default=None, help="run only these phases (names as --list prints them)")
     parser.add_argument("--list", action="store_true", help="print the phases and their commands, run nothing")
+    parser.add_argument("--publish", action="store_true",
+                        help="copy the report, figures and time split into experiments/metaworld_study/results and "
+                             "its README's tables (what `make study` does)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     plan = phases(out)
@@ -163,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     with atomic_path(out / "time.md") as tmp:
         tmp.write_text(split)
     print(split)
+    if args.publish:
+        publish(out)
     return 0
 
 
