@@ -11,9 +11,11 @@ otherwise keep it waiting for work forever, holding the command's terminal or pi
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -31,6 +33,28 @@ R = TypeVar("R")
 TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
 POLL_SECONDS = 0.5    # how often the parent checks that no worker has died
 ORPHAN_POLL_SECONDS = 1.0  # how often a worker checks that its parent is alive
+
+
+@contextlib.contextmanager
+def main_module_hidden() -> Iterator[None]:
+    """Start spawned processes inside this block without re-importing the command's __main__ module.
+
+    A spawned child first imports the parent's __main__ (multiprocessing's main-module fixup); for vista-run
+    or vista-eval that is torch, Lightning and transformers, several seconds per child. Simulator processes
+    need none of it (their factories are importable by name), so this hides __main__'s file while they start:
+    8 Meta-World simulators started in 20 s under a vista-run-like __main__, in 4 s without it."""
+    main = sys.modules.get("__main__")
+    if main is None:
+        yield
+        return
+    saved, spec = main.__dict__.pop("__file__", None), getattr(main, "__spec__", None)
+    main.__spec__ = None  # a module run with -m is re-imported by name instead
+    try:
+        yield
+    finally:
+        main.__spec__ = spec
+        if saved is not None:
+            main.__file__ = saved
 
 
 def exit_when_orphaned(parent: int) -> None:

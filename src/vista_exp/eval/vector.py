@@ -63,8 +63,11 @@ def make_vector_env(job: EvalJob, num_envs: int):
 
     make = [functools.partial(EvalSlotEnv, i, job.suite, job.render_size, env_options(job), job.init_states, job.env_seed,
                               job.wait_steps, tuple(job.wait_action)) for i in range(num_envs)]
-    # spawn: GL contexts and h5py handles must not cross fork()
-    return gym.vector.AsyncVectorEnv(make, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
+    from vista_exp.workers import main_module_hidden
+
+    # spawn: GL contexts and h5py handles must not cross fork(); without re-importing the command's __main__
+    with main_module_hidden():
+        return gym.vector.AsyncVectorEnv(make, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
 
 
 def simulator_died(vec, suite: str) -> VistaError:
