@@ -212,3 +212,27 @@ def test_annotate_worker_error_ends_within_seconds(tmp_path, store_path, workers
     assert not (tmp_path / "log").exists() and not list(tmp_path.rglob("*.tmp"))
     # the episodes tracked before the failure are kept for a re-run; a store with none of them is removed
     assert not (tmp_path / "tracks").exists() or list((tmp_path / "tracks" / "episodes").glob("*.npz"))
+
+
+def test_processes_spawned_with_main_hidden_do_not_import_the_commands_main(tmp_path):
+    """A spawned child imports the parent's __main__ first; for vista-run that is torch and Lightning. Under
+    main_module_hidden it does not, and __main__ is whole again afterwards."""
+    script = tmp_path / "parent.py"
+    marker = tmp_path / "imported"
+    script.write_text(
+        "import multiprocessing as mp, pathlib, sys\n"
+        f"pathlib.Path({str(marker)!r}).open('a').write('x')\n"   # runs once per import of this file
+        "from vista_exp.workers import main_module_hidden\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = mp.get_context('spawn')\n"
+        "    for hide in (False, True):\n"
+        "        with (main_module_hidden() if hide else __import__('contextlib').nullcontext()):\n"
+        "            p = ctx.Process(target=print, args=('child',))\n"
+        "            p.start()\n"
+        "        p.join()\n"
+        "    main = sys.modules['__main__']\n"
+        "    print(main.__file__ == __file__, main.__spec__ is None)\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert marker.read_text() == "xx"    # the parent, then the unhidden child only
+    assert proc.stdout.split()[-2:] == ["True", "True"]
