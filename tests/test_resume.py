@@ -126,6 +126,8 @@ def test_sigterm_saves_a_checkpoint_exits_143_and_resumes(tmp_path, store_path, 
     run_to_the_end(tmp_path, artifacts, store_path, uninterrupted, STAGE0_ONLY)
     summary = json.loads(next(artifacts.glob("stage0-*/train_summary.json")).read_text())
     assert summary["resumed_from_step"] == stopped  # SIGTERM checkpoints where it stops: no step is lost
+    # the stage's time counts the run before the stop too, not only the resumed run's
+    assert summary["train_seconds"] > summary["train_seconds_this_run"] > 0
 
 
 @pytest.mark.slow

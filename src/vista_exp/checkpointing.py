@@ -18,6 +18,7 @@ import os
 import random
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -64,6 +65,8 @@ class StageCheckpoints(L.Callback):
         self.accumulation = max(1, int(accumulation))
         self.saved_step = -1
         self.resumed_step: int | None = None  # the step training resumed from (None: from the start)
+        self.earlier_seconds = 0.0  # training time of the runs before this one, up to the checkpoint resumed from
+        self._started: float | None = None
         self._rng: dict | None = None
 
     def resume_from(self) -> str | None:
@@ -96,12 +99,19 @@ class StageCheckpoints(L.Callback):
         trainable = {name for name, p in pl_module.named_parameters() if p.requires_grad}
         checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if k in trainable}
         checkpoint["rng_states"] = rng_states()
+        checkpoint["train_seconds"] = self.seconds()
+
+    def seconds(self) -> float:
+        """Training time up to now, summed over the runs that reached this point (a resumed stage's whole cost)."""
+        return self.earlier_seconds + (time.perf_counter() - self._started if self._started is not None else 0.0)
 
     def on_load_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         self._rng = checkpoint.get("rng_states")
         self.resumed_step = int(checkpoint["global_step"])
+        self.earlier_seconds = float(checkpoint.get("train_seconds", 0.0))
 
     def on_train_start(self, trainer, pl_module) -> None:
+        self._started = time.perf_counter()
         if self._rng is None:  # a fresh start
             return
         sampler = trainer.datamodule.train_sampler

@@ -335,7 +335,9 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
     summary = {"stage": stage.name, "policy": str(out / "policy"), "steps": trainer.global_step,
                "resumed_from_step": checkpoints.resumed_step,
-               "batch": plan.record(), "train_seconds": round(seconds, 2),
+               # the whole stage's training time, the runs before a resume included; this run's alone below
+               "batch": plan.record(), "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
+               "train_seconds_this_run": round(seconds, 2),
                "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch
                                            / max(seconds, 1e-9), 2),
                "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
