@@ -136,8 +136,13 @@ def time_split(out: Path) -> str:
     lines = ["| part | runs | minutes |", "|---|---:|---:|"]
     lines += [f"| {name} | {len(v)} | {sum(v) / 60:.1f} |" for name, v in rows if v]
     accounted = sum(sum(v) for _, v in rows)
-    lines += [f"| other (process starts, loading, validation, the report) | | {(total - accounted) / 60:.1f} |",
-              f"| **total** | | **{total / 60:.1f}** |", ""]
+    if total >= accounted:
+        lines += [f"| other (process starts, loading, validation, the report) | | {(total - accounted) / 60:.1f} |",
+                  f"| **total** | | **{total / 60:.1f}** |", ""]
+    else:  # a phase ran without its time reaching phases.json (its driver was killed outright): the parts bound it
+        lines += ["| other | | not known |", f"| **total** | | **at least {accounted / 60:.1f}** |", "",
+                  f"phases.json holds {total / 60:.1f} min, less than the parts the artifacts recorded: some phase time "
+                  "was never written there (a driver killed outright cannot record it).", ""]
     if demand:
         lines.append(f"Reuse: the jobs' stages and evaluations add up to {demand / 60:.1f} min of training and evaluation; "
                      f"each artifact was made once, {done / 60:.1f} min, so reuse saved {100 * (1 - done / demand):.0f}%.")
