@@ -285,7 +285,7 @@ def forest_plot(found: list[Claim], extra: list[tuple[str, Interval]], path: Pat
     ax.set_yticklabels([f"{t} ({d.seeds} seed{'s' if d.seeds > 1 else ''})" for t, d, _ in reversed(rows)], fontsize=7)
     ax.set_xlabel("success difference (percentage points), paired by seed, task and episode; 95% bootstrap interval")
     if ax.get_legend_handles_labels()[1]:
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="upper left")
     return _save(fig, path)
 
 
