@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from filelock import FileLock
+
 from vista_exp.fileio import atomic_path, read_json, write_json
 
 HERE = Path(__file__).resolve().parent
@@ -169,6 +171,20 @@ def run_phase(cmd: list[str], env: dict) -> int:
             signal.signal(sig, handler)
 
 
+def record_phase(log: Path, name: str, seconds: float, finished: bool) -> None:
+    """Add one invocation of a phase to phases.json. An interrupted phase's time counts too: the next
+    invocation adds the rest. The file is reread under a lock, so that a `--only report` beside a running
+    study adds its entry instead of one driver overwriting the other's from memory."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(f"{log}.lock"):
+        times = read_json(log) if log.exists() else {}
+        entry = times.get(name, {"seconds": 0.0, "invocations": 0})
+        entry.update(seconds=round(entry["seconds"] + seconds, 1), invocations=entry["invocations"] + 1,
+                     finished=finished)
+        times[name] = entry
+        write_json(log, times)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
@@ -189,8 +205,6 @@ def main(argv: list[str] | None = None) -> int:
         for name, cmd in plan:
             print(f"{name}:\n  {' '.join(cmd)}")
         return 0
-    log = out / "phases.json"
-    times = read_json(log) if log.exists() else {}
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     for name, cmd in plan:
         if args.only is not None and name not in args.only:
@@ -198,11 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== study phase {name} ==", flush=True)
         start = time.monotonic()
         rc = run_phase(cmd, env)
-        entry = times.get(name, {"seconds": 0.0, "invocations": 0})
-        entry.update(seconds=round(entry["seconds"] + time.monotonic() - start, 1), invocations=entry["invocations"] + 1,
-                     finished=rc == 0)
-        times[name] = entry
-        write_json(log, times)   # an interrupted phase's time counts too: the next invocation adds the rest
+        record_phase(out / "phases.json", name, time.monotonic() - start, finished=rc == 0)
         if rc != 0:
             print(f"study phase {name} {'was stopped' if rc in STOPPED else f'failed (exit {rc})'}; "
                   "run the same command again to resume", file=sys.stderr)
