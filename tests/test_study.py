@@ -146,6 +146,9 @@ def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
     assert "## Success per training seed" in md and "| vista | 8-4 | 60 | 60 | 60 | 60.0 (36/60) |" in md
     assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in md and "| reproduced |" in md
     assert "openvla_8step (blind)" in md and (runs / "forest_plot.png").stat().st_size > 1000
+    tex = (runs / "report.tex").read_text()      # the study's tables reach the LaTeX report too, escaped
+    assert "% The paper's claims" in tex and r"VISTA beats OpenVLA-8step, RHC 8-4 & +3.1 (LIBERO mean 76.3 -> 79.4" in tex
+    assert r"openvla\_8step & 8-4 & 50 & 50 & 50 & 50.0 (30/60) \\" in tex
 
 
 def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(tmp_path, capsys):
@@ -159,6 +162,21 @@ def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(tmp_path, caps
     assert "seed=0,1,2" in listed and "eval.blind_baseline=true" in listed and "tracker=sim_oracle" in listed
     assert run_study.main(["--out", str(tmp_path), "--only", "nope"]) == 2
     assert "unknown phase" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
+    try:
+        import run_study
+    finally:
+        sys.path.pop(0)
+    log = tmp_path / "phases.json"
+    run_study.record_phase(log, "methods", 100.0, finished=False)
+    run_study.record_phase(log, "report", 2.0, finished=True)      # e.g. `--only report` while methods runs
+    run_study.record_phase(log, "methods", 50.5, finished=True)
+    times = json.loads(log.read_text())
+    assert times["methods"] == {"seconds": 150.5, "invocations": 2, "finished": True}
+    assert times["report"] == {"seconds": 2.0, "invocations": 1, "finished": True}
 
 
 def test_rollout_vc_is_the_mean_over_queries_and_tokens():

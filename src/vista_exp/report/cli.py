@@ -44,8 +44,9 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
         if text:
             md += [f"## {title}", "", text, ""]
             tex += [f"% {title}", table(True), ""]
-    study, forest = study_sections(results, out) if results else ([], None)
-    md += study
+    study_md, study_tex, forest = study_sections(results, out) if results else ([], [], None)
+    md += study_md
+    tex += study_tex
     for title, table in chain_tables(chains):
         md += [f"## {title}", "", "success (%) at 1..L subtasks in a row; average length [bootstrap 95% interval]", "", table, ""]
     for title, table in chain_tables(chains, latex=True):

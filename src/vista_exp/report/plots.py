@@ -97,16 +97,23 @@ def vc_success_failure(results: list[Result], path: Path) -> Path | None:
     return _save(fig, path)
 
 
-def stage_curves(results: list[Result]) -> dict[str, tuple[list[float], int, str]]:
-    """stage label -> (final VC curve, action dim, view) from the artifacts of the runs' pipelines."""
-    curves = {}
+def stage_vc_files(results: list[Result]) -> list[tuple[Result, dict, dict]]:
+    """(run, its pipeline stage entry, the stage's visual_conditioning.json) for every stage of the runs that
+    recorded VC on its fixed frames; the one reader of those files (per-stage curves, per-seed claims)."""
+    found = []
     for r in results:
         for s in r.stages:
             f = Path(s["artifact"]) / "visual_conditioning.json"
-            label = f"{s['stage']} ({s['name']})"
-            if f.exists() and label not in curves:
-                v = read_json(f)
-                curves[label] = (v["curves"][-1]["vc"], int(v["action_dim"]), v["view"])
+            if f.exists():
+                found.append((r, s, read_json(f)))
+    return found
+
+
+def stage_curves(results: list[Result]) -> dict[str, tuple[list[float], int, str]]:
+    """stage label -> (final VC curve, action dim, view) from the artifacts of the runs' pipelines."""
+    curves = {}
+    for _, s, v in stage_vc_files(results):
+        curves.setdefault(f"{s['stage']} ({s['name']})", (v["curves"][-1]["vc"], int(v["action_dim"]), v["view"]))
     return curves
 
 

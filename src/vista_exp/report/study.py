@@ -23,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vista_exp.fileio import read_json
-from vista_exp.report.tables import BASELINE, Result
+from vista_exp.report.tables import BASELINE, Result, latex_escape, render_table
 
 BOOTSTRAP = 10000
 BOOTSTRAP_SEED = 0
@@ -132,14 +131,11 @@ def vc_method_difference(results: list[Result], a: str, b: str) -> Interval | No
 def stage_vc(results: list[Result], method: str = "vista") -> dict[str, dict[int, float]]:
     """stage key (stage0, stage1, stage2) -> seed -> the mean of the stage's last VC curve on its fixed frames
     (Stages 0 and 2 on plain frames, Stage 1 on track frames: the paper's Figure 4A)."""
+    from vista_exp.report.plots import stage_vc_files
+
     out: dict[str, dict[int, float]] = {}
-    for r in results:
-        if r.method != method:
-            continue
-        for s in r.stages:
-            f = Path(s["artifact"]) / "visual_conditioning.json"
-            if f.exists():
-                out.setdefault(str(s["stage"]), {})[_seed_key(r)] = float(np.mean(read_json(f)["curves"][-1]["vc"]))
+    for r, s, v in stage_vc_files([r for r in results if r.method == method]):
+        out.setdefault(str(s["stage"]), {})[_seed_key(r)] = float(np.mean(v["curves"][-1]["vc"]))
     return out
 
 
@@ -233,7 +229,11 @@ def questions(results: list[Result]) -> list[tuple[str, Interval]]:
     return out
 
 
-def success_by_seed(results: list[Result]) -> str | None:
+def _cells(texts: list[str], latex: bool) -> list[str]:
+    return [latex_escape(t) for t in texts] if latex else texts
+
+
+def success_by_seed(results: list[Result], latex: bool = False) -> str | None:
     """method x RHC: success % of each training seed and pooled, for runs that name their seed."""
     seeded = [r for r in results if r.seed is not None]
     seeds = sorted({r.seed for r in seeded})
@@ -244,27 +244,25 @@ def success_by_seed(results: list[Result]) -> str | None:
         k = cells.setdefault((r.method, r.rhc), {})
         a, b = k.get(r.seed, (0, 0))
         k[r.seed] = (a + r.successes, b + r.episodes)
-    lines = ["| method | RHC | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |", "|---|---|" + "---:|" * (len(seeds) + 1)]
+    rows = []
     for (method, rhc) in sorted(cells, key=lambda c: (c[0] != BASELINE, c[0], c[1])):
         row = cells[(method, rhc)]
         texts = [f"{100 * row[s][0] / row[s][1]:.0f}" if s in row and row[s][1] else "" for s in seeds]
         k, n = sum(v[0] for v in row.values()), sum(v[1] for v in row.values())
-        lines.append(f"| {method} | {rhc} | " + " | ".join(texts) + f" | {100 * k / n:.1f} ({k}/{n}) |")
-    return "\n".join(lines)
+        rows.append((method, _cells([rhc, *texts, f"{100 * k / n:.1f} ({k}/{n})"], latex)))
+    return render_table(["method", "RHC", *(f"seed {s}" for s in seeds), "pooled"], rows, latex)
 
 
-def claims_markdown(found: list[Claim]) -> str:
-    lines = ["| claim | the paper | measured here [95% interval] | seeds | verdict at this scale |", "|---|---|---|---:|---|"]
-    for c in found:
-        lines.append(f"| {c.text} | {c.paper} | {c.measured.text(c.digits, c.unit)} | {c.measured.seeds} | {verdict(c)} |")
-    return "\n".join(lines)
+def claims_table(found: list[Claim], latex: bool = False) -> str:
+    rows = [(c.text, _cells([c.paper, c.measured.text(c.digits, c.unit), str(c.measured.seeds), verdict(c)], latex))
+            for c in found]
+    return render_table(["claim", "the paper", "measured here [95% interval]", "seeds", "verdict at this scale"], rows, latex)
 
 
-def intervals_markdown(rows: list[tuple[str, Interval]], unit: str = " pts") -> str:
-    lines = ["| comparison | seeds | paired episodes | difference [95% interval] | per seed |", "|---|---:|---:|---|---|"]
-    for text, d in rows:
-        lines.append(f"| {text} | {d.seeds} | {d.n} | {d.text(1, unit)} | {', '.join(f'{v:+.1f}' for v in d.per_seed)} |")
-    return "\n".join(lines)
+def intervals_table(rows: list[tuple[str, Interval]], unit: str = " pts", latex: bool = False) -> str:
+    body = [(text, _cells([str(d.seeds), str(d.n), d.text(1, unit), ", ".join(f"{v:+.1f}" for v in d.per_seed)], latex))
+            for text, d in rows]
+    return render_table(["comparison", "seeds", "paired episodes", "difference [95% interval]", "per seed"], body, latex)
 
 
 def forest_plot(found: list[Claim], extra: list[tuple[str, Interval]], path: Path) -> Path | None:
@@ -289,21 +287,25 @@ def forest_plot(found: list[Claim], extra: list[tuple[str, Interval]], path: Pat
     return _save(fig, path)
 
 
-def study_sections(results: list[Result], out: Path) -> tuple[list[str], Path | None]:
-    """The report's study part (Markdown lines) and the forest plot, or nothing when no two runs pair up."""
+def study_sections(results: list[Result], out: Path) -> tuple[list[str], list[str], Path | None]:
+    """The report's study part (Markdown lines, LaTeX lines) and the forest plot, or nothing when no two
+    runs pair up."""
     found, extra = claims(results), questions(results)
     if not found and not extra:
-        return [], None
-    md = []
-    table = success_by_seed(results)
-    if table:
-        md += ["## Success per training seed", "", "success (%) of each seed's runs; pooled over seeds (successes/episodes)", "", table, ""]
-    if found:
-        md += ["## The paper's claims", "", "Success differences in percentage points, paired by seed, task and episode seed "
+        return [], [], None
+    md, tex = [], []
+    tables = [("Success per training seed", "success (%) of each seed's runs; pooled over seeds (successes/episodes)",
+               lambda latex: success_by_seed(results, latex)),
+              ("The paper's claims", "Success differences in percentage points, paired by seed, task and episode seed "
                "(two-level bootstrap over seeds, then episodes); VC differences per seed with Student's t over seeds. "
                "Reproduced: the interval excludes 0 on the paper's side; not reproduced: it excludes 0 on the other side, "
-               "or excludes the paper's effect while covering 0; inconclusive otherwise.", "", claims_markdown(found), ""]
-    if extra:
-        md += ["## The study's own comparisons", "", intervals_markdown(extra), ""]
+               "or excludes the paper's effect while covering 0; inconclusive otherwise.",
+               lambda latex: claims_table(found, latex) if found else None),
+              ("The study's own comparisons", None, lambda latex: intervals_table(extra, latex=latex) if extra else None)]
+    for title, caption, table in tables:
+        text = table(False)
+        if text:
+            md += [f"## {title}", ""] + ([caption, ""] if caption else []) + [text, ""]
+            tex += [f"% {title}", table(True), ""]
     plot = forest_plot(found, extra, out / "forest_plot.png")
-    return md, plot
+    return md, tex, plot
