@@ -119,6 +119,28 @@ def test_lora_trains_and_saves_only_the_adapter(tiny, batch, tmp_path, cfg):
     assert model_cfg.name == "tiny"
 
 
+def test_a_stage_policy_loads_with_its_adapter_merged_and_acts_as_the_unmerged_one(tiny, batch, tmp_path, cfg):
+    from peft import PeftModel
+
+    vla, _ = tiny
+    vla.eval()
+    parent = save_policy(vla, tmp_path / "stage0", cfg.model, cfg.head, cfg)
+    lora = OmegaConf.create({"r": 8, "alpha": 8, "dropout": 0.0, "target_modules": "all_linear"})
+    child = load_policy(parent)
+    child.new_adapter(lora)
+    g = torch.Generator().manual_seed(0)
+    for name, p in child.named_parameters():
+        if "lora_B" in name:    # a trained adapter (a fresh one is zero and would prove nothing)
+            p.data.normal_(0, 0.05, generator=g)
+    path = save_policy(child, tmp_path / "stage2", cfg.model, cfg.head, cfg, parent=str(parent), adapter=lora)
+    merged, kept = load_policy(path), load_policy(path, merged=False)
+    assert not isinstance(merged.backbone, PeftModel) and isinstance(kept.backbone, PeftModel)
+    prompt = prompt_part(batch, vla.n_action_tokens + 1)
+    torch.testing.assert_close(merged.hidden_states(batch), kept.hidden_states(batch), rtol=0, atol=1e-5)
+    assert torch.equal(merged.predict_tokens(prompt), kept.predict_tokens(prompt))
+    assert not torch.equal(merged.predict_tokens(prompt), vla.predict_tokens(prompt))   # the adapter does act
+
+
 @pytest.mark.parametrize("size", [30, 8])
 def test_image_size_the_backbone_cannot_take(cfg, size):
     from vista_exp.models.backbones import tiny_spec

@@ -21,7 +21,7 @@ from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
 from vista_exp.models.backbones import build_backbone
-from vista_exp.models.lora import apply_lora
+from vista_exp.models.lora import apply_lora, merge_adapter
 from vista_exp.models.text_tokenizer import WordTokenizer
 from vista_exp.models.vla import VLA, unused_for_head
 
@@ -184,8 +184,12 @@ def read_weights(file: Path) -> dict[str, torch.Tensor]:
 
 
 def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key: str | None = None,
-                suite: str | None = None, _chain: tuple[Path, ...] = ()) -> VLA:
-    """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode."""
+                suite: str | None = None, merged: bool = True, _chain: tuple[Path, ...] = ()) -> VLA:
+    """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode.
+
+    merged: fold a LoRA policy's adapter into its weights (as the next stage's start does anyway). The function is
+    the same up to float rounding, and each adapted linear layer then costs one matmul instead of three: about
+    half the decoding time of the cpu profile's Stage 2 policies. False keeps the peft adapter (to inspect it)."""
     path = Path(path)
     if path.resolve() in _chain:
         raise VistaError(f"the policy at '{path}' is its own ancestor (its policy.json parent chain loops)",
@@ -204,7 +208,7 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
         if not (parent / "policy.json").exists():
             raise VistaError(f"the policy at '{path}' is an adapter on '{parent}', which is gone",
                              "keep the artifact store the pipeline wrote (or retrain the earlier stages)")
-        vla = load_policy(parent, _chain=(*_chain, path.resolve()))
+        vla = load_policy(parent, merged=False, _chain=(*_chain, path.resolve()))  # new_adapter merges it
         vla.new_adapter(OmegaConf.create(meta["adapter"]))
         if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
             vla.set_head(OmegaConf.create(meta["head"]))
@@ -222,4 +226,6 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
                          "the policy folder was altered or written by another version; retrain or restore it")
     vla.load_state_dict(state, strict=False)
     vla.data_info = meta.get("data", {})
+    if merged:
+        vla.backbone = merge_adapter(vla.backbone)
     return vla.to(device).eval()
