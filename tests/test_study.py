@@ -198,12 +198,15 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(tmp_pa
         write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(6)))
     assert subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True).returncode == 0
     (tmp_path / "out" / "time.md").write_text("| part | runs | minutes |\n")
-    readme = tmp_path / "README.md"
+    readme, main_readme = tmp_path / "README.md", tmp_path / "MAIN.md"
     readme.write_text("# Study\n\n<!-- verdicts:start -->\nold\n<!-- verdicts:end -->\n\nkept\n<!-- time:start -->\n<!-- time:end -->\n")
-    run_study.publish(tmp_path / "out", tmp_path / "results", readme)
+    main_readme.write_text("# Main\n<!-- verdicts:start -->\n<!-- verdicts:end -->\n")
+    run_study.publish(tmp_path / "out", tmp_path / "results", (readme, main_readme))
+    assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in main_readme.read_text()
+    assert "| part | runs | minutes |" not in main_readme.read_text()     # it has no time markers
     text = readme.read_text()
     assert "old" not in text and "| VISTA beats OpenVLA-8step, RHC 8-4 |" in text and "kept" in text
     assert "| part | runs | minutes |" in text and text.count("<!-- verdicts:start -->") == 1
     assert (tmp_path / "results" / "report.md").exists() and (tmp_path / "results" / "forest_plot.png").exists()
-    run_study.publish(tmp_path / "out", tmp_path / "results", readme)
+    run_study.publish(tmp_path / "out", tmp_path / "results", (readme,))
     assert readme.read_text() == text  # publishing again changes nothing

@@ -25,6 +25,7 @@ from filelock import FileLock
 from vista_exp.fileio import atomic_path, read_json, write_json
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
 BIN = Path(sys.executable).parent
 
 # The tasks where vision matters (README: the pilot). Blind success at most a quarter of the policy's and
@@ -76,10 +77,11 @@ def section(markdown: str, heading: str) -> str | None:
     return body.strip() + "\n"
 
 
-def publish(out: Path, dest: Path = HERE / "results", readme: Path = HERE / "README.md") -> None:
-    """Copy the generated report, figures and time split into `dest` and put the generated tables into the
-    README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time): the
-    committed numbers are the code's, never typed in."""
+def publish(out: Path, dest: Path = HERE / "results",
+            readmes: tuple[Path, ...] = (HERE / "README.md", ROOT / "README.md")) -> None:
+    """Copy the generated report, figures and time split into `dest` and put the generated tables into each
+    README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time; the
+    main README carries the verdicts only): the committed numbers are the code's, never typed in."""
     import shutil
 
     report = out / "runs" / "report.md"
@@ -94,15 +96,16 @@ def publish(out: Path, dest: Path = HERE / "results", readme: Path = HERE / "REA
     md = report.read_text()
     blocks = {name: section(md, heading) for name, heading in MARKERS.items()}
     blocks["time"] = (out / "time.md").read_text() if (out / "time.md").exists() else None
-    text = readme.read_text()
-    for name, body in blocks.items():
-        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
-        if body and start in text and end in text:
-            head, rest = text.split(start, 1)
-            text = head + start + "\n" + body + end + rest.split(end, 1)[1]
-    with atomic_path(readme) as tmp:
-        tmp.write_text(text)
-    print(f"published: {dest} and the tables in {readme}")
+    for readme in readmes:
+        text = readme.read_text()
+        for name, body in blocks.items():
+            start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+            if body and start in text and end in text:
+                head, rest = text.split(start, 1)
+                text = head + start + "\n" + body + end + rest.split(end, 1)[1]
+        with atomic_path(readme) as tmp:
+            tmp.write_text(text)
+    print(f"published: {dest} and the tables in {', '.join(map(str, readmes))}")
 
 
 STAGE_NAMES = {"stage0-sft": "Stage 0 (SFT)", "stage0-co_sft": "Co-SFT", "stage1-track_dpo": "Stage 1 (track DPO)",
