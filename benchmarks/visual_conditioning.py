@@ -2,8 +2,8 @@
 prefix, against the naive per-position recomputation (two full passes for each of the M positions).
 Both include sampling the prefix from the clean-image policy with the KV cache. Then a policy query of an
 evaluation that records VC, for a batch of `--frames` observations: the chunks and the VC decoded apart
-(act, then visual_conditioning sampling its own prefixes) against together (act_and_measure: one prompt
-pass, one decoding loop for the greedy chunks and the sampled prefixes).
+(act, then visual_conditioning sampling its own prefixes) against together (act_and_measure: one decoding
+loop for the greedy chunks, the sampled prefixes and their noised-image twins, with no teacher-forced pass).
 Usage: python benchmarks/visual_conditioning.py [--frames 8] [--size 128]
 """
 
@@ -88,8 +88,9 @@ def main() -> None:
           "| query | s | VC's added cost over the chunks alone |", "|---|---:|---:|",
           f"| chunks alone (act) | {t_act:.3f} | - |",
           f"| chunks, then VC with its own prefix decoding | {t_apart:.3f} | {t_apart / t_act - 1:+.0%} |",
-          f"| chunks and VC prefixes in one decoding loop (act_and_measure) | {t_together:.3f} | {t_together / t_act - 1:+.0%} |", "",
-          f"Shared decoding: {t_apart / t_together:.2f}x faster per VC-recording query."]
+          f"| chunks and VC in one decoding loop, clean and noised twins, no teacher-forced pass (act_and_measure) | "
+          f"{t_together:.3f} | {t_together / t_act - 1:+.0%} |", "",
+          f"Measuring in the chunks' loop: {t_apart / t_together:.2f}x faster per VC-recording query."]
     write_section("visual_conditioning", "\n".join(md) + "\n")
 
 

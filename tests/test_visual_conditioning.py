@@ -83,10 +83,10 @@ def test_rhc_records_vc_at_every_query(tiny):
     assert rhc.queries == 2 and len(rhc.vc) == 2 and len(rhc.vc[0]) == vla.n_action_tokens
 
 
-def test_prefixes_decoded_with_the_chunks_equal_a_separate_decoding(tiny):
-    """act_and_measure shares one decoding loop between the greedy chunks and the sampled VC prefixes: the
-    same chunks as act(), and the same VC as visual_conditioning decoding its own prefixes."""
-    from vista_exp.eval.visual_conditioning import sample_prefix
+def test_vc_measured_in_the_chunks_decoding_loop_equals_the_teacher_forced_pass(tiny):
+    """act_and_measure reads VC off the chunks' own decoding loop (a clean and a noised twin per measured row):
+    the same chunks as act(), and the VC of the teacher-forced pass on the same noise and the same prefix."""
+    from vista_exp.eval.visual_conditioning import diffusion_noise, sample_prefix
 
     vla, dm = tiny
     vla.eval()
@@ -96,13 +96,14 @@ def test_prefixes_decoded_with_the_chunks_equal_a_separate_decoding(tiny):
     chunks, vc = vla.act_and_measure(images, tasks, rows, [torch.Generator().manual_seed(s) for s in (7, 8)])
     np.testing.assert_array_equal(chunks, vla.act(images, tasks))
     batch = {k: v[rows] for k, v in vla.prompt_batch(images, tasks).items()}
-    prefixes = sample_prefix(vla, batch, [torch.Generator().manual_seed(s) for s in (7, 8)], greedy=False)
-    _, merged = vla.predict_tokens_and_prefixes(vla.prompt_batch(images, tasks), rows,
-                                                [torch.Generator().manual_seed(s) for s in (7, 8)])
-    assert torch.equal(merged, prefixes)
-    separate = visual_conditioning(vla, batch, [torch.Generator().manual_seed(s) for s in (7, 8)])
-    assert vc.shape == (2, vla.n_action_tokens)
-    torch.testing.assert_close(vc, separate, rtol=1e-4, atol=1e-6)
+    gens = [torch.Generator().manual_seed(s) for s in (7, 8)]
+    noisy = diffusion_noise(batch["pixel_values"], generator=gens)      # each generator: its noise, then its prefix
+    prefixes = sample_prefix(vla, batch, gens, greedy=False)
+    reference = visual_conditioning(vla, batch, tokens=prefixes, noisy=noisy)
+    assert vc.shape == (2, vla.n_action_tokens) and (reference > 0).any()
+    torch.testing.assert_close(vc, reference, rtol=1e-4, atol=1e-5)
+    _, other = vla.act_and_measure(images, tasks, rows, [torch.Generator().manual_seed(s) for s in (7, 9)])
+    assert not torch.equal(other[1], vc[1]) and torch.equal(other[0], vc[0])   # each row's VC draws from its own generator
 
 
 def test_vc_refuses_an_oft_policy(tiny):

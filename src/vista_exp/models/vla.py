@@ -337,22 +337,6 @@ class VLA(nn.Module):
         """The policy's action tokens [B, M] for a prompt-only batch (its temperature and decode support)."""
         return self._decode(batch, lambda logits: self._next_token(logits, generator))
 
-    @torch.no_grad()
-    def predict_tokens_and_prefixes(self, batch: dict, rows: list[int], generators: list) -> tuple[torch.Tensor, torch.Tensor]:
-        """predict_tokens for every row, plus, for the rows `rows` (one seeded generator each), M action tokens
-        sampled at temperature 1 over the action bins: visual conditioning's prefixes (eval/visual_conditioning.py).
-        Both come from one decoding loop over B + len(rows) sequences that shares the prompts' pass, where two
-        separate decodings would run the prompts twice and loop twice. Returns ([B, M], [len(rows), M])."""
-        b = batch["input_ids"].shape[0]
-        order = torch.cat([torch.arange(b), torch.as_tensor(rows, dtype=torch.long)]).to(batch["input_ids"].device)
-
-        def pick(logits: torch.Tensor) -> torch.Tensor:
-            return torch.cat([self._next_token(logits[:b], None),
-                              self._next_token(logits[b:], list(generators), temperature=1.0, support="action_bins")])
-
-        ids = self._decode(batch, pick, order)
-        return ids[:b], ids[b:]
-
     def tokens_to_actions(self, ids: torch.Tensor, normalized: bool = False) -> torch.Tensor:
         """ids [B, M] -> actions [B, H, D] (un-normalized unless `normalized`)."""
         a = self.action_tokenizer.decode(ids).view(ids.shape[0], self.horizon, self.action_dim)
@@ -397,15 +381,10 @@ class VLA(nn.Module):
     def act_and_measure(self, images: list[np.ndarray], instructions: list[str], rows: list[int],
                         generators: list) -> tuple[np.ndarray, torch.Tensor]:
         """act(), plus the visual conditioning [len(rows), M] of the observations `rows` (one seeded generator
-        each, as visual_conditioning draws it). The VC prefixes are decoded in the chunks' decoding loop
-        (predict_tokens_and_prefixes); the VC pass then runs on the same prompt batch."""
-        from vista_exp.eval.visual_conditioning import check_measurable, visual_conditioning
+        each), measured in the chunks' own decoding loop (eval/visual_conditioning.chunks_and_vc)."""
+        from vista_exp.eval.visual_conditioning import chunks_and_vc
 
         if not rows:
             return self.act(images, instructions), torch.zeros(0, self.n_action_tokens)
-        check_measurable(self)
-        batch = self.prompt_batch(images, instructions)
-        ids, prefixes = self.predict_tokens_and_prefixes(batch, rows, generators)
-        chunks = self.tokens_to_actions(ids).cpu().numpy().astype(np.float32)
-        picked = {k: v[rows] for k, v in batch.items()}
-        return chunks, visual_conditioning(self, picked, list(generators), tokens=prefixes).cpu()
+        ids, vc = chunks_and_vc(self, self.prompt_batch(images, instructions), rows, list(generators))
+        return self.tokens_to_actions(ids).cpu().numpy().astype(np.float32), vc.cpu()
