@@ -56,7 +56,10 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
                             "demos.oracle=true"]),   # exact tracks for the sim_oracle runs need the simulator state
         sweep("openvla_8step", f"seed={SEEDS}", "experiment=openvla_8step", "eval.execute_horizon=4,8",
               "eval.blind_baseline=true"),
-        sweep("methods", f"seed={SEEDS}", "experiment=vista,dpo_then_sft,co_sft", "eval.execute_horizon=4,8"),
+        # VISTA and DPO-then-SFT (they share Stage 1) before Co-SFT, the most expensive single run (2000 steps):
+        # a study cut short has the paper's headline comparison over every seed first
+        sweep("methods", f"seed={SEEDS}", "experiment=vista,dpo_then_sft", "eval.execute_horizon=4,8"),
+        sweep("co_sft", f"seed={SEEDS}", "experiment=co_sft", "eval.execute_horizon=4,8"),
         # one seed, RHC 8-4 (the paper's main setting), against VISTA's own seed-0 runs above
         sweep("gamma", "seed=0", "experiment=vista", "stage2.gamma=0.01,1", "eval.execute_horizon=4"),
         sweep("distill_l2", "seed=0", "experiment=vista", "distill_loss=l2", "eval.execute_horizon=4"),
