@@ -179,6 +179,29 @@ def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(
     assert times["report"] == {"seconds": 2.0, "invocations": 1, "finished": True}
 
 
+def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
+    try:
+        import run_study
+    finally:
+        sys.path.pop(0)
+    stage = tmp_path / "artifacts" / "stage0-sft-abc"
+    stage.mkdir(parents=True)
+    (stage / "train_summary.json").write_text(json.dumps({"train_seconds": 600.0}))
+    evaluation = tmp_path / "artifacts" / "eval-def"
+    evaluation.mkdir()
+    (evaluation / "results.json").write_text(json.dumps({"wall_seconds": 120.0}))
+    for job in ("0", "1"):      # two jobs share the stage and the evaluation: reuse saved half the work
+        (tmp_path / "runs" / "p" / job).mkdir(parents=True)
+        (tmp_path / "runs" / "p" / job / "results.json").write_text(json.dumps(
+            {"pipeline": {"stages": [{"artifact": str(stage)}]}, "evaluation": str(evaluation)}))
+    run_study.record_phase(tmp_path / "phases.json", "demonstrations", 60.0, finished=True)
+    run_study.record_phase(tmp_path / "phases.json", "p", 840.0, finished=False)
+    text = run_study.time_split(tmp_path)
+    assert "| Stage 0 (SFT) | 1 | 10.0 |" in text and "| evaluation | 1 | 2.0 |" in text
+    assert "| **total** | | **15.0** |" in text and "| p | 1 | 14.0 | no |" in text and "saved 50%" in text
+
+
 def test_rollout_vc_is_the_mean_over_queries_and_tokens():
     from vista_exp.report.study import rollout_vc
 

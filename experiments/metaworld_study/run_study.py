@@ -151,6 +151,11 @@ def time_split(out: Path) -> str:
         lines += ["| other | | not known |", f"| **total** | | **at least {accounted / 60:.1f}** |", "",
                   f"phases.json holds {total / 60:.1f} min, less than the parts the artifacts recorded: some phase time "
                   "was never written there (a driver killed outright cannot record it).", ""]
+    if times:
+        lines += ["By phase, summed over sittings (finished: the phase's last invocation ran to its end):", "",
+                  "| phase | invocations | minutes | finished |", "|---|---:|---:|---|"]
+        lines += [f"| {name} | {v['invocations']} | {v['seconds'] / 60:.1f} | {'yes' if v.get('finished') else 'no'} |"
+                  for name, v in times.items()] + [""]
     if demand:
         lines.append(f"Reuse: the jobs' stages and evaluations add up to {demand / 60:.1f} min of training and evaluation; "
                      f"each artifact was made once, {done / 60:.1f} min, so reuse saved {100 * (1 - done / demand):.0f}%.")
