@@ -57,7 +57,10 @@ def run(tmp_path, artifacts, *extra):
          *[f"stage{i}.checkpoint_every=3" for i in range(3)], f"hydra.run.dir={tmp_path / 'job'}",
          f"tracks.path={tmp_path / 'tracks'}", "tracks.segment_length=8", "tracks.segment_stride=4", *extra],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "WANDB_MODE": "offline"})
+        env={**os.environ, "WANDB_MODE": "offline"},
+        # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
+        # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def weights(artifacts: Path) -> dict[str, bytes]:

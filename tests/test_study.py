@@ -151,12 +151,18 @@ def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
     assert r"openvla\_8step & 8-4 & 50 & 50 & 50 & 50.0 (30/60) \\" in tex
 
 
-def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def run_study():
+    """experiments/metaworld_study/run_study.py as a module (it is a script, not part of the package)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
     try:
         import run_study
     finally:
         sys.path.pop(0)
+    return run_study
+
+
+def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(run_study, tmp_path, capsys):
     assert run_study.main(["--out", str(tmp_path), "--list"]) == 0
     listed = capsys.readouterr().out
     assert "seed=0,1,2" in listed and "eval.blind_baseline=true" in listed and "tracker=sim_oracle" in listed
@@ -164,12 +170,7 @@ def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(tmp_path, caps
     assert "unknown phase" in capsys.readouterr().err and not any(tmp_path.iterdir())
 
 
-def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(tmp_path):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
-    try:
-        import run_study
-    finally:
-        sys.path.pop(0)
+def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(run_study, tmp_path):
     log = tmp_path / "phases.json"
     run_study.record_phase(log, "methods", 100.0, finished=False)
     run_study.record_phase(log, "report", 2.0, finished=True)      # e.g. `--only report` while methods runs
@@ -179,12 +180,7 @@ def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(
     assert times["report"] == {"seconds": 2.0, "invocations": 1, "finished": True}
 
 
-def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(tmp_path):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
-    try:
-        import run_study
-    finally:
-        sys.path.pop(0)
+def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(run_study, tmp_path):
     stage = tmp_path / "artifacts" / "stage0-sft-abc"
     stage.mkdir(parents=True)
     (stage / "train_summary.json").write_text(json.dumps({"train_seconds": 600.0}))
@@ -209,12 +205,7 @@ def test_rollout_vc_is_the_mean_over_queries_and_tokens():
     assert rollout_vc({"vc": None}) is None and np.isfinite(rollout_vc({"vc": [[0.0]]}))
 
 
-def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(tmp_path):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
-    try:
-        import run_study
-    finally:
-        sys.path.pop(0)
+def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_study, tmp_path):
     runs = tmp_path / "out" / "runs"
     for s in range(2):
         write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)), blind_wins=all_tasks([]))
