@@ -188,8 +188,8 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
     """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode.
 
     merged: fold a LoRA policy's adapter into its weights (as the next stage's start does anyway). The function is
-    the same up to float rounding, and each adapted linear layer then costs one matmul instead of three: about
-    half the decoding time of the cpu profile's Stage 2 policies. False keeps the peft adapter (to inspect it)."""
+    the same up to float rounding, and each adapted linear layer then costs one matmul instead of three: 1.64-1.75x
+    faster decoding of the cpu profile's Stage 2 policies (benchmarks/adapter_merge.py). False keeps the peft adapter (to inspect it)."""
     path = Path(path)
     if path.resolve() in _chain:
         raise VistaError(f"the policy at '{path}' is its own ancestor (its policy.json parent chain loops)",
