@@ -141,6 +141,8 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
     report = write_report(run).read_text()
     assert "## Chains: libero LIVING_ROOM_SCENE2 (2 chains)" in report and "| expert (8-4) |" in report
     assert f"{results['average_length']:.2f} [" in report
+    latex = (run / "report.tex").read_text()
+    assert "% Chains: libero LIVING_ROOM_SCENE2 (2 chains)" in latex and r"expert (8-4) & " in latex
 
 
 def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):

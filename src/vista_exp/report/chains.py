@@ -10,6 +10,8 @@ from pathlib import Path
 from vista_exp.fileio import read_json
 from vista_exp.report.tables import render_table
 
+CHAIN_CAPTION = "success (%) at 1..L subtasks in a row; average length [bootstrap 95% interval]"
+
 
 @dataclass(frozen=True)
 class ChainRow:
@@ -41,8 +43,9 @@ def collect_chains(root: str | os.PathLike) -> list[ChainRow]:
     return rows
 
 
-def chain_tables(rows: list[ChainRow], latex: bool = False) -> list[tuple[str, str]]:
-    """(title, table) per benchmark: method (RHC) | 1 | .. | L | avg. len [interval]."""
+def chain_sections(rows: list[ChainRow]) -> list[tuple]:
+    """One report section per benchmark, for `tables.render_sections`: (title, caption, table(latex)), the
+    table being method (RHC) | 1 | .. | L | avg. len [interval]."""
     out = []
     for benchmark in sorted({r.benchmark for r in rows}):
         mine = [r for r in rows if r.benchmark == benchmark]
@@ -51,5 +54,6 @@ def chain_tables(rows: list[ChainRow], latex: bool = False) -> list[tuple[str, s
         body = [(f"{r.method} ({r.rhc})", [f"{100 * s:.1f}" for s in r.success_at] + [""] * (length - len(r.success_at))
                  + [f"{r.average_length:.2f} [{r.interval[0]:.2f}, {r.interval[1]:.2f}]"]) for r in mine]
         chains = sorted({r.chains for r in mine})
-        out.append((f"Chains: {benchmark} ({'/'.join(map(str, chains))} chains)", render_table(header, body, latex)))
+        out.append((f"Chains: {benchmark} ({'/'.join(map(str, chains))} chains)", CHAIN_CAPTION,
+                    lambda latex, header=header, body=body: render_table(header, body, latex)))
     return out

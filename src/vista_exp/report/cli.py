@@ -14,13 +14,14 @@ from vista_exp.report.tables import (
     libero_table,
     method_table_latex,
     method_table_markdown,
+    render_sections,
     rhc_table,
 )
 
 
 def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     """report.md, report.tex and the PNG figures for every vista-run result below `root`."""
-    from vista_exp.report.chains import chain_tables, collect_chains
+    from vista_exp.report.chains import chain_sections, collect_chains
     from vista_exp.report.study import study_sections
 
     results, chains = collect(root, required=False), collect_chains(root)
@@ -35,22 +36,15 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
                "## Methods by receding horizon control", "",
                "[Wilson 95% interval] (successes/episodes)", "", method_table_markdown(results), ""]
         tex += ["% Methods by receding horizon control", method_table_latex(results), ""]
-    sections = [("LIBERO (RHC 8-4)", lambda latex: libero_table(results, "8-4", latex)),
-                ("LIBERO (RHC 8-8)", lambda latex: libero_table(results, "8-8", latex)),
-                ("Plan-execute horizon", lambda latex: rhc_table(results, latex)),
-                ("Distillation weight gamma", lambda latex: gamma_table(results, latex))]
-    for title, table in sections:
-        text = table(False)
-        if text:
-            md += [f"## {title}", "", text, ""]
-            tex += [f"% {title}", table(True), ""]
+    paper_md, paper_tex = render_sections([
+        ("LIBERO (RHC 8-4)", None, lambda latex: libero_table(results, "8-4", latex)),
+        ("LIBERO (RHC 8-8)", None, lambda latex: libero_table(results, "8-8", latex)),
+        ("Plan-execute horizon", None, lambda latex: rhc_table(results, latex)),
+        ("Distillation weight gamma", None, lambda latex: gamma_table(results, latex))])
     study_md, study_tex, forest = study_sections(results, out) if results else ([], [], None)
-    md += study_md
-    tex += study_tex
-    for title, table in chain_tables(chains):
-        md += [f"## {title}", "", "success (%) at 1..L subtasks in a row; average length [bootstrap 95% interval]", "", table, ""]
-    for title, table in chain_tables(chains, latex=True):
-        tex += [f"% {title}", table, ""]
+    chain_md, chain_tex = render_sections(chain_sections(chains))
+    md += paper_md + study_md + chain_md
+    tex += paper_tex + study_tex + chain_tex
     if not any(c.benchmark == "calvin" for c in chains):
         md += ["## CALVIN ABC->D", "", "No CALVIN results here (eval=calvin needs calvin_env and the dataset: see experiments/calvin_table).", ""]
     figures = [plots.success_rates(results, out / "success_rates.png"), plots.vc_per_token(results, out / "vc_per_token.png"),

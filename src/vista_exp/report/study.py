@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vista_exp.report.tables import BASELINE, Result, latex_escape, render_table
+from vista_exp.report.tables import BASELINE, Result, latex_escape, render_sections, render_table
 
 BOOTSTRAP = 10000
 BOOTSTRAP_SEED = 0
@@ -293,19 +293,13 @@ def study_sections(results: list[Result], out: Path) -> tuple[list[str], list[st
     found, extra = claims(results), questions(results)
     if not found and not extra:
         return [], [], None
-    md, tex = [], []
-    tables = [("Success per training seed", "success (%) of each seed's runs; pooled over seeds (successes/episodes)",
+    md, tex = render_sections([("Success per training seed", "success (%) of each seed's runs; pooled over seeds (successes/episodes)",
                lambda latex: success_by_seed(results, latex)),
               ("The paper's claims", "Success differences in percentage points, paired by seed, task and episode seed "
                "(two-level bootstrap over seeds, then episodes); VC differences per seed with Student's t over seeds. "
                "Reproduced: the interval excludes 0 on the paper's side; not reproduced: it excludes 0 on the other side, "
                "or excludes the paper's effect while covering 0; inconclusive otherwise.",
                lambda latex: claims_table(found, latex) if found else None),
-              ("The study's own comparisons", None, lambda latex: intervals_table(extra, latex=latex) if extra else None)]
-    for title, caption, table in tables:
-        text = table(False)
-        if text:
-            md += [f"## {title}", ""] + ([caption, ""] if caption else []) + [text, ""]
-            tex += [f"% {title}", table(True), ""]
+              ("The study's own comparisons", None, lambda latex: intervals_table(extra, latex=latex) if extra else None)])
     plot = forest_plot(found, extra, out / "forest_plot.png")
     return md, tex, plot

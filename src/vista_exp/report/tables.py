@@ -274,3 +274,18 @@ def render_table(header: list[str], rows: list[tuple[str, list[str]]], latex: bo
     out = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
     out += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows]
     return "\n".join(out)
+
+
+def render_sections(sections) -> tuple[list[str], list[str]]:
+    """[(title, caption or None, table(latex: bool) -> str or None)] -> (Markdown lines, LaTeX lines).
+
+    A section whose table comes out empty is left out of both; the caption goes to Markdown only (LaTeX
+    gets the title as a comment above its tabular, for the paper's own caption).
+    """
+    md, tex = [], []
+    for title, caption, table in sections:
+        text = table(False)
+        if text:
+            md += [f"## {title}", ""] + ([caption, ""] if caption else []) + [text, ""]
+            tex += [f"% {title}", table(True), ""]
+    return md, tex
