@@ -18,7 +18,7 @@ from vista_exp.report.study import (
     questions,
     verdict,
 )
-from vista_exp.report.tables import collect
+from vista_exp.report.tables import collect, gamma_table
 
 BIN = Path(sys.executable).parent
 TASKS = ("button-press-topdown-v3", "window-open-v3")
@@ -108,6 +108,18 @@ def test_verdict_rules(lo, hi, effect, expected):
     claim = Claim("c", "p", effect, Interval((lo + hi) / 2, lo, hi, 3, 60, ()))
     assert verdict(claim) == expected
     assert verdict(Claim("c", "p", None, None)) == "not measured"
+    one_seed = verdict(Claim("c", "p", effect, Interval((lo + hi) / 2, lo, hi, 1, 40, ((lo + hi) / 2,))))
+    assert one_seed == expected + (" at one seed (episode noise only)" if expected != "inconclusive" else "")
+
+
+def test_the_gamma_table_compares_gamma_alone_on_the_seeds_every_gamma_has(tmp_path):
+    for s, won in ((0, range(2)), (1, range(8)), (2, range(8))):  # gamma 0.1 over three seeds: 20%, 80%, 80%
+        write_run(tmp_path / f"v{s}", "vista", s, 4, all_tasks(won))
+    write_run(tmp_path / "g", "vista", 0, 4, all_tasks(range(5)), gamma=0.01)  # the one-seed ablation: 50%
+    write_run(tmp_path / "l2", "vista", 0, 4, all_tasks(range(9)), loss="l2")  # gamma 0.1 too, but another loss
+    table = gamma_table(collect(tmp_path))
+    # gamma 0.1 at seed 0 only (20%, not 60% over three seeds), and the L2 run (one gamma) has no row of its own
+    assert table.splitlines()[2:] == ["| metaworld_mt10 8-4, cosine | 50.0 | 20.0 |"]
 
 
 def test_claims_name_the_one_seed_ablations_and_the_blind_baseline(tmp_path):

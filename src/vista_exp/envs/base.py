@@ -69,6 +69,9 @@ class SimEnv:
     # whether an episode depends only on its own seed, not on what the simulator played before it (evaluation
     # may then resume after any finished episode; otherwise a cut-off task is played again from its start)
     episodes_independent: bool = False
+    # the simulator's own packages: the evaluation's forkserver imports them once, and every simulator slot it
+    # forks starts with them loaded (imports only: no GL context or simulator exists before the fork)
+    simulator_modules: tuple[str, ...] = ()
 
     @classmethod
     def default_max_steps(cls, suite: str) -> int:

@@ -50,6 +50,7 @@ def task_names(suite: str) -> list[str]:
 
 class LiberoEnv(SimEnv):
     action_dim = 7
+    simulator_modules = ("mujoco", "robosuite", "libero.libero.benchmark", "libero.libero.envs")
 
     def __init__(self, suite: str, task: str, image_size: int = 128, wrist: bool = False, max_steps: int | None = None,
                  fast_render: bool = True, seed: int | None = None):

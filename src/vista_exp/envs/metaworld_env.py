@@ -57,6 +57,7 @@ CAMERAS = ("corner", "corner2", "corner3", "corner4", "topview", "behindGripper"
 class MetaWorldEnv(SimEnv):
     action_dim = 4
     episodes_independent = True  # every reset is seeded afresh (eval.seed_base + i): the history does not matter
+    simulator_modules = ("mujoco", "metaworld.env_dict")
 
     def __init__(self, suite: str, task: str, image_size: int = 128, camera: str = "corner",
                  extra_cameras: tuple[str, ...] = (), max_steps: int = 500, fast_render: bool = True):

@@ -56,7 +56,9 @@ class Slot:
     frames: list[np.ndarray] | None = None
 
 
-def make_vector_env(job: EvalJob, num_envs: int):
+def make_vector_env(job: EvalJob, num_envs: int, start_method: str | None = None):
+    """num_envs EvalSlotEnv simulators for job's suite and protocol, each in its own subprocess. start_method:
+    None = simulator_context's forkserver; "spawn" starts each in a fresh interpreter (benchmarks/slot_startup.py)."""
     import gymnasium as gym
 
     from vista_exp.eval.gym_env import EvalSlotEnv
@@ -65,9 +67,26 @@ def make_vector_env(job: EvalJob, num_envs: int):
                               job.wait_steps, tuple(job.wait_action)) for i in range(num_envs)]
     from vista_exp.workers import main_module_hidden
 
-    # spawn: GL contexts and h5py handles must not cross fork(); without re-importing the command's __main__
+    # forkserver: no GL context or h5py handle crosses a fork (the server only imports), and each slot forks from
+    # a server that has imported the simulator once, instead of importing it again in a fresh interpreter as
+    # spawn does (Meta-World: 1.35 CPU-s per slot spawned, 0.67 forked); without re-importing the command's __main__
     with main_module_hidden():
-        return gym.vector.AsyncVectorEnv(make, context="spawn", autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
+        return gym.vector.AsyncVectorEnv(make, context=start_method or simulator_context(job.suite),
+                                         autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
+
+
+def simulator_context(suite: str) -> str:
+    """The multiprocessing start method for simulator slots: a forkserver preloading the suite's simulator
+    modules (the rendering backend is fixed first: the server's mujoco import reads MUJOCO_GL). The preload list
+    takes effect when the server starts, at the first evaluation of the process; later ones fork from it."""
+    import multiprocessing as mp
+
+    from vista_exp.envs import env_class
+    from vista_exp.envs.base import ensure_gl_backend
+
+    ensure_gl_backend()
+    mp.set_forkserver_preload(["numpy", "gymnasium", "vista_exp.eval.gym_env", *env_class(suite).simulator_modules])
+    return "forkserver"
 
 
 def simulator_died(vec, suite: str) -> VistaError:

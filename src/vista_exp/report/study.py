@@ -162,12 +162,15 @@ def verdict(claim: Claim) -> str:
         return "not measured"
     if math.isnan(m.lo):
         return "inconclusive (one seed: no interval)"
+    # one training seed: the interval covers the episodes' noise only, not the spread between seeds (which the
+    # three-seed rows show to be as large as the effects), so a decided verdict says what it rests on
+    caveat = " at one seed (episode noise only)" if m.seeds == 1 else ""
     if m.lo > 0:
-        return "reproduced"
+        return "reproduced" + caveat
     if m.hi < 0:
-        return "not reproduced (the opposite)"
+        return "not reproduced (the opposite)" + caveat
     if claim.paper_effect is not None and m.hi < claim.paper_effect:
-        return f"not reproduced (rules out the paper's {claim.paper_effect:+g})"
+        return f"not reproduced (rules out the paper's {claim.paper_effect:+g})" + caveat
     return "inconclusive"
 
 

@@ -250,19 +250,38 @@ def rhc_table(results: list[Result], latex: bool = False) -> str | None:
     return render_table(["Method", "Plan-Execute", *columns], lines, latex)
 
 
+GAMMA_HELD = ("distill_loss", "tracker", "stage1_lora", "head")  # what a gamma comparison holds fixed
+
+
 def gamma_table(results: list[Result], latex: bool = False) -> str | None:
-    """Plan-execute horizon x gamma for the VISTA runs of one suite (the appendix's gamma table)."""
+    """Plan-execute horizon x gamma for the VISTA runs of one suite (the appendix's gamma table).
+
+    A row compares runs that differ in gamma alone: one row per suite, RHC setting and combination of the other
+    settings (named in the row when they vary: a gamma x loss sweep has a cosine and an L2 row), kept when it
+    has two gammas or more. A row's cells use only the training seeds every gamma of the row has: a study's
+    gamma 0.1 runs over three seeds sit beside one-seed ablations, and pooling them would compare seeds as
+    much as gammas."""
     vista = [r for r in results if r.gamma is not None and r.method.startswith("vista")]
-    gammas = sorted({r.gamma for r in vista})
+    varying = [k for k in GAMMA_HELD if len({getattr(r, k) for r in vista}) > 1]
+    groups: dict[tuple, list[Result]] = {}
+    for r in vista:
+        groups.setdefault((r.suite, r.rhc, tuple(getattr(r, k) for k in varying)), []).append(r)
+    gammas = sorted({r.gamma for rows in groups.values() if len({r.gamma for r in rows}) > 1 for r in rows})
     if len(gammas) < 2:
         return None
-    rows = []
-    for suite in sorted({r.suite for r in vista}):
-        for h in sorted({r.rhc for r in vista if r.suite == suite}, key=lambda x: [-int(v) for v in x.split("-")]):
-            cells = [_fmt(_rate(_cell([r for r in vista if r.suite == suite and r.rhc == h and r.gamma == g])), None)
-                     for g in gammas]
-            rows.append((f"{suite} {h}", cells))
-    return render_table(["Suite, Plan-Execute", *[f"gamma={g:g}" for g in gammas]], rows, latex)
+    lines = []
+    order = sorted(groups, key=lambda g: (g[0], [-int(v) for v in g[1].split("-")], [str(v) for v in g[2]]))
+    for suite, h, held in order:
+        rows = groups[(suite, h, held)]
+        seed_sets = [{r.seed for r in rows if r.gamma == g} for g in sorted({r.gamma for r in rows})]
+        if len(seed_sets) < 2:
+            continue
+        if None not in set().union(*seed_sets):
+            common = set.intersection(*seed_sets)
+            rows = [r for r in rows if r.seed in common]
+        cells = [_fmt(_rate(_cell([r for r in rows if r.gamma == g])), None) for g in gammas]
+        lines.append((", ".join([f"{suite} {h}", *map(str, held)]), cells))
+    return render_table(["Suite, Plan-Execute", *[f"gamma={g:g}" for g in gammas]], lines, latex)
 
 
 def render_table(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
