@@ -250,7 +250,7 @@ def rhc_table(results: list[Result], latex: bool = False) -> str | None:
     return render_table(["Method", "Plan-Execute", *columns], lines, latex)
 
 
-GAMMA_HELD = ("distill_loss", "tracker", "stage1_lora", "head")  # what a gamma comparison holds fixed
+GAMMA_HELD = tuple(key for key, _ in LABELLED if key != "gamma")  # what a gamma comparison holds fixed
 
 
 def gamma_table(results: list[Result], latex: bool = False) -> str | None:
