@@ -5,7 +5,7 @@ and the policy's share of the wall time in each.
 
 The policies are the cpu profile's tiny model trained for a few steps (speed does not depend on how well it
 acts; every episode runs its whole step budget). Usage: MUJOCO_GL=egl python benchmarks/eval_throughput.py
-[--episodes 6] [--steps 80] [--num-envs 6]
+[--episodes 6] [--steps 80] [--num-envs 8 16] [--suites metaworld_mt10]
 """
 
 from __future__ import annotations
@@ -104,35 +104,39 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=10, help="Meta-World: episodes per task (2 tasks); LIBERO: 2/5 of it on 5 tasks")
     parser.add_argument("--steps", type=int, default=120, help="step budget per episode")
-    parser.add_argument("--num-envs", type=int, default=8)
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[8, 16],
+                        help="Meta-World simulator widths, each timed against the same per-process run (LIBERO: one slot per task)")
+    parser.add_argument("--suites", nargs="+", default=["metaworld_mt10", "libero_spatial"], choices=["metaworld_mt10", "libero_spatial"])
     args = parser.parse_args()
     made = policies()
     rows = []
-    for suite, name in (("metaworld_mt10", "metaworld"), ("libero_spatial", "libero")):
+    for suite in args.suites:
+        name = "metaworld" if suite == "metaworld_mt10" else "libero"
         for vc in (False, True):
             jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
             base_wall, base_policy, n = per_process(jobs)
-            width = args.num_envs if suite == "metaworld_mt10" else len(jobs)
-            every_wall, _, k = vectorised(jobs, width, render_every_step=True)
-            vec_wall, vec_policy, m = vectorised(jobs, width)
-            assert n == m == k
-            rows.append(f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
-                        f"{60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
-                        f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |")
-            print(rows[-1], flush=True)
+            for width in (args.num_envs if suite == "metaworld_mt10" else [len(jobs)]):
+                every_wall, _, k = vectorised(jobs, width, render_every_step=True)
+                vec_wall, vec_policy, m = vectorised(jobs, width)
+                assert n == m == k
+                rows.append(f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
+                            f"{width} | {60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
+                            f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |")
+                print(rows[-1], flush=True)
+    widths = " ".join(map(str, args.num_envs))
     write_section("eval_throughput", "\n".join([
         f"## Evaluation throughput (`MUJOCO_GL=egl python benchmarks/eval_throughput.py --episodes {args.episodes} "
-        f"--steps {args.steps} --num-envs {args.num_envs}`)\n",
+        f"--steps {args.steps} --num-envs {widths} --suites {' '.join(args.suites)}`)\n",
         f"{machine()}; tiny model at 64 px, RHC 8-4, {args.steps} steps per episode; Meta-World 2 tasks x {args.episodes} "
         f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
         f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
-        f"{args.num_envs} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
+        f"{widths} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
         "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time. "
         "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
         "the 'every frame' column renders all of them, as the per-process runner does, to show what batching alone gives.\n",
-        "| suite | VC recorded | episodes | per-process ep/min | policy share | vectorised, every frame rendered, ep/min | "
+        "| suite | VC recorded | episodes | per-process ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
         "vectorised ep/min | policy share | speed-up |",
-        "|---|---|---|---|---|---|---|---|---|", *rows]) + "\n")
+        "|---|---|---|---|---|---|---|---|---|---|", *rows]) + "\n")
 
 
 if __name__ == "__main__":

@@ -72,6 +72,36 @@ def same_episodes(a, b):
     return rows[0]
 
 
+def test_slots_spread_over_the_tasks_and_keep_their_simulator_where_episodes_are_independent():
+    """Meta-World: the queue takes the jobs in turn, and a freed slot takes the next episode of its own task
+    (blind or not) before another task's, which would need a new simulator. LIBERO: one entry per job, in order."""
+    from vista_exp.eval.vector import EXPERT, Slot, VectorRunner
+
+    reach, drawer = (job("metaworld_mt10", t, [10**9 + i for i in range(3)]) for t in MW)
+    blind_reach = dataclasses.replace(reach, blind=True)
+    runner = VectorRunner(EXPERT, [reach, drawer, blind_reach], num_envs=2)
+    pending = runner.queues()
+    assert [(j.task, j.blind, s[0][0] - 10**9) for j, s in pending][:4] == [
+        ("drawer-close-v3", False, 0), ("reach-v3", False, 0), ("reach-v3", True, 0), ("drawer-close-v3", False, 1)]
+    assert len(pending) == 9
+    head = pending[0]
+    on_reach = Slot(blind_reach, 10**9, True)
+    picked, _ = runner.take(on_reach, pending)
+    assert picked is reach and pending[0] is head and len(pending) == 8  # not the head: the slot's own task
+    assert runner.take(on_reach, pending)[0] is blind_reach  # the blind variant plays in the same simulator
+    while any(j.task == "reach-v3" for j, _ in pending):
+        runner.take(on_reach, pending)
+    assert runner.take(on_reach, pending)[0] is drawer  # its task is done: the next entry, in a fresh simulator
+    assert runner.take(None, pending)[0] is drawer
+    assert len(runner.queues(done={(False, "reach-v3", 10**9)})) == 8  # a finished episode is skipped
+
+    libero = [job("libero_spatial", t, [0, 1]) for t in ("task_a", "task_b")]
+    runner = VectorRunner(EXPERT, libero, num_envs=2)
+    pending = runner.queues()
+    assert [(j.task, len(s)) for j, s in pending] == [("task_a", 2), ("task_b", 2)]
+    assert runner.take(Slot(libero[1], 0, True), pending)[0].task == "task_a"
+
+
 @pytest.mark.slow
 def test_the_vectorised_runner_plays_the_experts_metaworld_episodes_exactly():
     jobs = [job("metaworld_mt10", t, [10**9 + i for i in range(3)]) for t in MW]

@@ -11,7 +11,7 @@ env_seed: null                  # null = every episode seeds its own random rese
 wait_action: [0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
 render_size: null               # rendered image side; null = the training store's (a different value is an error)
-num_envs: 8                     # simulators run side by side in subprocesses (gymnasium AsyncVectorEnv), one batched policy; 0 = the per-process runner below
+num_envs: 16                    # simulators run side by side in subprocesses (gymnasium AsyncVectorEnv), one batched policy; 16 outrun 8 on 2 cores (benchmarks/eval_throughput.py); 0 = the per-process runner below
 batch_size: null                # most environments served by one policy call; null = num_envs
 shard: null                     # i/n: only shard i of n of the episodes (launcher jobs split one evaluation; vista-report merges them)
 device: auto                    # where the policy runs: auto = cuda when available, else cpu

@@ -44,6 +44,8 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
         f"pipeline.artifacts={artifacts}", "profile=cpu", "logger=csv",
         "data.batch_size=16",            # Stages 0 and 2 and Co-SFT (Stage 1 is 16 already): half of make demo's
                                          # 32 on half its tasks, the same samples per task per step
+        "stage2.max_steps=300",          # Stage 2 sees a quarter of Stage 0's samples, as in the paper (20K steps of
+                                         # 96 against 60K of 128); the cpu profile's 600 put the study over 150 min
         "eval.episodes_per_task=20", "eval.max_steps=200", "eval.record_vc=true",
         "eval.video=false",              # no rollout videos: the study is read from its tables
     ]

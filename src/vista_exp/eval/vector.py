@@ -1,7 +1,8 @@
 """Vectorised evaluation: the simulators in gymnasium's AsyncVectorEnv subprocesses, one policy in this process.
 
 `eval.num_envs` slots (eval/gym_env.py) play the jobs' episodes: a slot whose episode ends takes the next
-seed of its task, and when the task has none left, the next task (in a fresh simulator). At every step, the
+seed of its task (any variant of it, where episodes are independent), and when the task has none left, the
+next task (in a fresh simulator). At every step, the
 slots whose receding-horizon queue is empty are served together: one batched `policy.act` (KV-cache
 decoding over the batch for the discrete head, one pass for OFT), and, with visual conditioning recorded,
 the visual conditioning of those slots measured in the same call (its sampled prefixes decoded in
@@ -138,15 +139,31 @@ class VectorRunner:
         Where episodes depend on what their simulator played before (LIBERO: MuJoCo's warm start, the stream
         seeded once per task), a slot plays one job's episodes in order in one simulator, as the sequential runner
         does, which keeps every episode identical to its; there are then at most as many busy slots as tasks.
-        Where they do not (Meta-World: every reset seeded), each episode is an entry of its own, for any slot."""
-        order = deque()
+        Where they do not (Meta-World: every reset seeded), each episode is an entry of its own, for any slot,
+        and the entries take the jobs in turn (the first episode of every job, then the second, ...), so that the
+        first slots spread over the tasks and each can go on with its own task (`take`)."""
+        order, entries = deque(), []
         for job in sorted(self.jobs, key=lambda j: (j.blind, j.task)):
             seeds = [(seed, i == 0) for i, seed in enumerate(job.seeds) if (job.blind, job.task, seed) not in done]
             if self.independent:  # any slot may play any episode: one queue entry each
-                order.extend((job, deque([s])) for s in seeds)
+                entries.extend((k, len(entries), (job, deque([s]))) for k, s in enumerate(seeds))
             elif seeds:
                 order.append((job, deque(seeds)))
+        order.extend(entry for _, _, entry in sorted(entries, key=lambda e: e[:2]))
         return order
+
+    def take(self, previous: Slot | None, pending: deque) -> tuple[EvalJob, deque]:
+        """The next pending entry for a slot that last played `previous`: where episodes are independent, the first
+        one of the same task (blind or not), which plays in the simulator the slot already has; else the next.
+        Building a simulator costs about 1.2 CPU-s on Meta-World (its model and its GL context), more than a
+        100-step episode's steps."""
+        if self.independent and previous is not None:
+            for k, (job, _) in enumerate(pending):
+                if job.task == previous.job.task:
+                    entry = pending[k]
+                    del pending[k]
+                    return entry
+        return pending.popleft()
 
     def run(self, on_result: Callable[[EpisodeResult], None], done: Iterable[tuple[bool, str, int]] = (),
             progress: Callable[[EpisodeResult], None] | None = None) -> None:
@@ -174,10 +191,11 @@ class VectorRunner:
                     slots[i] = None
                     self.owned.pop(i, None)
                     continue
-                job, seeds = pending.popleft()
+                job, seeds = self.take(previous, pending)
                 self.owned[i] = seeds
                 # a new job starts in a new simulator, unless its episodes are independent and the slot has its task
-                fresh = not (self.independent and previous is not None and previous.job == job)
+                # (every variant of a task runs under one protocol: check_jobs)
+                fresh = not (self.independent and previous is not None and previous.job.task == job.task)
             seed, first = seeds.popleft()
             slots[i] = Slot(job, seed, first)
             assignments[i] = (job.task, seed, fresh)
