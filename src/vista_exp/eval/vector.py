@@ -146,10 +146,10 @@ class VectorRunner:
         for job in sorted(self.jobs, key=lambda j: (j.blind, j.task)):
             seeds = [(seed, i == 0) for i, seed in enumerate(job.seeds) if (job.blind, job.task, seed) not in done]
             if self.independent:  # any slot may play any episode: one queue entry each
-                entries.extend((k, len(entries), (job, deque([s]))) for k, s in enumerate(seeds))
+                entries.extend((k, (job, deque([s]))) for k, s in enumerate(seeds))
             elif seeds:
                 order.append((job, deque(seeds)))
-        order.extend(entry for _, _, entry in sorted(entries, key=lambda e: e[:2]))
+        order.extend(entry for _, entry in sorted(entries, key=lambda e: e[0]))  # stable: jobs keep their order
         return order
 
     def take(self, previous: Slot | None, pending: deque) -> tuple[EvalJob, deque]:
