@@ -183,27 +183,36 @@ def strip_timing(results: dict) -> dict:
     return [{k: v for k, v in e.items() if not k.endswith("_seconds")} for e in results["episodes"]]
 
 
+def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tuple[int, str]:
+    """Run cmd, send it `sig` once its episodes file has `lines` lines: (exit code, stderr)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= lines):
+        time.sleep(0.02)
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
 @pytest.mark.slow
-def test_a_killed_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
+def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
     _, policies = mw_policies
     whole = subprocess.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
-    episodes = tmp_path / "cut" / "episodes.jsonl"
     # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
     one = "eval.num_envs=1"
-    proc = subprocess.Popen(vista_eval(policies["discrete"], tmp_path / "cut", one), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= 2):
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    kept = episodes.read_text().count("\n")
-    assert 2 <= kept < 6 and not (tmp_path / "cut" / "results.json").exists()
-    again = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut", one), capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr[-2000:]
-    a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", "cut"))
-    assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
-    assert episodes.read_text().count("\n") == 6
+    for cut, sig in (("cut", signal.SIGKILL), ("stopped", signal.SIGTERM)):
+        episodes = tmp_path / cut / "episodes.jsonl"
+        code, err = signalled_after(vista_eval(policies["discrete"], tmp_path / cut, one), episodes, 2, sig)
+        kept = episodes.read_text().count("\n")
+        assert 2 <= kept < 6 and not (tmp_path / cut / "results.json").exists()
+        if sig == signal.SIGTERM:  # a stop ends the simulator processes first: one line, no worker's traceback
+            assert code == 143 and "stopped by SIGTERM: run the same command again" in err and "Traceback" not in err, err
+        again = subprocess.run(vista_eval(policies["discrete"], tmp_path / cut, one), capture_output=True, text=True, timeout=600)
+        assert again.returncode == 0, again.stderr[-2000:]
+        a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", cut))
+        assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
+        assert episodes.read_text().count("\n") == 6
     other = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True,
                            text=True, timeout=600)
     assert other.returncode == 2 and "another evaluation" in other.stderr  # never mixes settings in one file

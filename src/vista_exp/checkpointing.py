@@ -27,7 +27,6 @@ import numpy as np
 import torch
 
 CHECKPOINT = "last.ckpt"
-SIGTERM_EXIT = 143  # 128 + SIGTERM, what a shell reports for a job ended by SIGTERM
 
 
 def checkpoint_path(out: str | os.PathLike) -> Path:

@@ -33,10 +33,13 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             if rank_from_env() == 0:  # ranks > 0 share rank 0's job folder: only rank 0 tidies it
                 discard_job_output()
             exit_with(err)
-        except KeyboardInterrupt:  # Ctrl-C: no traceback; finished work and the last checkpoint stay for a re-run
-            print("interrupted: run the same command again to resume (finished stages, shards and episodes are kept)",
-                  file=sys.stderr)
-            sys.exit(130)
+        except KeyboardInterrupt as err:  # Ctrl-C (or SIGTERM in an evaluation): no traceback; finished work stays
+            from vista_exp.workers import SIGTERM_EXIT, Terminated
+
+            stopped = isinstance(err, Terminated)
+            print(f"{'stopped by SIGTERM' if stopped else 'interrupted'}: run the same command again to resume "
+                  "(finished stages, shards and episodes are kept)", file=sys.stderr)
+            sys.exit(SIGTERM_EXIT if stopped else 130)
         except Exception as err:
             # Hydra's multirun keeps a failed job's error until the whole sweep has run: say so now
             from hydra.core.hydra_config import HydraConfig

@@ -142,7 +142,8 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
         def progress(result) -> None:
             wins[0] += result.success
             wins[1] += 1
-            bar.set_postfix(success=f"{wins[0]}/{wins[1]} ({100 * wins[0] / wins[1]:.0f}%)")
+            # refresh=False: the update below redraws once, with the count and the rate that match it
+            bar.set_postfix(success=f"{wins[0]}/{wins[1]} ({100 * wins[0] / wins[1]:.0f}%)", refresh=False)
             bar.update(1)
 
         try:

@@ -307,11 +307,11 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     from lightning.pytorch.utilities.exceptions import SIGTERMException
 
     from vista_exp.checkpointing import (
-        SIGTERM_EXIT,
         StageCheckpoints,
         quiet_resume_warning,
         requeue_if_slurm,
     )
+    from vista_exp.workers import SIGTERM_EXIT
 
     vla, dm, module = setup_stage(cfg, stage, parent)
     check_memory(cfg, stage, vla, dm)

@@ -33,6 +33,7 @@ R = TypeVar("R")
 TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
 POLL_SECONDS = 0.5    # how often the parent checks that no worker has died
 ORPHAN_POLL_SECONDS = 1.0  # how often a worker checks that its parent is alive
+SIGTERM_EXIT = 143  # 128 + SIGTERM, what a shell reports for a job ended by SIGTERM
 
 
 @contextlib.contextmanager
@@ -55,6 +56,29 @@ def main_module_hidden() -> Iterator[None]:
         main.__spec__ = spec
         if saved is not None:
             main.__file__ = saved
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM received inside `sigterm_interrupts`: unwinds like Ctrl-C, so cleanup runs; commands exit 143."""
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """Inside this block SIGTERM raises Terminated in the main thread instead of ending the process at once, so
+    `finally` blocks run: an evaluation terminates its simulator processes, which would otherwise find their pipe
+    gone and each print gymnasium's traceback. A handler someone else installed (Lightning's, a launcher's) is kept."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def terminated(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def exit_when_orphaned(parent: int) -> None:

@@ -14,6 +14,7 @@ The vector env runs with autoreset disabled: the runner, not gymnasium, decides 
 from __future__ import annotations
 
 import os
+import signal
 import time
 
 import gymnasium as gym
@@ -36,6 +37,9 @@ class EvalSlotEnv(gym.Env):
             # in an AsyncVectorEnv subprocess: a dead parent reads as EOF only while the slot waits on its pipe,
             # so a simulator stuck inside a step or reset would outlive the evaluation and hold a core
             exit_when_orphaned(os.getppid())
+            # Ctrl-C reaches the whole process group: the runner handles it and terminates the slots (vector.py), so
+            # a slot that raised KeyboardInterrupt itself would only add gymnasium's error report to the terminal
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         self.slot, self.suite, self.render_size, self.env_options = slot, suite, int(render_size), dict(env_options)
         self.init_states, self.env_seed = bool(init_states), env_seed
         self.wait_steps, self.wait_action = int(wait_steps), np.asarray(wait_action)

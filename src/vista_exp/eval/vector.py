@@ -170,9 +170,12 @@ class VectorRunner:
         pending = self.queues(set(done))
         if not pending:
             return
+        from vista_exp.workers import sigterm_interrupts
+
         vec = make_vector_env(self.jobs[0], min(self.num_envs, len(pending)))
         try:
-            self._loop(vec, pending, on_result, progress)
+            with sigterm_interrupts():  # a stop (SIGTERM) unwinds to the close below, which ends the simulators quietly
+                self._loop(vec, pending, on_result, progress)
         except (EOFError, BrokenPipeError, ConnectionResetError):  # a simulator process is gone
             raise simulator_died(vec, self.jobs[0].suite) from None
         finally:
