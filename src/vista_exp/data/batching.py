@@ -79,7 +79,9 @@ class SeededSamples(Dataset):
         epoch, index = divmod(int(key), self.n)
         seed = int(np.random.SeedSequence([self.seed, epoch, index]).generate_state(1, np.uint64)[0] >> 1)
         with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
+            # the CPU generator alone (all that fork_rng saves and the samples draw from): torch.manual_seed would
+            # also queue a lazy CUDA seeding with a formatted stack trace, a third of a loader worker's time
+            torch.default_generator.manual_seed(seed)
             return self.dataset[index]
 
 

@@ -94,6 +94,7 @@ class EpisodeStore:
         for shard in self.shards():
             self._read_index(shard)
         self._handles: dict[str, h5py.File] = {}
+        self._image_sets: dict[tuple[int, str], h5py.Dataset] = {}  # (episode, camera) -> its images, in _handles' files
 
     def _read_index(self, shard: Path) -> None:
         """Index one shard's episodes (actions and attributes in memory); a truncated, foreign or damaged shard
@@ -172,7 +173,7 @@ class EpisodeStore:
     def _file(self, shard: str) -> h5py.File:
         # h5py handles must not cross fork(): DataLoader workers reopen their own
         if os.getpid() != self._pid:
-            self._handles, self._pid = {}, os.getpid()
+            self._handles, self._image_sets, self._pid = {}, {}, os.getpid()
         if shard not in self._handles:
             self._handles[shard] = h5py.File(self.root / shard, "r")
         return self._handles[shard]
@@ -192,7 +193,11 @@ class EpisodeStore:
     def _images(self, episode: int, camera: str, index) -> np.ndarray:
         shard, key = self._index[episode]
         try:
-            return self._file(shard)["data"][key]["obs"][camera][index]
+            handle = self._file(shard)  # first: in a new process this also empties the cache below
+            images = self._image_sets.get((episode, camera))
+            if images is None:  # a 4-level h5py path lookup costs about as much as reading a 128 px frame: once
+                images = self._image_sets[episode, camera] = handle["data"][key]["obs"][camera]
+            return images[index]
         except (KeyError, OSError) as err:  # h5py reports a missing or unreadable dataset as either
             raise VistaError(f"episode {key} of '{self.root / shard}' has no readable '{camera}' images ({err})",
                              "the shard is damaged: delete it and write it again (vista-demos regenerates missing "
@@ -261,11 +266,11 @@ class EpisodeStore:
     def close(self) -> None:
         for f in self._handles.values():
             f.close()
-        self._handles = {}
+        self._handles, self._image_sets = {}, {}
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        state["_handles"] = {}
+        state["_handles"], state["_image_sets"] = {}, {}
         return state
 
 
