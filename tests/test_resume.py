@@ -140,3 +140,19 @@ def test_ctrl_c_stops_without_a_traceback_and_keeps_the_checkpoint(tmp_path, sto
     assert code != 0 and "Traceback" not in err, err[-3000:]
     assert list(artifacts.glob(".stage0-*.staging/checkpoints/last.ckpt"))
     run_to_the_end(tmp_path, artifacts, store_path, uninterrupted, STAGE0_ONLY)
+
+
+@pytest.mark.slow
+def test_a_stopped_co_sft_resumes_to_the_uninterrupted_weights(tmp_path, store_path):
+    """Co-SFT draws plain and track frames from one mixed dataset: its resume is exact as well."""
+    co_sft = "experiment=co_sft"
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    proc = run(whole, whole / "artifacts", f"data.path={store_path}", "data.augment=true", co_sft)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-3000:]
+    reference = weights(whole / "artifacts")
+    artifacts = tmp_path / "artifacts"
+    code, err = interrupted(tmp_path, artifacts, store_path, "stage0", signal.SIGTERM, co_sft)
+    assert code == 143 and "co_sft: stopped by SIGTERM at step" in err, err[-3000:]
+    run_to_the_end(tmp_path, artifacts, store_path, reference, co_sft)
