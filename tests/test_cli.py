@@ -38,6 +38,22 @@ def test_smoke_profile_trains_end_to_end(tmp_path, store_path):
 
 
 @pytest.mark.slow
+def test_profiler_report_splits_the_stage_time(tmp_path, store_path):
+    """trainer.profiler=simple: Lightning's report of the fit, beside the stage's summary, timing the hooks that
+    benchmarks/train_time_split.py splits the training time into."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from train_time_split import profiler_rows, split
+
+    proc, run = vista_train(tmp_path, f"data.path={store_path}", "logger=csv", "trainer.profiler=simple")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = profiler_rows(run / "fit-profile.txt")
+    parts = dict((name, seconds) for name, seconds, _ in split(rows))
+    assert parts["forward"] > 0 and parts["backward"] > 0 and parts["validation passes"] > 0
+    assert parts["VC measurement at each validation"] > 0  # the smoke profile measures VC at each validation
+    assert sum(parts.values()) == pytest.approx(rows["Total"])
+
+
+@pytest.mark.slow
 def test_module_entry_point_and_multirun(tmp_path, store_path):
     cmd = [sys.executable, "-m", "vista_exp.train", "-m", "profile=smoke", "logger=csv", f"data.path={store_path}",
            "stage.lr=1e-3,3e-4", f"hydra.sweep.dir={tmp_path / 'sweep'}", "trainer.max_steps=2"]

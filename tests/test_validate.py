@@ -65,6 +65,7 @@ BAD = {  # override -> what the message must say
     "tracks.n_tracks=0": "tracks.n_tracks=0 must be a whole number >= 1",
     "stage2.warmup_steps=1.5": "stage2.warmup_steps=1.5 must be a whole number >= 0",
     "eval.video=maybe": "eval.video='maybe' must be true or false",
+    "trainer.profiler=pytorch": "trainer.profiler='pytorch' must be one of simple, advanced",
 }
 
 

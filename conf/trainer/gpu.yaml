@@ -11,3 +11,4 @@ log_every_n_steps: 50           # how often metrics are logged
 gradient_clip_val: 1.0          # clip the gradient norm to this (null = off)
 progress_bar: rich              # rich = Lightning's rich progress bar; none = no bar
 enable_checkpointing: true      # Lightning checkpoints for resuming (the policy is always saved at the end)
+profiler: null                  # simple = seconds per fit hook (forward, backward, optimizer, data, validation, callbacks), advanced = cProfile per hook; report in the stage folder's fit-profile.txt

@@ -98,7 +98,8 @@ DATA = {"batch_size": COUNT, "val_batch_size": integer(1, optional=True), "max_p
 MODEL = {"image_size": integer(8)}
 TRAINER = {"max_steps": COUNT, "val_check_interval": COUNT, "log_every_n_steps": COUNT, "num_nodes": COUNT,
            "gradient_clip_val": real(0, optional=True), "progress_bar": choice("rich", "none"),
-           "strategy": choice("auto", "ddp", "ddp_spawn", "fsdp", optional=True)}
+           "strategy": choice("auto", "ddp", "ddp_spawn", "fsdp", optional=True),
+           "profiler": choice("simple", "advanced", optional=True)}
 STAGE = {"lr": POSITIVE, "weight_decay": real(0), "schedule": choice("constant", "cosine"), "warmup_steps": integer(0),
          "min_lr_ratio": real(0, 1), "max_steps": integer(1, optional=True), "epochs": real(0, low_open=True, optional=True), "batch_size": integer(1, optional=True),
          "steps_scale": real(0, low_open=True, optional=True), "head": choice("discrete", "oft", optional=True),
