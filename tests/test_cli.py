@@ -38,10 +38,10 @@ def test_smoke_profile_trains_end_to_end(tmp_path, store_path):
 
 
 @pytest.mark.slow
-def test_profiler_report_splits_the_stage_time(tmp_path, store_path):
+def test_profiler_report_splits_the_stage_time(tmp_path, store_path, monkeypatch):
     """trainer.profiler=simple: Lightning's report of the fit, beside the stage's summary, timing the hooks that
     benchmarks/train_time_split.py splits the training time into."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from train_time_split import profiler_rows, split
 
     proc, run = vista_train(tmp_path, f"data.path={store_path}", "logger=csv", "trainer.profiler=simple")

@@ -65,20 +65,15 @@ def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extr
                      enable_model_summary=False, profiler=fit_profiler(t.get("profiler"), out))
 
 
-PROFILERS = ("simple", "advanced")
-
-
 def fit_profiler(name: str | None, out: Path):
-    """Lightning's profiler for trainer.profiler, its report written to out/fit-profile.txt (beside the stage's
-    summary): simple = seconds per hook (forward, backward, optimizer step, waiting for data, validation, each
-    callback), advanced = a cProfile of each hook; None = off."""
+    """Lightning's profiler for trainer.profiler (validate.py has refused any other name), its report written to
+    out/fit-profile.txt (beside the stage's summary): simple = seconds per hook (forward, backward, optimizer step,
+    waiting for data, validation, each callback), advanced = a cProfile of each hook; None = off."""
     if name is None:
         return None
-    if name not in PROFILERS:  # validate.py reports it before anything runs; this guards direct callers
-        raise VistaError(f"trainer.profiler={name!r} is not an option", "use trainer.profiler=simple, advanced or null")
     from lightning.pytorch.profilers import AdvancedProfiler, SimpleProfiler
 
-    return (SimpleProfiler if name == "simple" else AdvancedProfiler)(dirpath=str(out), filename="profile")
+    return {"simple": SimpleProfiler, "advanced": AdvancedProfiler}[name](dirpath=str(out), filename="profile")
 
 
 STAGES = ("sft", "co_sft", "track_dpo", "distill")
