@@ -44,8 +44,13 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
         f"pipeline.artifacts={artifacts}", "profile=cpu", "logger=csv",
         "data.batch_size=16",            # Stages 0 and 2 and Co-SFT (Stage 1 is 16 already): half of make demo's
                                          # 32 on half its tasks, the same samples per task per step
-        "stage2.max_steps=300",          # Stage 2 sees a quarter of Stage 0's samples, as in the paper (20K steps of
-                                         # 96 against 60K of 128); the cpu profile's 600 put the study over 150 min
+        # the cpu profile's steps x 0.8, every ratio kept (training is compute-bound, so the steps are the budget:
+        # 1200 / 300 / 300 took 163-178 min, over the 150-minute goal); Co-SFT follows at 5/3 of Stage 0 (1600)
+        "trainer.max_steps=960",         # Stage 0
+        "stage1.max_steps=240",          # Stage 1 at a quarter of Stage 0's samples, twice the paper's share (60K
+                                         # steps of 16 against 60K of 128): its adapter moves little in fewer
+        "stage2.max_steps=240",          # Stage 2 sees a quarter of Stage 0's samples, as in the paper (20K steps of
+                                         # 96 against 60K of 128)
         "eval.episodes_per_task=20", "eval.max_steps=200", "eval.record_vc=true",
         "eval.video=false",              # no rollout videos: the study is read from its tables
     ]
@@ -58,7 +63,7 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
                             "demos.oracle=true"]),   # exact tracks for the sim_oracle runs need the simulator state
         sweep("openvla_8step", f"seed={SEEDS}", "experiment=openvla_8step", "eval.execute_horizon=4,8",
               "eval.blind_baseline=true"),
-        # VISTA and DPO-then-SFT (they share Stage 1) before Co-SFT, the most expensive single run (2000 steps):
+        # VISTA and DPO-then-SFT (they share Stage 1) before Co-SFT, the most expensive single run (1600 steps):
         # a study cut short has the paper's headline comparison over every seed first
         sweep("methods", f"seed={SEEDS}", "experiment=vista,dpo_then_sft", "eval.execute_horizon=4,8"),
         sweep("co_sft", f"seed={SEEDS}", "experiment=co_sft", "eval.execute_horizon=4,8"),
