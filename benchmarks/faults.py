@@ -199,6 +199,32 @@ def bad_inputs(root: Path) -> list[dict]:
     return rows
 
 
+def planted_checkpoint(root: Path) -> dict:
+    """A Stage 0 killed after its first checkpoint, whose last.ckpt is then replaced by a pickle that would create
+    a file when loaded (what anyone who can write a shared artifact folder could plant): the re-run must refuse
+    it, and the file must not appear."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_checkpoint_trust import plant
+
+    root.mkdir(parents=True, exist_ok=True)
+    args = run_args(OUT / "faults" / "base" / "store", root / "artifacts", root / "job")
+    proc = start(args, root)
+    ready, began = when_ready("stage", root, "stage0"), time.monotonic()
+    while not ready() and proc.poll() is None and time.monotonic() - began < 600:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    ckpt, marker = next((root / "artifacts").glob(".stage0-*.staging/checkpoints/last.ckpt")), root / "pwned"
+    plant(ckpt, marker)
+    before = set(root.rglob("*"))
+    code, out = finish(args, root, 300)
+    message = next((line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1])
+    left = sorted(str(p.relative_to(root)) for p in set(root.rglob("*")) - before)
+    return {"input": "a planted last.ckpt (pickle payload)", "exit": code, "message": message[:140],
+            "leftovers": ", ".join(left[:3]) or "none", "traceback": "Traceback" in out,
+            "payload ran": marker.exists()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=20)
@@ -231,7 +257,7 @@ def main() -> None:
         rows.append(row)
         print(row, flush=True)
     rows.append(concurrent(OUT / "faults" / "concurrent", refs["stage"]))
-    bad = bad_inputs(OUT / "faults" / "bad")
+    bad = bad_inputs(OUT / "faults" / "bad") + [planted_checkpoint(OUT / "faults" / "planted")]
     minutes = (time.perf_counter() - started) / 60
     keys = ["point", "signal", "killed", "exit", "resumed", "reused", "equal", "rerun exit", "lost"]
     table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
@@ -245,7 +271,7 @@ def main() -> None:
         f"{machine()}; {minutes:.0f} minutes. Kill trials: {equal}/{len(rows)} ended equal to the uninterrupted run "
         f"(weights, shards' actions, track arrays and episode outcomes hashed).\n", *table, "",
         f"Bad inputs to vista-run: {sum(r['exit'] == 2 and not r['traceback'] for r in bad)}/{len(bad)} exit 2 with one "
-        "message and no traceback.\n", *bad_table]) + "\n")
+        f"message and no traceback; the planted checkpoint's payload ran: {bad[-1]['payload ran']}.\n", *bad_table]) + "\n")
 
 
 if __name__ == "__main__":

@@ -120,3 +120,30 @@ def test_data_calvin_abc_tracks_whole_windows_and_trains_in_epochs(tmp_path):
     assert train.returncode == 0, train.stderr[-2000:]
     summary = json.loads((tmp_path / "train" / "train_summary.json").read_text())
     assert summary["steps"] == 3  # ceil(0.1 x 92 frames / batch 4)
+
+
+class CreatesAFile:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_the_annotation_file_is_read_without_running_pickled_code(tmp_path):
+    from vista_exp.data.importers.calvin import read_windows
+
+    src = write_calvin(tmp_path / "task_ABC_D", frames=70)
+    folder = src / "training"
+    path = folder / "lang_annotations" / "auto_lang_ann.npy"
+    # numpy scalars and arrays inside the dict are what numpy's pickles are made of: they load
+    ann = np.load(path, allow_pickle=True).item()
+    ann["info"]["indx"] = [(np.int64(s), np.int64(e)) for s, e in ann["info"]["indx"]]
+    np.save(path, ann, allow_pickle=True)
+    assert [w[:2] for w in read_windows(folder)] == [w[:2] for w in WINDOWS]
+    marker = tmp_path / "pwned"
+    ann["language"]["ann"][0] = CreatesAFile(marker)
+    np.save(path, ann, allow_pickle=True)
+    with pytest.raises(VistaError, match="posix.system, which is not part of a numpy array") as err:
+        read_windows(folder)
+    assert str(path) in err.value.problem and not marker.exists()

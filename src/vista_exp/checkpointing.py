@@ -10,27 +10,62 @@ a job) the stage's folder gets checkpoints/last.ckpt, written to a temporary and
 The data position needs nothing stored: the batch sampler starts the epoch at global_step x accumulation
 passes in (data/batching.py), and each sample's draws are seeded by its own key. So on the CPU a resumed stage
 ends with the weights an uninterrupted run ends with, bit for bit (tests/test_resume.py).
+
+A checkpoint is only ever loaded with torch.load(weights_only=True), which refuses any pickled callable
+instead of running it: an artifact folder may be shared, and a `last.ckpt` planted in a stage's staging
+folder must not run code in the next user's resume. Everything the checkpoint holds (Lightning's loops,
+optimizer and scheduler states, hyper-parameters, our callbacks' states and random states) is tensors,
+numbers, strings and containers, which weights_only accepts as they are: no extra safe globals are added.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
+import re
 import subprocess
 import sys
 import time
 import warnings
+import zipfile
 from pathlib import Path
 
 import lightning as L
 import numpy as np
 import torch
 
+from vista_exp.errors import VistaError
+
 CHECKPOINT = "last.ckpt"
+# what every checkpoint StageCheckpoints writes holds at its top level
+OWN_KEYS = ("global_step", "state_dict", "loops", "rng_states")
 
 
 def checkpoint_path(out: str | os.PathLike) -> Path:
     return Path(out) / "checkpoints" / CHECKPOINT
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A stage checkpoint loaded without running any pickled code (torch.load(weights_only=True), tensors
+    memory-mapped from the file); a file that is not one StageCheckpoints wrote raises a VistaError naming it."""
+    path = Path(path)
+    fix = (f"delete '{path}' (the stage then starts again from step 0), and check who can write to "
+           f"'{path.parent.parent}': only this project's runs write checkpoints there")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=zipfile.is_zipfile(path))
+    except pickle.UnpicklingError as err:  # weights_only refused it: a callable (what a payload needs) or not a pickle
+        found = re.search(r"unsupported GLOBAL (\S+)", str(err), re.IGNORECASE)
+        what = (f"its pickle would call {found.group(1)}" if found else
+                "it is not a pickle of tensors and plain containers")
+        raise VistaError(f"'{path}' is not a checkpoint this project wrote: {what}; it was not loaded, and nothing in it ran",
+                         fix) from None
+    except (OSError, RuntimeError, EOFError, ValueError) as err:
+        raise VistaError(f"'{path}' is not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:200]})",
+                         fix) from None
+    if not isinstance(checkpoint, dict) or any(k not in checkpoint for k in OWN_KEYS):
+        raise VistaError(f"'{path}' is not a checkpoint this project wrote (it lacks {', '.join(OWN_KEYS)})", fix)
+    return checkpoint
 
 
 def rng_states() -> dict:
@@ -69,8 +104,12 @@ class StageCheckpoints(L.Callback):
         self._rng: dict | None = None
 
     def resume_from(self) -> str | None:
-        """The checkpoint this stage resumes from, or None (a fresh start)."""
-        return str(self.path) if self.path.exists() else None
+        """The checkpoint this stage resumes from, or None (a fresh start). It is checked first (load_checkpoint):
+        a foreign or damaged file stops the stage with one message before anything else reads it."""
+        if not self.path.exists():
+            return None
+        load_checkpoint(self.path)
+        return str(self.path)
 
     def setup(self, trainer, pl_module, stage: str) -> None:
         pl_module.strict_loading = False  # the checkpoint holds the trainable tensors only

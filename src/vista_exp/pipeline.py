@@ -28,7 +28,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.checkpointing import checkpoint_path
+from vista_exp.checkpointing import checkpoint_path, load_checkpoint
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
 from vista_exp.errors import VistaError
@@ -144,6 +144,8 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
         L.seed_everything(cfg.seed, workers=True, verbose=False)
         staging = staging_folder(folder)
         resuming = checkpoint_path(staging).exists()
+        if resuming:  # checked here, outside the clean-up below: a refused checkpoint stays for its owner to inspect
+            load_checkpoint(checkpoint_path(staging))
         print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {folder}")
         staging.mkdir(parents=True, exist_ok=True)
         try:

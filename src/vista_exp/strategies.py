@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import functools
 
+from lightning.pytorch.strategies import FSDPStrategy
+from lightning.pytorch.strategies import fsdp as lightning_fsdp
 from omegaconf import DictConfig
 from torch import nn
 
@@ -58,13 +60,26 @@ def build_strategy(trainer: DictConfig, model: nn.Module | None = None, checkpoi
         raise VistaError(f"trainer.strategy={name!r} is not a strategy vista-exp sets up", f"use one of: {', '.join(STRATEGIES)}")
     if name in ("auto", "ddp", "ddp_spawn"):
         return name
-    from lightning.pytorch.strategies import FSDPStrategy
-
     if model is None:
         raise ValueError("the FSDP strategy needs the model to choose its wrap policy")
     options = trainer.get("fsdp") or {}
     checkpointing = block_classes(model) if checkpoint_blocks else None
-    return FSDPStrategy(auto_wrap_policy=fsdp_policy(model), activation_checkpointing_policy=checkpointing,
+    return WeightsOnlyFSDPStrategy(auto_wrap_policy=fsdp_policy(model), activation_checkpointing_policy=checkpointing,
                         sharding_strategy=str(options.get("sharding_strategy", "FULL_SHARD")),
                         cpu_offload=bool(options.get("cpu_offload", False)), use_orig_params=True,
                         state_dict_type="full")
+
+
+class WeightsOnlyFSDPStrategy(FSDPStrategy):
+    """Lightning's FSDPStrategy, except that a full-state checkpoint is read by torch.load(weights_only=True).
+    Lightning reads one with its own lazy unpickler, which runs pickled code whatever `weights_only` says, so a
+    checkpoint replaced after checkpointing.load_checkpoint checked it could still run code there."""
+
+    def load_checkpoint(self, checkpoint_path, weights_only: bool | None = None) -> dict:
+        from unittest import mock
+
+        from vista_exp.checkpointing import load_checkpoint
+
+        # the module-level loader Lightning's method calls for a full-state file; the method is otherwise its own
+        with mock.patch.object(lightning_fsdp, "_lazy_load", load_checkpoint):
+            return super().load_checkpoint(checkpoint_path, weights_only=True)

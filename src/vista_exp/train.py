@@ -334,7 +334,8 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     quiet_resume_warning()
     start = time.perf_counter()
     try:
-        trainer.fit(module, dm, ckpt_path=resume)
+        # weights_only: Lightning's own load runs no pickled code either (checkpointing.load_checkpoint)
+        trainer.fit(module, dm, ckpt_path=resume, weights_only=True)
     except SIGTERMException:
         where = checkpoints.path
         requeued = trainer.is_global_zero and requeue_if_slurm()

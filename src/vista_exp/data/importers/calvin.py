@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vista_exp.data.importers.npy_objects import load_object_npy
 from vista_exp.data.store import Episode, create_store, finalize_store, update_meta, write_shard
 from vista_exp.errors import VistaError
 from vista_exp.fileio import read_json
@@ -49,7 +50,7 @@ def read_windows(folder: Path) -> list[tuple[int, int, str, str]]:
     """(first frame, last frame, instruction, task) of every annotated window, in the file's order."""
     path = folder / ANNOTATIONS
     try:
-        data = np.load(path, allow_pickle=True).item()  # CALVIN's own format: a pickled dict (a trusted download)
+        data = load_object_npy(path).item()  # CALVIN's own format: a pickled dict, read without running code
         indx, ann, task = data["info"]["indx"], data["language"]["ann"], data["language"]["task"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError, pickle.UnpicklingError) as err:
         raise VistaError(f"'{path}' is not CALVIN's language annotation file ({type(err).__name__}: {err})",
