@@ -68,8 +68,7 @@ def test_every_device_count_and_accumulation_sees_the_same_global_batches_and_pa
             assert sorted(i for p in parts for i in p) == sorted(batch)
             pairs = {tuple(p[i:i + 2]) for p in parts for i in range(0, len(p), 2)}
             assert pairs == {tuple(batch[i:i + 2]) for i in range(0, 16, 2)}  # Stage 1's (b, b^1) pairs
-    sampler = GlobalBatchSampler(n, BatchPlan(16, 1, 16, 1), 0, seed)
-    sampler.set_epoch(1)
+    sampler = GlobalBatchSampler(n, BatchPlan(16, 1, 16, 1), 0, seed, passes_done=lambda: len(one))
     assert list(sampler) != one  # each epoch draws a new order
 
 

@@ -7,9 +7,15 @@ a job) the stage's folder gets checkpoints/last.ckpt, written to a temporary and
 - the optimizer and scheduler states and Lightning's loop progress (Lightning's own checkpoint);
 - the random states of Python, numpy and torch (CPU and CUDA), restored when training restarts;
 - the callbacks' states (the visual-conditioning curve so far).
-The data position needs nothing stored: the batch sampler starts the epoch at global_step x accumulation
-passes in (data/batching.py), and each sample's draws are seeded by its own key. So on the CPU a resumed stage
+The data position needs nothing stored: the batch sampler starts each iteration at global_step x accumulation
+passes (data/batching.py), and each sample's draws are seeded by its own key. So on the CPU a resumed stage
 ends with the weights an uninterrupted run ends with, bit for bit (tests/test_resume.py).
+
+Fault injection: VISTA_KILL_AT="<stage>@<step>[:saving]" makes the stage SIGKILL its own process once
+optimizer step <step> has ended (after that step's checkpoint, if one is due), or with `:saving` in the middle
+of that step's checkpoint write (half the temporary written, the rename not done). <stage> is the stage's name
+(sft, co_sft, track_dpo, distill) and `*` matches any. The resume tests place kills with it exactly where
+they mean to, rather than where a machine's speed lets a watcher's signal land.
 
 A checkpoint is only ever loaded with torch.load(weights_only=True), which refuses any pickled callable
 instead of running it: an artifact folder may be shared, and a `last.ckpt` planted in a stage's staging
@@ -87,14 +93,40 @@ def set_rng_states(states: dict) -> None:
         torch.cuda.set_rng_state_all(states["cuda"])
 
 
+def kill_point(stage: str) -> tuple[int, str] | None:
+    """(step, "after" | "saving") where VISTA_KILL_AT asks this stage to kill itself, or None."""
+    spec = os.environ.get("VISTA_KILL_AT")
+    if not spec:
+        return None
+    try:
+        name, rest = spec.split("@")
+        step, _, point = rest.partition(":")
+        point = point or "after"
+        if point not in ("after", "saving"):
+            raise ValueError(point)
+        return (int(step), point) if name in (stage, "*") else None
+    except ValueError:
+        raise VistaError(f"VISTA_KILL_AT={spec!r} is not <stage>@<step>[:saving]", "unset it, or e.g. VISTA_KILL_AT=sft@5") from None
+
+
+def kill_self() -> None:
+    import signal
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
 class StageCheckpoints(L.Callback):
     """Writes <out>/checkpoints/last.ckpt every `every` optimizer steps (None: only on SIGTERM) and restores
-    the random states and the sampler's position when a stage is resumed from it.
+    the random states when a stage is resumed from it.
 
-    accumulation: passes per optimizer step (a checkpoint is only taken between steps)."""
+    accumulation: passes per optimizer step (a checkpoint is only taken between steps); stage: the stage's name
+    (for VISTA_KILL_AT)."""
 
-    def __init__(self, out: str | os.PathLike, every: int | None, accumulation: int = 1):
+    def __init__(self, out: str | os.PathLike, every: int | None, accumulation: int = 1, stage: str = ""):
         self.path = checkpoint_path(out)
+        self.kill_at = kill_point(stage)
         self.every = int(every) if every else None
         self.accumulation = max(1, int(accumulation))
         self.saved_step = -1
@@ -121,6 +153,8 @@ class StageCheckpoints(L.Callback):
         due = self.every is not None and step % self.every == 0
         if (due or trainer.received_sigterm) and step != self.saved_step and step < trainer.max_steps:
             self.save(trainer)
+        if self.kill_at == (step, "after"):
+            kill_self()
 
     def save(self, trainer: L.Trainer) -> None:
         tmp = self.path.with_name(f".{CHECKPOINT}.tmp")
@@ -128,6 +162,9 @@ class StageCheckpoints(L.Callback):
             self.path.parent.mkdir(parents=True, exist_ok=True)
         trainer.strategy.barrier()
         trainer.save_checkpoint(tmp)  # every rank takes part (FSDP gathers); rank 0 writes
+        if self.kill_at == (trainer.global_step, "saving"):
+            os.truncate(tmp, tmp.stat().st_size // 2)
+            kill_self()
         if trainer.is_global_zero:
             os.replace(tmp, self.path)
         trainer.strategy.barrier()
@@ -152,9 +189,7 @@ class StageCheckpoints(L.Callback):
         self._started = time.perf_counter()
         if self._rng is None:  # a fresh start
             return
-        sampler = trainer.datamodule.train_sampler
-        sampler.skip = (trainer.global_step * self.accumulation) % len(sampler)
-        set_rng_states(self._rng)
+        set_rng_states(self._rng)  # the data position needs nothing: the sampler reads the restored global step
         self._rng = None
         self.saved_step = trainer.global_step
         print(f"resumed at step {trainer.global_step} from {self.path}")

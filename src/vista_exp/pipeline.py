@@ -45,8 +45,9 @@ from vista_exp.train import (
 
 MARKER = "COMPLETE"
 # bumped whenever the same record would train different weights (2: global batches cut by data/batching.py;
-# 3: each sample's augmentation seeded by its key, and the loader's worker seeds off the global random stream)
-ARTIFACT_VERSION = 3
+# 3: each sample's augmentation seeded by its key, and the loader's worker seeds off the global random stream;
+# 4: each epoch in its own order with its own draws, where every epoch had repeated the first)
+ARTIFACT_VERSION = 4
 # keys that do not change the weights: where things are, how fast they load, the validation batch
 NOT_WEIGHTS = {"data": ("path", "num_workers", "val_batch_size", "batch_size", "max_per_device_batch"),
                "tracks": ("path", "workers", "previews"), "model": ("gradient_checkpointing", "path")}

@@ -327,7 +327,7 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     vla, dm, module = setup_stage(cfg, stage, parent)
     check_memory(cfg, stage, vla, dm)
     plan = stage_plan(cfg, stage)
-    checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation)
+    checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation, str(stage.name))
     trainer = build_trainer(cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
                             model=vla)
     resume = checkpoints.resume_from()

@@ -13,14 +13,19 @@ pass of step s reads block r x accumulation + k. So:
 Lightning would otherwise replace the sampler with a DistributedSampler (which deals samples round-robin
 and so changes the pairs); the trainer is built with use_distributed_sampler=False.
 
+Where an iteration starts is read from the training's own position (`passes_done`: optimizer steps x
+accumulation so far) when the iteration starts: the epoch is passes_done // len(sampler), and the epoch is
+entered passes_done % len(sampler) passes in. Neither can come from Lightning's hooks: Lightning calls
+set_epoch on a loader's sampler and on its batch sampler's `.sampler`, never on a batch sampler itself, and it
+creates the first iterator (with loader workers, that also draws the first batches) before on_train_start.
 Each sample's random draws (augmentation) are seeded by (seed, epoch, index) through SeededSamples, not by
-the loader worker's stream, and the sampler can start an epoch part-way (`skip`): so a stage resumed from a
-mid-epoch checkpoint reads exactly the samples, with exactly the draws, an uninterrupted run reads.
+the loader worker's stream: so a stage resumed from a mid-epoch checkpoint reads exactly the samples, with
+exactly the draws, an uninterrupted run reads, with or without loader workers.
 """
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import torch
@@ -32,28 +37,29 @@ from vista_exp.distributed import BatchPlan
 class GlobalBatchSampler(Sampler[list[int]]):
     """Yields this rank's per-device batches (lists of dataset indices), `plan.accumulation` per step.
 
-    n: dataset length; the last incomplete global batch of an epoch is dropped (as drop_last=True)."""
+    n: dataset length; the last incomplete global batch of an epoch is dropped (as drop_last=True).
+    passes_done: () -> the per-device batches training has consumed so far (global step x accumulation), read
+    when an iteration starts; it picks the epoch and the pass to start from. None: always epoch 0's start."""
 
-    def __init__(self, n: int, plan: BatchPlan, rank: int, seed: int):
+    def __init__(self, n: int, plan: BatchPlan, rank: int, seed: int, passes_done: Callable[[], int] | None = None):
         if not 0 <= rank < plan.world:
             raise ValueError(f"rank {rank} is outside a world of {plan.world}")
         self.n, self.plan, self.rank, self.seed = int(n), plan, int(rank), int(seed)
-        self.epoch = 0
-        self.skip = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        """Lightning calls this at every epoch start: each epoch draws a fresh permutation."""
-        self.epoch = int(epoch)
+        self.passes_done = passes_done or (lambda: 0)
 
     def __len__(self) -> int:
         return (self.n // self.plan.global_batch) * self.plan.accumulation
 
+    def position(self) -> tuple[int, int]:
+        """(epoch, passes of it already done) where the next iteration starts."""
+        return divmod(int(self.passes_done()), len(self))
+
     def __iter__(self) -> Iterator[list[int]]:
-        g = torch.Generator().manual_seed(self.seed + self.epoch)
+        epoch, skip = self.position()
+        g = torch.Generator().manual_seed(self.seed + epoch)
         order = torch.randperm(self.n, generator=g).tolist()
         B, b, k = self.plan.global_batch, self.plan.per_device, self.plan.accumulation
-        skip, self.skip = self.skip, 0
-        base = self.epoch * self.n
+        base = epoch * self.n
         passes = 0
         for start in range(0, self.n - B + 1, B):
             for step in range(k):

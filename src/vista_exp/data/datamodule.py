@@ -87,12 +87,18 @@ class InstructionDataModule(L.LightningDataModule):
         if len(self.train_set) < self.batch_size:
             raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
                              "lower data.batch_size or add episodes")
-        # kept: a resumed stage tells it where in the epoch to start (checkpointing.StageCheckpoints)
-        self.train_sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed)
+        # each iteration starts where training is (a new epoch, a resumed stage part-way into one)
+        self.train_sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed,
+                                                passes_done=self.passes_done)
         # the loader's own generator draws its worker seeds, so starting an iterator (a new epoch, a resume)
         # leaves the global random stream, which dropout draws from, untouched
         return self._loader(SeededSamples(self.train_set, self.seed), batch_sampler=self.train_sampler,
                             generator=torch.Generator().manual_seed(self.seed))
+
+    def passes_done(self) -> int:
+        """Per-device batches training has consumed: the trainer's global step (restored from a checkpoint before
+        Lightning starts the first iterator) x accumulated passes; 0 outside a trainer."""
+        return self.trainer.global_step * self.plan.accumulation if self.trainer is not None else 0
 
     def current_rank(self) -> int:
         """The rank of the process loading: the trainer's when fitting (right under every launcher, ddp_spawn's
