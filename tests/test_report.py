@@ -32,9 +32,11 @@ def test_report_renders_tables_and_figures(tmp_path):
     n = 0
     for suite, base in (("libero_spatial", 7), ("libero_object", 8)):
         for rhc in (4, 8):
-            write_job(runs / str(n), "openvla_8step", suite, rhc, base, stages=stages[:1]); n += 1
+            write_job(runs / str(n), "openvla_8step", suite, rhc, base, stages=stages[:1])
+            n += 1
             for gamma, extra in ((0.01, 0), (0.1, 1)):
-                write_job(runs / str(n), "vista", suite, rhc, base + extra, gamma=gamma, stages=stages, vc_level=2.0); n += 1
+                write_job(runs / str(n), "vista", suite, rhc, base + extra, gamma=gamma, stages=stages, vc_level=2.0)
+                n += 1
     proc = subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     md = (runs / "report.md").read_text()

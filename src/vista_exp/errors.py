@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import functools
 import sys
-from typing import Callable, NoReturn, TypeVar
+from collections.abc import Callable
+from typing import NoReturn, TypeVar
 
 F = TypeVar("F", bound=Callable)
 
@@ -15,7 +16,7 @@ class VistaError(Exception):
     The message must say what is wrong and how to fix it.
     """
 
-    def __init__(self, problem: "str | VistaError", fix: str | None = None):
+    def __init__(self, problem: str | VistaError, fix: str | None = None):
         if isinstance(problem, VistaError):  # rebuilt from the instance itself (gymnasium's AsyncVectorEnv re-raises so)
             problem, fix = problem.problem, problem.fix
         if fix is None:

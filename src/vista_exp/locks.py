@@ -16,8 +16,8 @@ import json
 import os
 import socket
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json

@@ -46,7 +46,7 @@ class Snapshot:
     entries: frozenset[str]    # relative paths under root, DEPTH levels deep, when root existed
 
     @classmethod
-    def take(cls, root: str | os.PathLike) -> "Snapshot":
+    def take(cls, root: str | os.PathLike) -> Snapshot:
         root = Path(os.path.abspath(root))
         if root.exists():
             return cls(root, None, _entries(root, DEPTH) if root.is_dir() else frozenset())

@@ -9,8 +9,8 @@ one VistaError that names each key, its value, and what it must be.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 

@@ -33,7 +33,7 @@ class ActionStats:
         return len(self.q01)
 
     @classmethod
-    def from_actions(cls, actions: np.ndarray, num_episodes: int) -> "ActionStats":
+    def from_actions(cls, actions: np.ndarray, num_episodes: int) -> ActionStats:
         """actions [N, D] (all transitions of the dataset)."""
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[0] == 0:
@@ -51,11 +51,11 @@ class ActionStats:
         write_json(path, asdict(self))
 
     @classmethod
-    def load(cls, path: str | Path) -> "ActionStats":
+    def load(cls, path: str | Path) -> ActionStats:
         return cls.from_json(read_json(path), str(path))
 
     @classmethod
-    def from_json(cls, d, source: str) -> "ActionStats":
+    def from_json(cls, d, source: str) -> ActionStats:
         """Statistics from their JSON form, checked: every field present, D finite values in each list."""
         names = ("q01", "q99", "min", "max", "mean", "std")
         fix = ("delete it: a store recomputes stats.json from its shards (a policy's normalizer.json is written "
@@ -96,7 +96,9 @@ class Normalizer:
 
     def _arrays(self, like):
         if isinstance(like, torch.Tensor):
-            as_t = lambda x: torch.as_tensor(x, device=like.device)
+            def as_t(x):
+                return torch.as_tensor(x, device=like.device)
+
             return as_t(self.mask), as_t(self.low).to(like.dtype), as_t(self.high).to(like.dtype), as_t(self.constant)
         return self.mask, self.low, self.high, self.constant
 
@@ -123,14 +125,14 @@ class Normalizer:
         return {"stats": stats, "mask": self.mask.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Normalizer":
+    def from_dict(cls, d: dict) -> Normalizer:
         if not isinstance(d, dict) or "stats" not in d or "mask" not in d:
             raise VistaError("a policy's normalizer.json needs 'stats' and 'mask'",
                              "the policy folder is damaged: train it again")
         return cls(ActionStats.from_json(d["stats"], "normalizer.json"), d["mask"])
 
     @classmethod
-    def from_openvla(cls, statistics: dict, unnorm_key: str) -> "Normalizer":
+    def from_openvla(cls, statistics: dict, unnorm_key: str) -> Normalizer:
         """OpenVLA's dataset_statistics.json entry `unnorm_key` ({"action": {q01, q99, min, max, mean, std, mask},
         "num_transitions", "num_trajectories"}), e.g. libero_spatial_no_noops of a LIBERO fine-tuned release."""
         if unnorm_key not in statistics:

@@ -19,8 +19,8 @@ from __future__ import annotations
 import functools
 import time
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 import numpy as np
 

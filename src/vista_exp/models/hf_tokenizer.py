@@ -38,7 +38,7 @@ class HFTokenizer:
             raise VistaError(f"the tokenizer has no {SPACE!r} token", "use the snapshot's Llama tokenizer")
 
     @classmethod
-    def from_folder(cls, path: str | os.PathLike, n_action_bins: int = 256, embedding_rows: int | None = None) -> "HFTokenizer":
+    def from_folder(cls, path: str | os.PathLike, n_action_bins: int = 256, embedding_rows: int | None = None) -> HFTokenizer:
         from transformers import AutoTokenizer, LlamaConfig
 
         path = Path(path)
@@ -66,5 +66,5 @@ class HFTokenizer:
     save_pretrained = save
 
     @classmethod
-    def load(cls, folder: str | os.PathLike) -> "HFTokenizer":
+    def load(cls, folder: str | os.PathLike) -> HFTokenizer:
         return cls.from_folder(folder)

@@ -40,7 +40,7 @@ class WordTokenizer:
 
     @classmethod
     def from_texts(cls, texts: list[str], n_action_bins: int = 256, vocab_size: int | None = None,
-                   multiple_of: int = 64) -> "WordTokenizer":
+                   multiple_of: int = 64) -> WordTokenizer:
         """Vocabulary = specials + every word in `texts`; vocab_size defaults to the smallest multiple of
         `multiple_of` that holds the words and the action bins."""
         probe = cls._pipeline(Tokenizer(models.WordLevel({"<unk>": 0}, unk_token="<unk>")))
@@ -68,7 +68,7 @@ class WordTokenizer:
         write_json(folder / "tokenizer_meta.json", {"vocab_size": self.vocab_size, "n_action_bins": self.n_action_bins})
 
     @classmethod
-    def load(cls, folder: str | Path) -> "WordTokenizer":
+    def load(cls, folder: str | Path) -> WordTokenizer:
         folder = Path(folder)
         meta = read_json(folder / "tokenizer_meta.json")
         return cls(Tokenizer.from_file(str(folder / FILE)), meta["vocab_size"], meta["n_action_bins"])

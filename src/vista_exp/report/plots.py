@@ -67,7 +67,7 @@ def vc_per_token(results: list[Result], path: Path) -> Path | None:
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3))
-    for method, (vc, _, d) in data.items():
+    for method, (vc, _, d) in data.items():  # noqa: B007 (the grid below takes the curves' shared width and d)
         ax.plot(vc.mean(0), marker=".", lw=1.2, label=f"{method} ({len(vc)} queries)")
     _action_grid(ax, vc.shape[1], d)
     ax.set_ylabel("KL(clean || noised image)")
@@ -124,7 +124,7 @@ def vc_per_stage(results: list[Result], path: Path) -> Path | None:
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3))
-    for label, (vc, d, view) in sorted(curves.items()):
+    for label, (vc, d, view) in sorted(curves.items()):  # noqa: B007 (the grid below takes the curves' shared width and d)
         ax.plot(vc, marker=".", lw=1.2, label=f"{label}, {view} view")
     _action_grid(ax, len(vc), d)
     ax.set_ylabel("visual conditioning")

@@ -277,7 +277,7 @@ def forest_plot(found: list[Claim], extra: list[tuple[str, Interval]], path: Pat
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 0.42 * len(rows) + 1.2))
-    for i, (text, d, paper) in enumerate(reversed(rows)):
+    for i, (_text, d, paper) in enumerate(reversed(rows)):
         ax.errorbar(d.mean, i, xerr=[[d.mean - d.lo], [d.hi - d.mean]], fmt="o", color="tab:blue", capsize=3)
         if paper is not None:
             ax.plot(paper, i, "x", color="tab:red", ms=8, label="the paper" if not ax.get_legend_handles_labels()[1] else None)

@@ -59,7 +59,7 @@ class TrackSettings:
         return self.min_mean_disp * scale, self.max_jump * scale
 
     @classmethod
-    def from_cfg(cls, tracks: DictConfig, horizon: int) -> "TrackSettings":
+    def from_cfg(cls, tracks: DictConfig, horizon: int) -> TrackSettings:
         f = tracks.filters
         s = cls(None if tracks.segment_length is None else int(tracks.segment_length), int(tracks.segment_stride),
                 int(tracks.max_whole_episode), int(tracks.grid), int(tracks.length or horizon), int(tracks.n_tracks),

@@ -6,8 +6,8 @@ videos/chunk-XXX/<video key>/episode_YYYYYY.mp4, or images stored in the parquet
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np

@@ -14,9 +14,9 @@ succeeds are kept. Without it the frames are the files' own and success is the f
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import h5py
 import numpy as np

@@ -10,8 +10,8 @@ Int64List (3); every list is field 1 of its message, floats and ints usually pac
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
