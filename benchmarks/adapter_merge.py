@@ -28,11 +28,15 @@ def main() -> None:
     vla.new_adapter(lora)
     g = torch.Generator().manual_seed(0)
     for name, param in vla.named_parameters():
-        if "lora_B" in name:    # a fresh adapter's B is zero; a trained one is not (and then costs the same)
+        if "lora_B" in name:  # a fresh adapter's B is zero; a trained one is not (and then costs the same)
             param.data.normal_(0, 0.02, generator=g)
     rng = np.random.default_rng(0)
-    batches = {b: vla.prompt_batch([rng.integers(0, 256, (args.size, args.size, 3), dtype=np.uint8) for _ in range(b)],
-                                   ["press the button from the top"] * b) for b in (1, 8)}
+    batches = {
+        b: vla.prompt_batch(
+            [rng.integers(0, 256, (args.size, args.size, 3), dtype=np.uint8) for _ in range(b)], ["press the button from the top"] * b
+        )
+        for b in (1, 8)
+    }
 
     def decode(b: int):
         with torch.no_grad():
@@ -43,11 +47,16 @@ def main() -> None:
     vla.backbone = merge_adapter(vla.backbone)
     merged = {b: rate(lambda b=b: decode(b), args.calls, warmup=1) for b in batches}
     same = all(torch.equal(tokens[b], decode(b)) for b in batches)
-    md = [f"## A LoRA stage's policy at evaluation, adapter active against merged (`python benchmarks/adapter_merge.py "
-          f"--size {args.size} --calls {args.calls}`)", "",
-          f"Tiny Llava at {args.size} px with an all-linear r = {lora.r} adapter, {vla.n_action_tokens} action tokens decoded "
-          f"greedily with the KV cache; {machine()}. Same tokens merged and unmerged: {same}.", "",
-          "| batch | adapter active, ms per chunk | merged, ms per chunk | speed-up |", "|---:|---:|---:|---:|"]
+    md = [
+        f"## A LoRA stage's policy at evaluation, adapter active against merged (`python benchmarks/adapter_merge.py "
+        f"--size {args.size} --calls {args.calls}`)",
+        "",
+        f"Tiny Llava at {args.size} px with an all-linear r = {lora.r} adapter, {vla.n_action_tokens} action tokens decoded "
+        f"greedily with the KV cache; {machine()}. Same tokens merged and unmerged: {same}.",
+        "",
+        "| batch | adapter active, ms per chunk | merged, ms per chunk | speed-up |",
+        "|---:|---:|---:|---:|",
+    ]
     md += [f"| {b} | {1000 / active[b]:.0f} | {1000 / merged[b]:.0f} | {merged[b] / active[b]:.2f}x |" for b in batches]
     write_section("adapter_merge", "\n".join(md) + "\n")
 

@@ -15,8 +15,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 from common import OUT, ROOT, machine, write_section  # noqa: E402
 
-SUITES = {"metaworld_mt10": ("[drawer-close-v3,window-open-v3]", 4),
-          "libero_spatial": ("[pick_up_the_black_bowl_from_table_center_and_place_it_on_the_plate]", 4)}
+SUITES = {
+    "metaworld_mt10": ("[drawer-close-v3,window-open-v3]", 4),
+    "libero_spatial": ("[pick_up_the_black_bowl_from_table_center_and_place_it_on_the_plate]", 4),
+}
 
 
 def compose(name: str, *overrides: str):
@@ -33,8 +35,18 @@ def demo_store(suite: str, size: int):
     tasks, per_task = SUITES[suite]
     path = OUT / f"annot_{suite}_{size}_{per_task}"
     if not (path / "stats.json").exists():
-        run(compose("demos", f"data={suite}", f"data.path={path}", f"data.render_size={size}", f"data.tasks={tasks}",
-                    f"demos.per_task={per_task}", "demos.block=1", "demos.oracle=true"))
+        run(
+            compose(
+                "demos",
+                f"data={suite}",
+                f"data.path={path}",
+                f"data.render_size={size}",
+                f"data.tasks={tasks}",
+                f"demos.per_task={per_task}",
+                "demos.block=1",
+                "demos.oracle=true",
+            )
+        )
     return path
 
 
@@ -44,8 +56,17 @@ def annotate_rate(suite: str, path, workers: int, tracker: str = "lk") -> tuple[
     out = path / "tracks" / f"bench_{tracker}_{workers}"
     shutil.rmtree(out, ignore_errors=True)
     start = time.perf_counter()
-    summary = run(compose("annotate", f"data={suite}", f"data.path={path}", f"tracker={tracker}", f"tracks.path={out}",
-                          f"tracks.workers={workers}", "tracks.previews=0"))
+    summary = run(
+        compose(
+            "annotate",
+            f"data={suite}",
+            f"data.path={path}",
+            f"tracker={tracker}",
+            f"tracks.path={out}",
+            f"tracks.workers={workers}",
+            "tracks.previews=0",
+        )
+    )
     return summary["frames"] / (time.perf_counter() - start), summary["frames"]
 
 
@@ -97,8 +118,10 @@ def lk_error(path) -> tuple[float, float, int]:
 
 
 def main() -> None:
-    speed = ["| suite | px | frames | per-episode work, 1 process (frames/s) | vista-annotate, 1 worker | 2 workers | 2 vs 1 | sim_oracle, 2 workers |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    speed = [
+        "| suite | px | frames | per-episode work, 1 process (frames/s) | vista-annotate, 1 worker | 2 workers | 2 vs 1 | sim_oracle, 2 workers |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     accuracy = ["| suite | px | LK median error (px) | 90th percentile (px) | point-frames |", "|---|---:|---:|---:|---:|"]
     for suite in SUITES:
         for size in (128, 256):
@@ -110,13 +133,17 @@ def main() -> None:
             speed.append(f"| {suite} | {size} | {frames} | {core:.1f} | {one:.1f} | {two:.1f} | {two / one:.2f}x | {oracle:.1f} |")
             med, p90, n = lk_error(path)
             accuracy.append(f"| {suite} | {size} | {med:.2f} | {p90:.2f} | {n} |")
-    text = ("## Track annotation (`MUJOCO_GL=egl python benchmarks/annotation.py`)\n\n"
-            f"{machine()}. N = 900 grid points, 32-frame segments every 16 frames, n = 16, L = 8; "
-            "LK = OpenCV pyramidal Lucas-Kanade with a forward-backward check.\n\n"
-            "Frames/s. The command's figures include its fixed costs (worker start-up, the summary, the histogram), "
-            "which dominate on a few episodes:\n\n" + "\n".join(speed) +
-            "\n\nLK against the simulator oracle, on points the oracle sees moving (query frames excluded):\n\n"
-            + "\n".join(accuracy) + "\n")
+    text = (
+        "## Track annotation (`MUJOCO_GL=egl python benchmarks/annotation.py`)\n\n"
+        f"{machine()}. N = 900 grid points, 32-frame segments every 16 frames, n = 16, L = 8; "
+        "LK = OpenCV pyramidal Lucas-Kanade with a forward-backward check.\n\n"
+        "Frames/s. The command's figures include its fixed costs (worker start-up, the summary, the histogram), "
+        "which dominate on a few episodes:\n\n"
+        + "\n".join(speed)
+        + "\n\nLK against the simulator oracle, on points the oracle sees moving (query frames excluded):\n\n"
+        + "\n".join(accuracy)
+        + "\n"
+    )
     write_section("annotation", text)
 
 

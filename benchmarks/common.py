@@ -58,8 +58,9 @@ def rate(fn, n: int, warmup: int = 2) -> float:
 def cpu_name() -> str:
     """The CPU's model name and vector extension (speeds differ a lot between machines of the same core count)."""
     try:
-        name = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                    if line.startswith("model name"))
+        name = next(
+            line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         name = platform.processor() or platform.machine()
     return f"{name} ({torch.backends.cpu.get_cpu_capability()})"

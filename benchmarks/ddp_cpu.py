@@ -21,10 +21,22 @@ BIN = Path(sys.executable).parent
 
 
 def train(store: Path, out: Path, steps: int, devices: int, threads: int) -> dict:
-    cmd = [str(BIN / "vista-train"), "profile=cpu", f"data.path={store}", "logger=csv", "vc.enabled=false",
-           "trainer.progress_bar=none", f"trainer.max_steps={steps}", f"trainer.val_check_interval={steps}",
-           "data.batch_size=16", "data.num_workers=0", f"threads={threads}", f"trainer.devices={devices}",
-           f"trainer.strategy={'ddp' if devices > 1 else 'auto'}", f"hydra.run.dir={out}"]
+    cmd = [
+        str(BIN / "vista-train"),
+        "profile=cpu",
+        f"data.path={store}",
+        "logger=csv",
+        "vc.enabled=false",
+        "trainer.progress_bar=none",
+        f"trainer.max_steps={steps}",
+        f"trainer.val_check_interval={steps}",
+        "data.batch_size=16",
+        "data.num_workers=0",
+        f"threads={threads}",
+        f"trainer.devices={devices}",
+        f"trainer.strategy={'ddp' if devices > 1 else 'auto'}",
+        f"hydra.run.dir={out}",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode:
         sys.exit(proc.stderr[-3000:])
@@ -41,13 +53,20 @@ def main() -> None:
     a, b = (load_file(str(OUT / d / "policy" / "model.safetensors")) for d in ("ddp_one", "ddp_two"))
     worst = max((a[k] - b[k]).abs().max().item() for k in a)
     s1, s2 = one["train_seconds"] / one["steps"], two["train_seconds"] / two["steps"]
-    write_section("ddp_cpu", "\n".join([
-        "## DDP on the CPU (`benchmarks/ddp_cpu.py`)\n",
-        f"{machine()}; Stage 0, cpu profile's tiny model at 64 px, global batch 16, {args.steps} steps, no validation.\n",
-        "| run | per-device batch | step (s) | ratio |", "|---|---|---|---|",
-        f"| 1 process, 2 threads | 16 | {s1:.3f} | 1.00 |",
-        f"| 2 DDP processes (gloo), 1 thread each | 8 | {s2:.3f} | {s2 / s1:.2f} |",
-        f"\nLargest weight difference after {args.steps} steps: {worst:.2e} (same global batches, float32 reduction order).\n"]))
+    write_section(
+        "ddp_cpu",
+        "\n".join(
+            [
+                "## DDP on the CPU (`benchmarks/ddp_cpu.py`)\n",
+                f"{machine()}; Stage 0, cpu profile's tiny model at 64 px, global batch 16, {args.steps} steps, no validation.\n",
+                "| run | per-device batch | step (s) | ratio |",
+                "|---|---|---|---|",
+                f"| 1 process, 2 threads | 16 | {s1:.3f} | 1.00 |",
+                f"| 2 DDP processes (gloo), 1 thread each | 8 | {s2:.3f} | {s2 / s1:.2f} |",
+                f"\nLargest weight difference after {args.steps} steps: {worst:.2e} (same global batches, float32 reduction order).\n",
+            ]
+        ),
+    )
 
 
 if __name__ == "__main__":

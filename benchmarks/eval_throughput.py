@@ -36,14 +36,26 @@ def policies() -> dict[str, str]:
         from vista_exp.demos import run as demos
 
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            demos(hydra_compose(config_name="demos", overrides=[f"data.path={store}", "data.render_size=64", "demos.per_task=2",
-                                                              "demos.block=1", "demos.workers=2", f"data.tasks=[{','.join(MW)}]"]))
+            demos(
+                hydra_compose(
+                    config_name="demos",
+                    overrides=[
+                        f"data.path={store}",
+                        "data.render_size=64",
+                        "demos.per_task=2",
+                        "demos.block=1",
+                        "demos.workers=2",
+                        f"data.tasks=[{','.join(MW)}]",
+                    ],
+                )
+            )
     seven = OUT / "eval_7dof_store"
     if not (seven / "stats.json").exists():
         write_synthetic_store(seven, n_episodes=8, image_size=64, seed=0)
-    for name, data in (("metaworld", ["data=metaworld_mt10", f"data.path={store}", f"data.tasks=[{','.join(MW)}]",
-                                      "data.render_size=64"]),
-                       ("libero", [f"data.path={seven}"])):
+    for name, data in (
+        ("metaworld", ["data=metaworld_mt10", f"data.path={store}", f"data.tasks=[{','.join(MW)}]", "data.render_size=64"]),
+        ("libero", [f"data.path={seven}"]),
+    ):
         out = OUT / f"eval_policy_{name}"
         if not (out / "policy" / "policy.json").exists():
             train(_cfg(out, data))
@@ -71,9 +83,27 @@ def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
     tasks = task_names(suite)[:5] if libero else MW
     per_task = max(1, episodes * 2 // 5) if libero else episodes
     seeds = tuple(range(per_task)) if libero else tuple(10**9 + i for i in range(per_task))
-    return [EvalJob(policy, suite, t, seeds, libero, 64, 4, steps, 10 if libero else 0,
-                    (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0), "env", False, None, 1, record_vc=vc,
-                    env_seed=0 if libero else None) for t in tasks]
+    return [
+        EvalJob(
+            policy,
+            suite,
+            t,
+            seeds,
+            libero,
+            64,
+            4,
+            steps,
+            10 if libero else 0,
+            (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
+            "env",
+            False,
+            None,
+            1,
+            record_vc=vc,
+            env_seed=0 if libero else None,
+        )
+        for t in tasks
+    ]
 
 
 def per_process(jobs) -> tuple[float, float, int]:
@@ -104,8 +134,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=10, help="Meta-World: episodes per task (2 tasks); LIBERO: 2/5 of it on 5 tasks")
     parser.add_argument("--steps", type=int, default=120, help="step budget per episode")
-    parser.add_argument("--num-envs", type=int, nargs="+", default=[8, 16],
-                        help="Meta-World simulator widths, each timed against the same per-process run (LIBERO: one slot per task)")
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        nargs="+",
+        default=[8, 16],
+        help="Meta-World simulator widths, each timed against the same per-process run (LIBERO: one slot per task)",
+    )
     parser.add_argument("--suites", nargs="+", default=["metaworld_mt10", "libero_spatial"], choices=["metaworld_mt10", "libero_spatial"])
     args = parser.parse_args()
     made = policies()
@@ -115,28 +150,38 @@ def main() -> None:
         for vc in (False, True):
             jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
             base_wall, base_policy, n = per_process(jobs)
-            for width in (args.num_envs if suite == "metaworld_mt10" else [len(jobs)]):
+            for width in args.num_envs if suite == "metaworld_mt10" else [len(jobs)]:
                 every_wall, _, k = vectorised(jobs, width, render_every_step=True)
                 vec_wall, vec_policy, m = vectorised(jobs, width)
                 assert n == m == k
-                rows.append(f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
-                            f"{width} | {60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
-                            f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |")
+                rows.append(
+                    f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
+                    f"{width} | {60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
+                    f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |"
+                )
                 print(rows[-1], flush=True)
     widths = " ".join(map(str, args.num_envs))
-    write_section("eval_throughput", "\n".join([
-        f"## Evaluation throughput (`MUJOCO_GL=egl python benchmarks/eval_throughput.py --episodes {args.episodes} "
-        f"--steps {args.steps} --num-envs {widths} --suites {' '.join(args.suites)}`)\n",
-        f"{machine()}; tiny model at 64 px, RHC 8-4, {args.steps} steps per episode; Meta-World 2 tasks x {args.episodes} "
-        f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
-        f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
-        f"{widths} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
-        "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time. "
-        "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
-        "the 'every frame' column renders all of them, as the per-process runner does, to show what batching alone gives.\n",
-        "| suite | VC recorded | episodes | per-process ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
-        "vectorised ep/min | policy share | speed-up |",
-        "|---|---|---|---|---|---|---|---|---|---|", *rows]) + "\n")
+    write_section(
+        "eval_throughput",
+        "\n".join(
+            [
+                f"## Evaluation throughput (`MUJOCO_GL=egl python benchmarks/eval_throughput.py --episodes {args.episodes} "
+                f"--steps {args.steps} --num-envs {widths} --suites {' '.join(args.suites)}`)\n",
+                f"{machine()}; tiny model at 64 px, RHC 8-4, {args.steps} steps per episode; Meta-World 2 tasks x {args.episodes} "
+                f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
+                f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
+                f"{widths} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
+                "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time. "
+                "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
+                "the 'every frame' column renders all of them, as the per-process runner does, to show what batching alone gives.\n",
+                "| suite | VC recorded | episodes | per-process ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
+                "vectorised ep/min | policy share | speed-up |",
+                "|---|---|---|---|---|---|---|---|---|---|",
+                *rows,
+            ]
+        )
+        + "\n",
+    )
 
 
 if __name__ == "__main__":

@@ -36,30 +36,69 @@ STEPS = 24
 
 
 def demos_args(store: Path) -> list[str]:
-    return ["vista-demos", "data=metaworld_mt10", f"data.tasks={TASKS}", "data.render_size=64", "demos.per_task=4",
-            "demos.block=2", "demos.workers=2", f"data.path={store}", f"hydra.run.dir={store.parent / 'demos-log'}"]
+    return [
+        "vista-demos",
+        "data=metaworld_mt10",
+        f"data.tasks={TASKS}",
+        "data.render_size=64",
+        "demos.per_task=4",
+        "demos.block=2",
+        "demos.workers=2",
+        f"data.path={store}",
+        f"hydra.run.dir={store.parent / 'demos-log'}",
+    ]
 
 
 def annotate_args(store: Path) -> list[str]:
-    return ["vista-annotate", "data=metaworld_mt10", f"data.path={store}", "data.render_size=64", "tracks.workers=2",
-            f"hydra.run.dir={store.parent / 'annotate-log'}"]
+    return [
+        "vista-annotate",
+        "data=metaworld_mt10",
+        f"data.path={store}",
+        "data.render_size=64",
+        "tracks.workers=2",
+        f"hydra.run.dir={store.parent / 'annotate-log'}",
+    ]
 
 
 def run_args(store: Path, artifacts: Path, job: Path, *extra: str, evaluate: bool = False) -> list[str]:
     """vista-run's arguments; a "-m" in extra goes first (Hydra reads the flags before the overrides)."""
     flags = [e for e in extra if e == "-m"]
     extra = tuple(e for e in extra if e != "-m")
-    return ["vista-run", *flags, "profile=smoke", "data=metaworld_mt10", f"data.tasks={TASKS}", "data.render_size=64",
-            f"data.path={store}", f"pipeline.artifacts={artifacts}", f"pipeline.evaluate={str(evaluate).lower()}", "logger=csv",
-            "logger.csv.flush_every_n_steps=1", "vc.enabled=false", *[f"stage{i}.max_steps={STEPS}" for i in range(3)],
-            *[f"stage{i}.checkpoint_every=4" for i in range(3)], "eval.episodes_per_task=3", "eval.max_steps=40",
-            "eval.num_envs=2", f"hydra.run.dir={job}", f"hydra.sweep.dir={job}", *extra]
+    return [
+        "vista-run",
+        *flags,
+        "profile=smoke",
+        "data=metaworld_mt10",
+        f"data.tasks={TASKS}",
+        "data.render_size=64",
+        f"data.path={store}",
+        f"pipeline.artifacts={artifacts}",
+        f"pipeline.evaluate={str(evaluate).lower()}",
+        "logger=csv",
+        "logger.csv.flush_every_n_steps=1",
+        "vc.enabled=false",
+        *[f"stage{i}.max_steps={STEPS}" for i in range(3)],
+        *[f"stage{i}.checkpoint_every=4" for i in range(3)],
+        "eval.episodes_per_task=3",
+        "eval.max_steps=40",
+        "eval.num_envs=2",
+        f"hydra.run.dir={job}",
+        f"hydra.sweep.dir={job}",
+        *extra,
+    ]
 
 
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
     # a session of its own: a trial that hangs is ended with everything it started
-    return subprocess.Popen([str(BIN / args[0]), *args[1:]], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=ENV, start_new_session=True)
+    return subprocess.Popen(
+        [str(BIN / args[0]), *args[1:]],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=ENV,
+        start_new_session=True,
+    )
 
 
 def finish(args: list[str], cwd: Path, timeout: float = 1200) -> tuple[int, str]:
@@ -103,8 +142,10 @@ def when_ready(kind: str, root: Path, target: str | None):
     if kind == "stage":
         return lambda: bool(list((root / "artifacts").glob(f".{target}-*.staging/checkpoints/last.ckpt")))
     if kind == "eval":
-        return lambda: any(p.stat().st_size for p in (root / "artifacts").glob(".eval-*/episodes.jsonl")) or \
-            any(p.stat().st_size for p in (root / "artifacts").glob("eval-*/episodes.jsonl"))
+        return lambda: (
+            any(p.stat().st_size for p in (root / "artifacts").glob(".eval-*/episodes.jsonl"))
+            or any(p.stat().st_size for p in (root / "artifacts").glob("eval-*/episodes.jsonl"))
+        )
     return lambda: True
 
 
@@ -125,10 +166,21 @@ def trial(name: str, kind: str, args_for, root: Path, sig: int, delay: float, ta
     except subprocess.TimeoutExpired:  # a hang: something it started outlived it (or it ignored the signal)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
-        return {"point": name, "signal": signal.Signals(sig).name, "killed": killed, "exit": "hung 600 s", "resumed": False,
-                "reused": False, "equal": False, "rerun exit": "-", "lost": "-"}
-    reached = {p.parent.parent.name.split("-")[0].lstrip("."): last_logged_step(p)
-               for p in (root / "artifacts").glob(".stage*.staging/csv/metrics.csv")}
+        return {
+            "point": name,
+            "signal": signal.Signals(sig).name,
+            "killed": killed,
+            "exit": "hung 600 s",
+            "resumed": False,
+            "reused": False,
+            "equal": False,
+            "rerun exit": "-",
+            "lost": "-",
+        }
+    reached = {
+        p.parent.parent.name.split("-")[0].lstrip("."): last_logged_step(p)
+        for p in (root / "artifacts").glob(".stage*.staging/csv/metrics.csv")
+    }
     code, out = finish(args_for(root), root)
     lost = []
     for summary in (root / "artifacts").glob("stage*/train_summary.json"):
@@ -136,10 +188,17 @@ def trial(name: str, kind: str, args_for, root: Path, sig: int, delay: float, ta
         key = summary.parent.name.split("-")[0]
         if s.get("resumed_from_step") is not None and key in reached:
             lost.append(max(0, reached[key] + 1 - s["resumed_from_step"]))
-    row = {"point": name, "signal": signal.Signals(sig).name, "killed": killed, "exit": proc.returncode,
-           "resumed": resumed(kind, out), "reused": reused(kind, out),
-           "equal": code == 0 and digest(outputs(kind, root)) == reference, "rerun exit": code,
-           "lost": ", ".join(f"{n} steps" for n in lost) or "-"}
+    row = {
+        "point": name,
+        "signal": signal.Signals(sig).name,
+        "killed": killed,
+        "exit": proc.returncode,
+        "resumed": resumed(kind, out),
+        "reused": reused(kind, out),
+        "equal": code == 0 and digest(outputs(kind, root)) == reference,
+        "rerun exit": code,
+        "lost": ", ".join(f"{n} steps" for n in lost) or "-",
+    }
     return row
 
 
@@ -177,9 +236,17 @@ def concurrent(root: Path, reference: str) -> dict:
     procs = [start(run_args(root / "store", root / "artifacts", root / f"job{i}"), root) for i in range(2)]
     outs = [p.communicate(timeout=1200)[0] for p in procs]
     trained = sum(o.count("training stage0") for o in outs)
-    return {"point": "two identical runs at once", "signal": "-", "killed": False, "exit": max(p.returncode for p in procs),
-            "resumed": False, "reused": trained == 1, "equal": digest(outputs("stage", root)) == reference,
-            "rerun exit": "-", "lost": f"stage0 trained {trained}x"}
+    return {
+        "point": "two identical runs at once",
+        "signal": "-",
+        "killed": False,
+        "exit": max(p.returncode for p in procs),
+        "resumed": False,
+        "reused": trained == 1,
+        "equal": digest(outputs("stage", root)) == reference,
+        "rerun exit": "-",
+        "lost": f"stage0 trained {trained}x",
+    }
 
 
 def bad_inputs(root: Path) -> list[dict]:
@@ -191,11 +258,14 @@ def bad_inputs(root: Path) -> list[dict]:
         case.mkdir(parents=True, exist_ok=True)
         before = set(case.rglob("*"))
         code, out = finish(run_args(OUT / "faults" / "base" / "store", case / "artifacts", case / "job", override), case, 300)
-        message = next((line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1] if out.strip() else "")
+        message = next(
+            (line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1] if out.strip() else ""
+        )
         left = sorted(str(p.relative_to(case)) for p in set(case.rglob("*")) - before)
         shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
-        rows.append({"input": override, "exit": code, "message": message[:140], "leftovers": shown or "none",
-                     "traceback": "Traceback" in out})
+        rows.append(
+            {"input": override, "exit": code, "message": message[:140], "leftovers": shown or "none", "traceback": "Traceback" in out}
+        )
     return rows
 
 
@@ -220,9 +290,14 @@ def planted_checkpoint(root: Path) -> dict:
     code, out = finish(args, root, 300)
     message = next((line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1])
     left = sorted(str(p.relative_to(root)) for p in set(root.rglob("*")) - before)
-    return {"input": "a planted last.ckpt (pickle payload)", "exit": code, "message": message[:140],
-            "leftovers": ", ".join(left[:3]) or "none", "traceback": "Traceback" in out,
-            "payload ran": marker.exists()}
+    return {
+        "input": "a planted last.ckpt (pickle payload)",
+        "exit": code,
+        "message": message[:140],
+        "leftovers": ", ".join(left[:3]) or "none",
+        "traceback": "Traceback" in out,
+        "payload ran": marker.exists(),
+    }
 
 
 def main() -> None:
@@ -242,13 +317,21 @@ def main() -> None:
     code, out = finish(run_args(base / "store", base / "artifacts", base / "job", evaluate=True), base)
     assert code == 0, out[-3000:]
     refs = {kind: digest(outputs(kind, base)) for kind in ("demos", "annotate", "stage", "eval")}
-    points = [("vista-demos", "demos", lambda r: demos_args(r / "store"), None),
-              ("vista-annotate", "annotate", lambda r: annotate_args(r / "store"), None),
-              *[(f"vista-run {k}", "stage", lambda r: run_args(r / "store", r / "artifacts", r / "job"), k)
-                for k in ("stage0", "stage1", "stage2")],
-              ("evaluation", "eval", lambda r: run_args(r / "store", r / "artifacts", r / "job", evaluate=True), None),
-              ("2-job multirun", "stage", lambda r: run_args(r / "store", r / "artifacts", r / "job", "-m",
-                                                              "eval.execute_horizon=4,8"), "stage1")]
+    points = [
+        ("vista-demos", "demos", lambda r: demos_args(r / "store"), None),
+        ("vista-annotate", "annotate", lambda r: annotate_args(r / "store"), None),
+        *[
+            (f"vista-run {k}", "stage", lambda r: run_args(r / "store", r / "artifacts", r / "job"), k)
+            for k in ("stage0", "stage1", "stage2")
+        ],
+        ("evaluation", "eval", lambda r: run_args(r / "store", r / "artifacts", r / "job", evaluate=True), None),
+        (
+            "2-job multirun",
+            "stage",
+            lambda r: run_args(r / "store", r / "artifacts", r / "job", "-m", "eval.execute_horizon=4,8"),
+            "stage1",
+        ),
+    ]
     rows = []
     for n in range(args.trials):
         name, kind, args_for, target = points[n % len(points)]
@@ -266,12 +349,22 @@ def main() -> None:
     bad_table = ["| " + " | ".join(bad_keys) + " |", "|" + "---|" * len(bad_keys)]
     bad_table += ["| " + " | ".join(str(r[k]).replace("|", "\\|") for k in bad_keys) + " |" for r in bad]
     equal = sum(r["equal"] for r in rows)
-    write_section("faults", "\n".join([
-        f"## Fault suite (`MUJOCO_GL=egl python benchmarks/faults.py --trials {args.trials} --seed {args.seed}`)\n",
-        f"{machine()}; {minutes:.0f} minutes. Kill trials: {equal}/{len(rows)} ended equal to the uninterrupted run "
-        f"(weights, shards' actions, track arrays and episode outcomes hashed).\n", *table, "",
-        f"Bad inputs to vista-run: {sum(r['exit'] == 2 and not r['traceback'] for r in bad)}/{len(bad)} exit 2 with one "
-        f"message and no traceback; the planted checkpoint's payload ran: {bad[-1]['payload ran']}.\n", *bad_table]) + "\n")
+    write_section(
+        "faults",
+        "\n".join(
+            [
+                f"## Fault suite (`MUJOCO_GL=egl python benchmarks/faults.py --trials {args.trials} --seed {args.seed}`)\n",
+                f"{machine()}; {minutes:.0f} minutes. Kill trials: {equal}/{len(rows)} ended equal to the uninterrupted run "
+                f"(weights, shards' actions, track arrays and episode outcomes hashed).\n",
+                *table,
+                "",
+                f"Bad inputs to vista-run: {sum(r['exit'] == 2 and not r['traceback'] for r in bad)}/{len(bad)} exit 2 with one "
+                f"message and no traceback; the planted checkpoint's payload ran: {bad[-1]['payload ran']}.\n",
+                *bad_table,
+            ]
+        )
+        + "\n",
+    )
 
 
 if __name__ == "__main__":

@@ -108,9 +108,15 @@ def run_stage(cfg, key: str, vla, store, batch: int, steps: int) -> dict:
     tokens = sum(timer.tokens) / len(timer.tokens)
     images = sum(timer.images) / len(timer.images)
     flops = step_flops(stage.name, vla, tokens, images)
-    return {"stage": stage.name, "batch": batch, "step_s": seconds, "tokens_per_s": tokens / seconds,
-            "samples_per_s": batch / seconds, "flops_per_step": flops,
-            "peak_gib": torch.cuda.max_memory_allocated() / 2**30 if torch.cuda.is_available() else None}
+    return {
+        "stage": stage.name,
+        "batch": batch,
+        "step_s": seconds,
+        "tokens_per_s": tokens / seconds,
+        "samples_per_s": batch / seconds,
+        "flops_per_step": flops,
+        "peak_gib": torch.cuda.max_memory_allocated() / 2**30 if torch.cuda.is_available() else None,
+    }
 
 
 def largest_batch(cfg, key, vla, store, steps: int, start: int) -> dict:
@@ -135,13 +141,29 @@ def check_model(name: str, steps: int, max_batch: int, device: str) -> list[dict
     if not (store / "stats.json").exists():
         write_synthetic_store(store, n_episodes=12, image_size=size, seed=0)
     trainer = ["trainer=gpu", "trainer.precision=bf16-mixed"] if device == "cuda" else ["trainer=cpu"]
-    overrides = ["profile=gpu", *trainer, f"model={name}", f"data.path={store}", "logger=csv", "vc.enabled=false",
-                 "trainer.progress_bar=none", "trainer.limit_val_batches=0", "trainer.enable_checkpointing=false",
-                 "data.val_fraction=0", "data.num_workers=4", f"tracks.path={OUT}/tracks_12x{size}", "tracks.segment_length=null",
-                 f"trainer.max_steps={steps}"]
+    overrides = [
+        "profile=gpu",
+        *trainer,
+        f"model={name}",
+        f"data.path={store}",
+        "logger=csv",
+        "vc.enabled=false",
+        "trainer.progress_bar=none",
+        "trainer.limit_val_batches=0",
+        "trainer.enable_checkpointing=false",
+        "data.val_fraction=0",
+        "data.num_workers=4",
+        f"tracks.path={OUT}/tracks_12x{size}",
+        "tracks.segment_length=null",
+        f"trainer.max_steps={steps}",
+    ]
     if name == "prismatic_tiny":
-        overrides += ["model/lora=all_linear", f"model.image_size={size}", "model.vision.featurizer.patch=14",
-                      "model.vision.fused_featurizer.patch=14"]
+        overrides += [
+            "model/lora=all_linear",
+            f"model.image_size={size}",
+            "model.vision.featurizer.patch=14",
+            "model.vision.fused_featurizer.patch=14",
+        ]
     if device == "cpu":
         overrides += ["model.dtype=float32"]
     cfg = compose(*overrides)
@@ -164,24 +186,32 @@ def check_model(name: str, steps: int, max_batch: int, device: str) -> list[dict
 
 
 def table(rows: list[dict], device_name: str, peak: float | None) -> str:
-    lines = ["## GPU check (`benchmarks/gpu_check.py`)\n", f"{device_name}; LoRA r=32 on every linear layer, bf16-mixed, "
-             f"{WARMUP} warm-up steps untimed; MFU against {peak / 1e12:.0f} TFLOP/s dense bf16.\n" if peak else
-             f"{device_name}; no bf16 peak known for it, so no MFU.\n",
-             "| model | stage | per-device batch | step (s) | tokens/s | samples/s | peak memory (GiB) | MFU |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## GPU check (`benchmarks/gpu_check.py`)\n",
+        f"{device_name}; LoRA r=32 on every linear layer, bf16-mixed, "
+        f"{WARMUP} warm-up steps untimed; MFU against {peak / 1e12:.0f} TFLOP/s dense bf16.\n"
+        if peak
+        else f"{device_name}; no bf16 peak known for it, so no MFU.\n",
+        "| model | stage | per-device batch | step (s) | tokens/s | samples/s | peak memory (GiB) | MFU |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         mfu = f"{100 * r['flops_per_step'] / r['step_s'] / peak:.1f}%" if peak else "-"
         mem = f"{r['peak_gib']:.1f}" if r["peak_gib"] is not None else "-"
-        lines.append(f"| {r['model']} | {r['key']} ({r['stage']}) | {r['batch']} | {r['step_s']:.3f} | {r['tokens_per_s']:.0f} | "
-                     f"{r['samples_per_s']:.1f} | {mem} | {mfu} |")
+        lines.append(
+            f"| {r['model']} | {r['key']} ({r['stage']}) | {r['batch']} | {r['step_s']:.3f} | {r['tokens_per_s']:.0f} | "
+            f"{r['samples_per_s']:.1f} | {mem} | {mfu} |"
+        )
     by_model = {}
     for r in rows:
         by_model.setdefault(r["model"], {})[r["key"]] = r
     for model, stages in by_model.items():
         if "stage0" in stages and "stage1" in stages:
             s0, s1 = stages["stage0"], stages["stage1"]
-            lines.append(f"\n{model}: Stage 1 step / Stage 0 step = {s1['step_s'] / s0['step_s']:.2f} "
-                         f"(at per-device batches {s1['batch']} and {s0['batch']}).")
+            lines.append(
+                f"\n{model}: Stage 1 step / Stage 0 step = {s1['step_s'] / s0['step_s']:.2f} "
+                f"(at per-device batches {s1['batch']} and {s0['batch']})."
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -43,17 +43,27 @@ def main() -> None:
         done = train_stage0(job, store, augment, workers)
         resumed = re.search(r"resumed at step (\d+)", done.stdout + done.stderr)
         equal = done.returncode == 0 and (job / "policy" / "model.safetensors").read_bytes() == reference[augment]
-        rows.append(f"| {position} | {KILLS[position]} | {augment} | {workers} | "
-                    f"{'SIGKILL' if killed.returncode == -signal.SIGKILL else killed.returncode} | "
-                    f"{resumed.group(1) if resumed else 'start'} | {done.returncode} | {'yes' if equal else '**no**'} |")
+        rows.append(
+            f"| {position} | {KILLS[position]} | {augment} | {workers} | "
+            f"{'SIGKILL' if killed.returncode == -signal.SIGKILL else killed.returncode} | "
+            f"{resumed.group(1) if resumed else 'start'} | {done.returncode} | {'yes' if equal else '**no**'} |"
+        )
     minutes = (time.perf_counter() - started) / 60
     equal = sum(r.endswith("| yes |") for r in rows)
-    write_section("kill_positions", "\n".join([
-        "## Deterministic kills (`python benchmarks/kill_positions.py`)\n",
-        f"{machine()}; {minutes:.0f} minutes. Stage 0, 12 steps of 8 samples (10 an epoch), a checkpoint every 2 "
-        f"steps. {equal}/{len(rows)} re-runs ended with the uninterrupted run's bytes.\n",
-        "| kill at step | position | augment | workers | killed | resumed from | re-run exit | same bytes |",
-        "|---|---|---|---|---|---|---|---|", *rows]) + "\n")
+    write_section(
+        "kill_positions",
+        "\n".join(
+            [
+                "## Deterministic kills (`python benchmarks/kill_positions.py`)\n",
+                f"{machine()}; {minutes:.0f} minutes. Stage 0, 12 steps of 8 samples (10 an epoch), a checkpoint every 2 "
+                f"steps. {equal}/{len(rows)} re-runs ended with the uninterrupted run's bytes.\n",
+                "| kill at step | position | augment | workers | killed | resumed from | re-run exit | same bytes |",
+                "|---|---|---|---|---|---|---|---|",
+                *rows,
+            ]
+        )
+        + "\n",
+    )
 
 
 if __name__ == "__main__":

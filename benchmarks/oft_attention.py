@@ -39,11 +39,27 @@ def run_one(attention: str, seed: int, steps: int, size: int) -> tuple[float, fl
     from vista_exp.train import build_trainer
 
     L.seed_everything(seed, workers=True, verbose=False)
-    cfg, vla, dm = tiny_stage0(size, "head=oft", f"head.attention={attention}", f"seed={seed}", f"trainer.max_steps={steps}",
-                               f"trainer.val_check_interval={steps}", "trainer.progress_bar=none", "vc.enabled=false",
-                               "logger.csv.enabled=false", "logger.wandb.enabled=false")
-    module = SFTModule(vla, cfg.stage.lr, cfg.stage.weight_decay, True, schedule=cfg.stage.schedule,
-                       warmup_steps=cfg.stage.warmup_steps, min_lr_ratio=cfg.stage.min_lr_ratio)
+    cfg, vla, dm = tiny_stage0(
+        size,
+        "head=oft",
+        f"head.attention={attention}",
+        f"seed={seed}",
+        f"trainer.max_steps={steps}",
+        f"trainer.val_check_interval={steps}",
+        "trainer.progress_bar=none",
+        "vc.enabled=false",
+        "logger.csv.enabled=false",
+        "logger.wandb.enabled=false",
+    )
+    module = SFTModule(
+        vla,
+        cfg.stage.lr,
+        cfg.stage.weight_decay,
+        True,
+        schedule=cfg.stage.schedule,
+        warmup_steps=cfg.stage.warmup_steps,
+        min_lr_ratio=cfg.stage.min_lr_ratio,
+    )
     trainer = build_trainer(cfg, OUT / "oft_attention" / f"{attention}_{seed}", steps)
     start = time.perf_counter()
     trainer.fit(module, dm)
@@ -60,12 +76,17 @@ def main() -> None:
     torch.set_num_threads(2)
     rows = {a: [train_one(a, s, args.steps, args.size) for s in args.seeds] for a in LAYOUTS}
     base = statistics.mean(r[1] for r in rows["causal_prefix"])
-    md = [f"## OFT attention layouts (`python benchmarks/oft_attention.py --steps {args.steps} --size {args.size} "
-          f"--seeds {' '.join(map(str, args.seeds))}`)", "",
-          f"The cpu profile's tiny model trained from scratch with `head=oft` for {args.steps} steps on 16 generated "
-          f"episodes at {args.size} px (batch {OmegaConf.load(ROOT / 'conf/profile/cpu.yaml').data.batch_size}), one run "
-          f"per seed; validation L1 of the one-pass prediction on normalized actions (lower is better); {machine()}.", "",
-          "| layout | val L1 per seed | mean | s per step | time vs causal_prefix |", "|---|---|---:|---:|---:|"]
+    md = [
+        f"## OFT attention layouts (`python benchmarks/oft_attention.py --steps {args.steps} --size {args.size} "
+        f"--seeds {' '.join(map(str, args.seeds))}`)",
+        "",
+        f"The cpu profile's tiny model trained from scratch with `head=oft` for {args.steps} steps on 16 generated "
+        f"episodes at {args.size} px (batch {OmegaConf.load(ROOT / 'conf/profile/cpu.yaml').data.batch_size}), one run "
+        f"per seed; validation L1 of the one-pass prediction on normalized actions (lower is better); {machine()}.",
+        "",
+        "| layout | val L1 per seed | mean | s per step | time vs causal_prefix |",
+        "|---|---|---:|---:|---:|",
+    ]
     for a in LAYOUTS:
         l1 = [r[0] for r in rows[a]]
         sec = statistics.mean(r[1] for r in rows[a])

@@ -27,12 +27,16 @@ def main() -> None:
     vla.eval()
     oft = rate(lambda: vla.predict(batch), args.calls)
     m = vla.n_action_tokens
-    md = [f"## Action-chunk latency, OFT against discrete (`python benchmarks/oft_latency.py --size {args.size}`)", "",
-          f"Tiny Llava at {args.size} px, one observation, H = {vla.horizon}, D = {vla.action_dim} ({m} action positions); "
-          f"{machine()}.", "",
-          "| head | ms per chunk | speed-up |", "|---|---:|---:|",
-          f"| discrete: {m} autoregressive steps with the KV cache | {1000 / discrete:.1f} | 1.0x |",
-          f"| OFT: one forward pass over [prompt, {m} placeholders] + MLP | {1000 / oft:.1f} | {oft / discrete:.1f}x |"]
+    md = [
+        f"## Action-chunk latency, OFT against discrete (`python benchmarks/oft_latency.py --size {args.size}`)",
+        "",
+        f"Tiny Llava at {args.size} px, one observation, H = {vla.horizon}, D = {vla.action_dim} ({m} action positions); {machine()}.",
+        "",
+        "| head | ms per chunk | speed-up |",
+        "|---|---:|---:|",
+        f"| discrete: {m} autoregressive steps with the KV cache | {1000 / discrete:.1f} | 1.0x |",
+        f"| OFT: one forward pass over [prompt, {m} placeholders] + MLP | {1000 / oft:.1f} | {oft / discrete:.1f}x |",
+    ]
     write_section("oft_latency", "\n".join(md) + "\n")
 
 

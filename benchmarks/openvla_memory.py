@@ -12,12 +12,21 @@ from common import ROOT, machine, tiny_stage0, write_section
 from omegaconf import OmegaConf
 
 GB = 2**30
-OPENVLA_7B = {"model_type": "openvla", "use_fused_vision_backbone": True, "arch_specifier": "no-align+fused-gelu-mlp",
-              "image_sizes": [224, 224], "timm_model_ids": ["vit_large_patch14_reg4_dinov2.lvd142m", "vit_so400m_patch14_siglip_224"],
-              "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000}}
+OPENVLA_7B = {
+    "model_type": "openvla",
+    "use_fused_vision_backbone": True,
+    "arch_specifier": "no-align+fused-gelu-mlp",
+    "image_sizes": [224, 224],
+    "timm_model_ids": ["vit_large_patch14_reg4_dinov2.lvd142m", "vit_so400m_patch14_siglip_224"],
+    "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000},
+}
 # (stage, what, global batch, GPUs) from the paper's appendix table (LIBERO); per-device batch = global / GPUs
-PAPER = [("sft", "Stage 0 (SFT)", 128, 8), ("track_dpo", "Stage 1 (track DPO)", 16, 4),
-         ("distill", "Stage 2 (distillation)", 96, 8), ("distill", "Stage 2, OFT student (CALVIN)", 64, 8)]
+PAPER = [
+    ("sft", "Stage 0 (SFT)", 128, 8),
+    ("track_dpo", "Stage 1 (track DPO)", 16, 4),
+    ("distill", "Stage 2 (distillation)", 96, 8),
+    ("distill", "Stage 2, OFT student (CALVIN)", 64, 8),
+]
 PROMPT_TOKENS = 24  # "In: What 8 step actions should the robot take to <a LIBERO task>?\nOut: " in Llama tokens, about
 
 
@@ -34,8 +43,10 @@ def seven_b_rows() -> list[str]:
     rows = []
     for stage, what, global_batch, gpus in PAPER:
         e = estimate(model, stage, global_batch // gpus, seq, lora("all_linear"), torch.bfloat16)
-        rows.append(f"| {what} | {global_batch} / {gpus} = {global_batch // gpus} | {e.parameters / GB:.1f} | {e.adapter / GB:.2f} | "
-                    f"{(e.gradients + e.optimizer) / GB:.2f} | {e.activations / GB:.1f} | {e.total / GB:.1f} |")
+        rows.append(
+            f"| {what} | {global_batch} / {gpus} = {global_batch // gpus} | {e.parameters / GB:.1f} | {e.adapter / GB:.2f} | "
+            f"{(e.gradients + e.optimizer) / GB:.2f} | {e.activations / GB:.1f} | {e.total / GB:.1f} |"
+        )
     return rows
 
 
@@ -55,24 +66,34 @@ def tiny_rows() -> list[str]:
         params = sum(p.numel() for n, p in named if "lora_" not in n) * 4
         adapter = sum(p.numel() for n, p in named if "lora_" in n) * 4
         e = estimate(plain, "sft", 8, seq, lora(name), torch.float32)
-        rows.append(f"| prismatic_tiny, LoRA {name}, SFT, batch 8 x {seq} tokens | {params} / {e.parameters} | "
-                    f"{adapter} / {e.adapter} | {activations} / {e.activations} | {e.activations / activations:.2f} |")
+        rows.append(
+            f"| prismatic_tiny, LoRA {name}, SFT, batch 8 x {seq} tokens | {params} / {e.parameters} | "
+            f"{adapter} / {e.adapter} | {activations} / {e.activations} | {e.activations / activations:.2f} |"
+        )
     return rows
 
 
 def main() -> None:
     torch.set_num_threads(2)
-    md = ["## OpenVLA-7B memory per device (`python benchmarks/openvla_memory.py`)", "",
-          "From the meta-device model, no weights: bf16 weights and activations, LoRA all_linear (r = 32) in float32 with "
-          "float32 gradients and Adam moments, no activation checkpointing; sequences of 1 + 256 patches + "
-          f"~{PROMPT_TOKENS} prompt tokens + 56 actions + </s>. Stage 1 counts two trained passes (chosen and rejected "
-          "without prefix sharing); the reference and the teacher keep nothing for backward. GiB.", "",
-          "| stage | per-device batch (global / GPUs) | parameters | adapter | grads + Adam | activations | total |",
-          "|---|---|---:|---:|---:|---:|---:|", *seven_b_rows(), "",
-          f"Measured against the estimate on prismatic_tiny (float32; bytes; activations = distinct tensors autograd "
-          f"saves in one training forward); {machine()}.", "",
-          "| model, stage | parameters measured / estimated | adapter measured / estimated | activations measured / estimated | estimate / measured |",
-          "|---|---:|---:|---:|---:|", *tiny_rows()]
+    md = [
+        "## OpenVLA-7B memory per device (`python benchmarks/openvla_memory.py`)",
+        "",
+        "From the meta-device model, no weights: bf16 weights and activations, LoRA all_linear (r = 32) in float32 with "
+        "float32 gradients and Adam moments, no activation checkpointing; sequences of 1 + 256 patches + "
+        f"~{PROMPT_TOKENS} prompt tokens + 56 actions + </s>. Stage 1 counts two trained passes (chosen and rejected "
+        "without prefix sharing); the reference and the teacher keep nothing for backward. GiB.",
+        "",
+        "| stage | per-device batch (global / GPUs) | parameters | adapter | grads + Adam | activations | total |",
+        "|---|---|---:|---:|---:|---:|---:|",
+        *seven_b_rows(),
+        "",
+        f"Measured against the estimate on prismatic_tiny (float32; bytes; activations = distinct tensors autograd "
+        f"saves in one training forward); {machine()}.",
+        "",
+        "| model, stage | parameters measured / estimated | adapter measured / estimated | activations measured / estimated | estimate / measured |",
+        "|---|---:|---:|---:|---:|",
+        *tiny_rows(),
+    ]
     write_section("openvla_memory", "\n".join(md) + "\n")
 
 

@@ -42,9 +42,13 @@ def main() -> None:
             opt.step()
 
         def naive(batch):
-            return vla.llava(input_ids=batch["input_ids"], pixel_values=batch["pixel_values"],
-                             attention_mask=batch["attention_mask"], labels=batch["labels"],
-                             position_ids=position_ids(batch["attention_mask"])).loss
+            return vla.llava(
+                input_ids=batch["input_ids"],
+                pixel_values=batch["pixel_values"],
+                attention_mask=batch["attention_mask"],
+                labels=batch["labels"],
+                position_ids=position_ids(batch["attention_mask"]),
+            ).loss
 
         bs = cfg.data.batch_size
         ours = rate(lambda: step(vla.loss), args.steps) * bs

@@ -45,9 +45,17 @@ def demos_per_minute(workers: int) -> float:
 
         shutil.rmtree(path)
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = hcompose(config_name="demos", overrides=[f"data.path={path}", "data.render_size=64", "demos.per_task=4",
-                                                        "demos.block=2", f"demos.workers={workers}",
-                                                        "data.tasks=[reach-v3,drawer-close-v3]"])
+        cfg = hcompose(
+            config_name="demos",
+            overrides=[
+                f"data.path={path}",
+                "data.render_size=64",
+                "demos.per_task=4",
+                "demos.block=2",
+                f"demos.workers={workers}",
+                "data.tasks=[reach-v3,drawer-close-v3]",
+            ],
+        )
     start = time.perf_counter()
     run(cfg)
     return 8 / ((time.perf_counter() - start) / 60)
@@ -65,12 +73,22 @@ def main() -> None:
             slow = steps_per_second(suite, task, size, False, steps)
             rows.append(f"| {suite} | {size} | {fast:.1f} | {slow:.1f} | {fast / slow:.2f}x |")
     demo = {w: demos_per_minute(w) for w in (1, 2)}
-    md = ["## Simulators (`MUJOCO_GL=egl python benchmarks/sim_speed.py`)", "", machine(), "",
-          "| adapter | px | steps/s, fast render | steps/s, simulator defaults | speed-up |", "|---|---:|---:|---:|---:|",
-          *rows, "",
-          "| demonstrations (Meta-World, 2 tasks x 4 episodes, 64 px, incl. process start) | episodes/min |", "|---|---:|",
-          *[f"| {w} process{'es' if w > 1 else ''} | {r:.1f} |" for w, r in demo.items()], "",
-          f"2 processes / 1 process: {demo[2] / demo[1]:.2f}x", ""]
+    md = [
+        "## Simulators (`MUJOCO_GL=egl python benchmarks/sim_speed.py`)",
+        "",
+        machine(),
+        "",
+        "| adapter | px | steps/s, fast render | steps/s, simulator defaults | speed-up |",
+        "|---|---:|---:|---:|---:|",
+        *rows,
+        "",
+        "| demonstrations (Meta-World, 2 tasks x 4 episodes, 64 px, incl. process start) | episodes/min |",
+        "|---|---:|",
+        *[f"| {w} process{'es' if w > 1 else ''} | {r:.1f} |" for w, r in demo.items()],
+        "",
+        f"2 processes / 1 process: {demo[2] / demo[1]:.2f}x",
+        "",
+    ]
     write_section("sim_speed", "\n".join(md))
 
 

@@ -30,9 +30,23 @@ def child(suite: str, method: str, num_envs: int) -> dict:
 
     libero = suite == "libero_spatial"
     tasks = SUITES[suite] or task_names(suite)[:num_envs]
-    job = EvalJob("none", suite, tasks[0], (0,), libero, 128, 4, 10, 10 if libero else 0,
-                  (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0), "env", False, None, 1,
-                  env_seed=0 if libero else None)
+    job = EvalJob(
+        "none",
+        suite,
+        tasks[0],
+        (0,),
+        libero,
+        128,
+        4,
+        10,
+        10 if libero else 0,
+        (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
+        "env",
+        False,
+        None,
+        1,
+        env_seed=0 if libero else None,
+    )
     start = time.perf_counter()
     vec = make_vector_env(job, num_envs, start_method=None if method == "forkserver" else method)
     vec.reset()
@@ -46,8 +60,7 @@ def child(suite: str, method: str, num_envs: int) -> dict:
 
 
 def measure(suite: str, method: str, num_envs: int) -> dict:
-    out = subprocess.run([sys.executable, __file__, "--child", suite, method, str(num_envs)], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, __file__, "--child", suite, method, str(num_envs)], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -68,16 +81,26 @@ def main() -> None:
         cells = {m: [measure(suite, m, n) for _ in range(args.repeats)] for m in ("spawn", "forkserver")}
         wall = {m: statistics.median(c["wall"] for c in cells[m]) for m in cells}
         cpu = {m: statistics.median(c["cpu"] for c in cells[m]) for m in cells}
-        rows.append(f"| {suite} | {n} | {wall['spawn']:.1f} | {cpu['spawn']:.1f} | {wall['forkserver']:.1f} | {cpu['forkserver']:.1f} | "
-                    f"{wall['spawn'] / wall['forkserver']:.2f}x |")
+        rows.append(
+            f"| {suite} | {n} | {wall['spawn']:.1f} | {cpu['spawn']:.1f} | {wall['forkserver']:.1f} | {cpu['forkserver']:.1f} | "
+            f"{wall['spawn'] / wall['forkserver']:.2f}x |"
+        )
         print(rows[-1], flush=True)
-    write_section("slot_startup", "\n".join([
-        f"## Simulator slots' start-up (`MUJOCO_GL=egl python benchmarks/slot_startup.py --num-envs {args.num_envs} "
-        f"--repeats {args.repeats}`)\n",
-        f"{machine()}; 128 px; from creating the vector env to one episode begun in every slot (simulator built, reset, "
-        f"first frame rendered); median of {args.repeats} fresh processes. CPU: the slots' and the server's CPU seconds.\n",
-        "| suite | slots | spawn: wall s | spawn: CPU s | forkserver: wall s | forkserver: CPU s | speed-up |",
-        "|---|---:|---:|---:|---:|---:|---:|", *rows]) + "\n")
+    write_section(
+        "slot_startup",
+        "\n".join(
+            [
+                f"## Simulator slots' start-up (`MUJOCO_GL=egl python benchmarks/slot_startup.py --num-envs {args.num_envs} "
+                f"--repeats {args.repeats}`)\n",
+                f"{machine()}; 128 px; from creating the vector env to one episode begun in every slot (simulator built, reset, "
+                f"first frame rendered); median of {args.repeats} fresh processes. CPU: the slots' and the server's CPU seconds.\n",
+                "| suite | slots | spawn: wall s | spawn: CPU s | forkserver: wall s | forkserver: CPU s | speed-up |",
+                "|---|---:|---:|---:|---:|---:|---:|",
+                *rows,
+            ]
+        )
+        + "\n",
+    )
 
 
 if __name__ == "__main__":

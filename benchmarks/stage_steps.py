@@ -67,6 +67,7 @@ def main() -> None:
         def loss():
             lp = module.logprobs(tracked)
             return dpo_loss(lp["pi_chosen"], lp["pi_rejected"], lp["ref_chosen"], lp["ref_rejected"], 0.1)[0]
+
         return loss
 
     shared, separate = TrackDPOModule(vla, 1e-5, prefix_sharing=True), TrackDPOModule(vla, 1e-5, prefix_sharing=False)
@@ -76,8 +77,12 @@ def main() -> None:
     parity = max((a[k] - b[k]).abs().max().item() for k in a)
     # interleave the timings so that drift on a shared machine hits every variant alike
     results = {name: [] for name in ("sft", "dpo_shared", "dpo_separate", "distill")}
-    fns = {"sft": lambda: vla.loss(tracked), "dpo_shared": dpo(shared), "dpo_separate": dpo(separate),
-           "distill": lambda: distill.losses({"plain": plain, "track": tracked})["loss"]}
+    fns = {
+        "sft": lambda: vla.loss(tracked),
+        "dpo_shared": dpo(shared),
+        "dpo_separate": dpo(separate),
+        "distill": lambda: distill.losses({"plain": plain, "track": tracked})["loss"],
+    }
     for _ in range(3):
         for name, fn in fns.items():
             results[name].append(1.0 / rate(lambda fn=fn: step(fn), max(1, args.steps // 3), warmup=1))
@@ -87,8 +92,14 @@ def main() -> None:
     vla.backbone = next_stage_adapter(vla.backbone, lora)  # Stage 2: Stage 1 merged, a new adapter
     stage2_bytes = param_bytes(vla)
     # the same count on a wider LM (1024 wide, 8 layers), where the r = 32 adapter is a smaller share
-    _, wide, _ = tiny_stage0(args.size, "model.text.hidden_size=1024", "model.text.intermediate_size=2752",
-                             "model.text.num_layers=8", "model.text.num_heads=8", "model.text.num_kv_heads=8")
+    _, wide, _ = tiny_stage0(
+        args.size,
+        "model.text.hidden_size=1024",
+        "model.text.intermediate_size=2752",
+        "model.text.num_layers=8",
+        "model.text.num_heads=8",
+        "model.text.num_kv_heads=8",
+    )
     wide0 = param_bytes(wide)
     wide.backbone = next_stage_adapter(wide.backbone, lora)
     wide1 = param_bytes(wide)

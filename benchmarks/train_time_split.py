@@ -49,10 +49,16 @@ def split(rows: dict[str, float]) -> list[tuple[str, float, bool]]:
     validation = total(rows, r"^\[Strategy\].*\.validation_step$") + total(rows, r"val_next$")
     vc = total(rows, r"^\[Callback\]VisualConditioningCallback\.")
     checkpoints = total(rows, r"^\[Callback\]StageCheckpoints\.")
-    parts = [("forward", forward, True), ("backward", backward, True), ("gradient clipping", clipping, True),
-             ("optimizer step (Adam, learning-rate schedule)", optimizer, True), ("waiting for data", data, False),
-             ("validation passes", validation, False), ("VC measurement at each validation", vc, False),
-             ("mid-stage checkpoints", checkpoints, False)]
+    parts = [
+        ("forward", forward, True),
+        ("backward", backward, True),
+        ("gradient clipping", clipping, True),
+        ("optimizer step (Adam, learning-rate schedule)", optimizer, True),
+        ("waiting for data", data, False),
+        ("validation passes", validation, False),
+        ("VC measurement at each validation", vc, False),
+        ("mid-stage checkpoints", checkpoints, False),
+    ]
     rest = rows["Total"] - sum(p[1] for p in parts)
     return parts + [("the rest (Lightning's loop, logging, start and end of fit)", rest, False)]
 
@@ -65,23 +71,40 @@ def main() -> None:
     store = bench_store(64, 128)
     run_dir = OUT / "train_time_split"
     shutil.rmtree(run_dir, ignore_errors=True)  # a checkpoint left by a cut-off run would resume it and time less
-    cmd = [str(BIN / "vista-train"), "profile=cpu", "logger=csv", f"data.path={store}", f"data.batch_size={args.batch}",
-           f"trainer.max_steps={args.steps}", "stage.checkpoint_every=200",  # as vista-run's stage0 on the cpu profile
-           "trainer.profiler=simple", "trainer.progress_bar=none", f"hydra.run.dir={run_dir}"]
+    cmd = [
+        str(BIN / "vista-train"),
+        "profile=cpu",
+        "logger=csv",
+        f"data.path={store}",
+        f"data.batch_size={args.batch}",
+        f"trainer.max_steps={args.steps}",
+        "stage.checkpoint_every=200",  # as vista-run's stage0 on the cpu profile
+        "trainer.profiler=simple",
+        "trainer.progress_bar=none",
+        f"hydra.run.dir={run_dir}",
+    ]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True)
     rows = profiler_rows(run_dir / "fit-profile.txt")
     parts = split(rows)
     whole = rows["Total"]
     kept = sum(s for _, s, changes in parts if not changes)
-    lines = [f"## Training time split (`python benchmarks/train_time_split.py --steps {args.steps} --batch {args.batch}`)", "",
-             f"{machine()}; `vista-train profile=cpu` (tiny model at 64 px, Stage 0 SFT, batch {args.batch}, {args.steps} steps, "
-             "validation with VC every 400 steps, a checkpoint every 200) with trainer.profiler=simple (Lightning's "
-             f"SimpleProfiler); fit took {whole:.0f} s.", "",
-             "| part | seconds | share | changes the weights |", "|---|---:|---:|---|"]
+    lines = [
+        f"## Training time split (`python benchmarks/train_time_split.py --steps {args.steps} --batch {args.batch}`)",
+        "",
+        f"{machine()}; `vista-train profile=cpu` (tiny model at 64 px, Stage 0 SFT, batch {args.batch}, {args.steps} steps, "
+        "validation with VC every 400 steps, a checkpoint every 200) with trainer.profiler=simple (Lightning's "
+        f"SimpleProfiler); fit took {whole:.0f} s.",
+        "",
+        "| part | seconds | share | changes the weights |",
+        "|---|---:|---:|---|",
+    ]
     lines += [f"| {name} | {s:.1f} | {100 * s / whole:.1f}% | {'yes' if changes else 'no'} |" for name, s, changes in parts]
-    lines += ["", f"Everything that leaves the trained weights unchanged is {100 * kept / whole:.1f}% of the stage: no setting "
-              "that keeps the result can take more than that off training."]
+    lines += [
+        "",
+        f"Everything that leaves the trained weights unchanged is {100 * kept / whole:.1f}% of the stage: no setting "
+        "that keeps the result can take more than that off training.",
+    ]
     write_section("train_time_split", "\n".join(lines) + "\n")
 
 

@@ -38,7 +38,7 @@ def main() -> None:
     def per_frame(fn) -> float:
         start = time.perf_counter()
         for i in range(args.frames):
-            fn({k: v[i:i + 1] for k, v in frames.items()}, torch.Generator().manual_seed(i))
+            fn({k: v[i : i + 1] for k, v in frames.items()}, torch.Generator().manual_seed(i))
         return (time.perf_counter() - start) / args.frames
 
     def naive(batch, gen):
@@ -76,21 +76,31 @@ def main() -> None:
     t_act = best_of(lambda: vla.act(images, tasks))
     t_apart, t_together = best_of(apart), best_of(together)
     m = vla.n_action_tokens
-    md = [f"## Visual conditioning per frame (`python benchmarks/visual_conditioning.py --size {args.size}`)", "",
-          f"Tiny Llava at {args.size} px, M = {m} action tokens, full-vocabulary KL; {args.frames} frames; {machine()}.", "",
-          "| method | s/frame | speed-up over naive |", "|---|---:|---:|",
-          f"| naive: 2 passes per position ({2 * m} passes) | {base:.3f} | 1.0x |",
-          f"| ours: one batched teacher-forced pass (clean + noised), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
-          f"| the same, {args.frames} frames batched | {batched:.3f} | {base / batched:.1f}x |", "",
-          f"Goal: at least 10x. {'Met' if base / ours >= 10 else 'NOT met'} one frame at a time. Both include sampling "
-          f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up.", "",
-          f"A policy query of an evaluation with VC recorded, {args.frames} observations in one batch (best of 3):", "",
-          "| query | s | VC's added cost over the chunks alone |", "|---|---:|---:|",
-          f"| chunks alone (act) | {t_act:.3f} | - |",
-          f"| chunks, then VC with its own prefix decoding | {t_apart:.3f} | {t_apart / t_act - 1:+.0%} |",
-          f"| chunks and VC in one decoding loop, clean and noised twins, no teacher-forced pass (act_and_measure) | "
-          f"{t_together:.3f} | {t_together / t_act - 1:+.0%} |", "",
-          f"Measuring in the chunks' loop: {t_apart / t_together:.2f}x faster per VC-recording query."]
+    md = [
+        f"## Visual conditioning per frame (`python benchmarks/visual_conditioning.py --size {args.size}`)",
+        "",
+        f"Tiny Llava at {args.size} px, M = {m} action tokens, full-vocabulary KL; {args.frames} frames; {machine()}.",
+        "",
+        "| method | s/frame | speed-up over naive |",
+        "|---|---:|---:|",
+        f"| naive: 2 passes per position ({2 * m} passes) | {base:.3f} | 1.0x |",
+        f"| ours: one batched teacher-forced pass (clean + noised), one frame at a time | {ours:.3f} | {base / ours:.1f}x |",
+        f"| the same, {args.frames} frames batched | {batched:.3f} | {base / batched:.1f}x |",
+        "",
+        f"Goal: at least 10x. {'Met' if base / ours >= 10 else 'NOT met'} one frame at a time. Both include sampling "
+        f"the {m}-token prefix from the clean image with the KV cache, which bounds the speed-up.",
+        "",
+        f"A policy query of an evaluation with VC recorded, {args.frames} observations in one batch (best of 3):",
+        "",
+        "| query | s | VC's added cost over the chunks alone |",
+        "|---|---:|---:|",
+        f"| chunks alone (act) | {t_act:.3f} | - |",
+        f"| chunks, then VC with its own prefix decoding | {t_apart:.3f} | {t_apart / t_act - 1:+.0%} |",
+        f"| chunks and VC in one decoding loop, clean and noised twins, no teacher-forced pass (act_and_measure) | "
+        f"{t_together:.3f} | {t_together / t_act - 1:+.0%} |",
+        "",
+        f"Measuring in the chunks' loop: {t_apart / t_together:.2f}x faster per VC-recording query.",
+    ]
     write_section("visual_conditioning", "\n".join(md) + "\n")
 
 

@@ -15,8 +15,9 @@ def test_encode_hand_computed_llama_vocab():
 def test_decode_hand_computed():
     tok = ActionTokenizer(vocab_size=32000)
     # id 31808 -> index 32000 - 31808 - 1 = 191 -> centre of [bins[191], bins[192]] = -1 + 383/255
-    np.testing.assert_allclose(tok.decode(np.array([31808, 31872, 31744, 31999])),
-                               [-1 + 383 / 255, 0.0, -1 + 509 / 255, -1 + 1 / 255], atol=1e-12)
+    np.testing.assert_allclose(
+        tok.decode(np.array([31808, 31872, 31744, 31999])), [-1 + 383 / 255, 0.0, -1 + 509 / 255, -1 + 1 / 255], atol=1e-12
+    )
     # ids below the action range clamp to the top bin centre, as OpenVLA's decode does
     np.testing.assert_allclose(tok.decode(np.array([0])), [-1 + 509 / 255])
 
@@ -44,18 +45,25 @@ def test_round_trip_within_one_bin():
 
 
 def _stats():
-    return ActionStats(q01=[0.0, -2.0, 3.0, 0.0], q99=[10.0, 2.0, 3.0, 1.0], min=[-1.0, -3.0, 3.0, 0.0],
-                       max=[11.0, 3.0, 3.0, 1.0], mean=[5, 0, 3, 0.5], std=[1, 1, 0, 0.5],
-                       num_transitions=10, num_episodes=1)
+    return ActionStats(
+        q01=[0.0, -2.0, 3.0, 0.0],
+        q99=[10.0, 2.0, 3.0, 1.0],
+        min=[-1.0, -3.0, 3.0, 0.0],
+        max=[11.0, 3.0, 3.0, 1.0],
+        mean=[5, 0, 3, 0.5],
+        std=[1, 1, 0, 0.5],
+        num_transitions=10,
+        num_episodes=1,
+    )
 
 
 def test_bounds_q99_hand_computed():
     n = Normalizer(_stats(), mask=[True, True, True, False])
     a = np.array([[5.0, 1.0, 3.0, 1.0], [10.0, -2.0, 3.0, 0.0], [12.0, -5.0, 3.0, 1.0]])
     out = n.normalize(a)
-    expected = np.array([[2 * 5 / (10 + 1e-8) - 1, 2 * 3 / (4 + 1e-8) - 1, 0.0, 1.0],
-                         [2 * 10 / (10 + 1e-8) - 1, -1.0, 0.0, 0.0],
-                         [1.0, -1.0, 0.0, 1.0]])  # clipped to [-1, 1]; constant dim -> 0; gripper untouched
+    expected = np.array(
+        [[2 * 5 / (10 + 1e-8) - 1, 2 * 3 / (4 + 1e-8) - 1, 0.0, 1.0], [2 * 10 / (10 + 1e-8) - 1, -1.0, 0.0, 0.0], [1.0, -1.0, 0.0, 1.0]]
+    )  # clipped to [-1, 1]; constant dim -> 0; gripper untouched
     np.testing.assert_allclose(out, expected, atol=1e-12)
 
 

@@ -18,16 +18,25 @@ TASKS = "[drawer-close-v3,window-open-v3]"
 
 def demos_cfg(path, *extra):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="demos", overrides=[f"data.path={path}", "data.render_size=128", "demos.per_task=1",
-                                                       "demos.block=1", "demos.workers=2", f"data.tasks={TASKS}",
-                                                       "demos.oracle=true", *extra])
+        return compose(
+            config_name="demos",
+            overrides=[
+                f"data.path={path}",
+                "data.render_size=128",
+                "demos.per_task=1",
+                "demos.block=1",
+                "demos.workers=2",
+                f"data.tasks={TASKS}",
+                "demos.oracle=true",
+                *extra,
+            ],
+        )
 
 
 def annotate_cfg(path, *extra):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         # the paper's thresholds, scaled from 256 px to these 128-px frames (1 px and 5 px)
-        return compose(config_name="annotate", overrides=[f"data.path={path}", "tracks.workers=1", "tracks.previews=2",
-                                                          *extra])
+        return compose(config_name="annotate", overrides=[f"data.path={path}", "tracks.workers=1", "tracks.previews=2", *extra])
 
 
 @pytest.fixture(scope="module")
@@ -86,17 +95,18 @@ def test_lk_against_the_oracle_on_a_real_demonstration(episode):
     frames, oracle = episode
     errors = []
     for start in (0, 16, 32):
-        seg = {k: v[start:start + 32] for k, v in oracle.items()}
+        seg = {k: v[start : start + 32] for k, v in oracle.items()}
         q = grid_queries()
-        truth, tv = SimOracleTracker()(frames[start:start + 32], q, seg)
-        lk, lv = LKTracker()(frames[start:start + 32], q)
+        truth, tv = SimOracleTracker()(frames[start : start + 32], q, seg)
+        lk, lv = LKTracker()(frames[start : start + 32], q)
         moving = np.abs(np.diff(truth, axis=1)).sum(-1).mean(1) > 0.3
         both = tv & lv & moving[:, None]
         both[:, 0] = False  # the query frame is exact by construction
         errors.append(np.linalg.norm(lk - truth, axis=-1)[both])
     err = np.concatenate(errors)
-    print(f"LK vs sim_oracle on moving points, Meta-World drawer-close at 128 px: median {np.median(err):.2f} px "
-          f"over {err.size} point-frames")
+    print(
+        f"LK vs sim_oracle on moving points, Meta-World drawer-close at 128 px: median {np.median(err):.2f} px over {err.size} point-frames"
+    )
     assert err.size > 50 and np.median(err) < 3.0
 
 
@@ -148,8 +158,15 @@ def test_track_and_paired_datasets_share_the_sample_code(oracle_store):
     run(annotate_cfg(oracle_store))
     from conftest import compose_cfg
 
-    cfg = compose_cfg("profile=smoke", f"data.path={oracle_store}", "data=metaworld_mt10", f"data.path={oracle_store}",
-                      "data.num_workers=0", "data.batch_size=2", "model.image_size=64")
+    cfg = compose_cfg(
+        "profile=smoke",
+        f"data.path={oracle_store}",
+        "data=metaworld_mt10",
+        f"data.path={oracle_store}",
+        "data.num_workers=0",
+        "data.batch_size=2",
+        "model.image_size=64",
+    )
     vla, _, _ = setup(cfg)
     store = open_store(cfg.data)
     tracks = TrackStore(oracle_store / "tracks" / "lk", store)
@@ -204,8 +221,7 @@ def test_sim_oracle_without_recorded_state_says_how_to_record_it(store_path):
     from vista_exp.tracking.annotate import run
 
     with pytest.raises(VistaError, match="demos.oracle=true"):
-        run(annotate_cfg(store_path, "data=synthetic", f"data.path={store_path}", "tracker=sim_oracle",
-                             "tracks.segment_length=null"))
+        run(annotate_cfg(store_path, "data=synthetic", f"data.path={store_path}", "tracker=sim_oracle", "tracks.segment_length=null"))
 
 
 @pytest.mark.parametrize("name,package", [("cotracker", "cotracker"), ("tapnext", "tapnet")])

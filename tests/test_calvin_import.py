@@ -10,19 +10,29 @@ from vista_exp.data.store import EpisodeStore
 from vista_exp.errors import VistaError
 
 # (first frame, last frame, instruction, task): the annotated windows of the fixture; the last is longer than 64
-WINDOWS = [(0, 9, "open the drawer", "open_drawer"), (5, 14, "push the red block to the left", "push_red_block_left"),
-           (20, 27, "turn on the led light", "turn_on_led"), (30, 99, "stack the blocks", "stack_block")]
+WINDOWS = [
+    (0, 9, "open the drawer", "open_drawer"),
+    (5, 14, "push the red block to the left", "push_red_block_left"),
+    (20, 27, "turn on the led light", "turn_on_led"),
+    (30, 99, "stack the blocks", "stack_block"),
+]
 
 
 def frame_arrays(i: int) -> dict:
     """The arrays of CALVIN's frame i, values derived from i so the test can check every one."""
     rng = np.random.default_rng(i)
-    return {"rgb_static": rng.integers(0, 255, (200, 200, 3), dtype=np.uint8),
-            "rgb_gripper": rng.integers(0, 255, (84, 84, 3), dtype=np.uint8),
-            "rgb_tactile": np.zeros((160, 120, 6), np.uint8), "depth_static": np.ones((200, 200), np.float32),
-            "depth_gripper": np.ones((84, 84), np.float32), "depth_tactile": np.zeros((160, 120, 2), np.float32),
-            "actions": rng.normal(size=7), "rel_actions": np.r_[np.clip(rng.normal(size=6), -1, 1), (-1.0) ** i],
-            "robot_obs": rng.normal(size=15), "scene_obs": rng.normal(size=24)}
+    return {
+        "rgb_static": rng.integers(0, 255, (200, 200, 3), dtype=np.uint8),
+        "rgb_gripper": rng.integers(0, 255, (84, 84, 3), dtype=np.uint8),
+        "rgb_tactile": np.zeros((160, 120, 6), np.uint8),
+        "depth_static": np.ones((200, 200), np.float32),
+        "depth_gripper": np.ones((84, 84), np.float32),
+        "depth_tactile": np.zeros((160, 120, 2), np.float32),
+        "actions": rng.normal(size=7),
+        "rel_actions": np.r_[np.clip(rng.normal(size=6), -1, 1), (-1.0) ** i],
+        "robot_obs": rng.normal(size=15),
+        "scene_obs": rng.normal(size=24),
+    }
 
 
 def write_calvin(root, split="training", frames=100):
@@ -32,9 +42,10 @@ def write_calvin(root, split="training", frames=100):
     for i in range(frames):
         np.savez_compressed(folder / f"episode_{i:07d}.npz", **frame_arrays(i))
     np.save(folder / "ep_start_end_ids.npy", np.array([[0, 49], [50, frames - 1]]))
-    ann = {"info": {"episodes": [], "indx": [(s, e) for s, e, _, _ in WINDOWS]},
-           "language": {"ann": [w[2] for w in WINDOWS], "task": [w[3] for w in WINDOWS],
-                        "emb": np.zeros((len(WINDOWS), 1, 384), np.float32)}}
+    ann = {
+        "info": {"episodes": [], "indx": [(s, e) for s, e, _, _ in WINDOWS]},
+        "language": {"ann": [w[2] for w in WINDOWS], "task": [w[3] for w in WINDOWS], "emb": np.zeros((len(WINDOWS), 1, 384), np.float32)},
+    }
     np.save(folder / "lang_annotations" / "auto_lang_ann.npy", ann, allow_pickle=True)
     return root
 
@@ -109,14 +120,31 @@ def test_data_calvin_abc_tracks_whole_windows_and_trains_in_epochs(tmp_path):
 
     bin_dir = Path(sys.executable).parent
     store = import_calvin(write_calvin(tmp_path / "calvin"), tmp_path / "store", progress=False)
-    annotate = subprocess.run([str(bin_dir / "vista-annotate"), "data=calvin_abc", f"data.path={store}",
-                               f"hydra.run.dir={tmp_path / 'annotate'}"], capture_output=True, text=True, timeout=600)
+    annotate = subprocess.run(
+        [str(bin_dir / "vista-annotate"), "data=calvin_abc", f"data.path={store}", f"hydra.run.dir={tmp_path / 'annotate'}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert annotate.returncode == 0, annotate.stderr[-2000:]
     meta = json.loads((store / "tracks" / "lk" / "meta.json").read_text())
     assert meta["settings"]["segment_length"] is None  # each window tracked whole
-    train = subprocess.run([str(bin_dir / "vista-train"), "profile=smoke", "data=calvin_abc", f"data.path={store}",
-                            "stage.epochs=0.1", "logger=csv", "trainer.progress_bar=none", "vc.enabled=false",
-                            f"hydra.run.dir={tmp_path / 'train'}"], capture_output=True, text=True, timeout=600)
+    train = subprocess.run(
+        [
+            str(bin_dir / "vista-train"),
+            "profile=smoke",
+            "data=calvin_abc",
+            f"data.path={store}",
+            "stage.epochs=0.1",
+            "logger=csv",
+            "trainer.progress_bar=none",
+            "vc.enabled=false",
+            f"hydra.run.dir={tmp_path / 'train'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert train.returncode == 0, train.stderr[-2000:]
     summary = json.loads((tmp_path / "train" / "train_summary.json").read_text())
     assert summary["steps"] == 3  # ceil(0.1 x 92 frames / batch 4)

@@ -19,8 +19,16 @@ def test_calvin_world_has_its_34_tasks_and_192_initial_scenes():
 
 def test_preconditions_and_effects():
     w = CALVIN_WORLD
-    state = {"led": 0, "lightbulb": 0, "slider": "right", "drawer": "closed", "red_block": "table",
-             "blue_block": "slider_left", "pink_block": "table", "grasped": 0}
+    state = {
+        "led": 0,
+        "lightbulb": 0,
+        "slider": "right",
+        "drawer": "closed",
+        "red_block": "table",
+        "blue_block": "slider_left",
+        "pink_block": "table",
+        "grasped": 0,
+    }
     assert w.next_states(state, "close_drawer") == []
     assert w.is_valid(state, ["open_drawer", "lift_red_block_table", "place_in_drawer", "turn_on_led", "move_slider_left"])
     # the blue block sits behind the door's left side: reachable only with the door slid right (it is)
@@ -82,6 +90,7 @@ def test_average_length_and_success_at_k_by_hand():
 
 # ----- playing chains in a real simulator: a LIBERO-90 scene, driven by the scripted planner
 
+
 @pytest.mark.slow
 def test_a_libero_scene_chain_keeps_the_scene_between_subtasks_and_counts_in_a_row():
     from vista_exp.envs.libero_chains import LiberoChainEnv
@@ -94,14 +103,16 @@ def test_a_libero_scene_chain_keeps_the_scene_between_subtasks_and_counts_in_a_r
         chains = sample_chains(env.world, n=3, length=3, seed=0)
         results = []
         for number, chain in enumerate(chains):
+
             def planner(task, instruction):
                 expert = env.expert(task, env.earlier)
                 return lambda image: expert({})
+
             result = play_chain(env, chain, number, planner, steps_per_subtask=360)
             results.append(result)
             assert len(result.successes) == (3 if all(result.successes) else result.length + 1)
             # no reset within a chain: what the done subtasks put in the basket is still there at the end
-            assert all(env.holds(t) for t in chain.tasks[:result.length])
+            assert all(env.holds(t) for t in chain.tasks[: result.length])
             assert all(s <= 360 for s in result.steps)
         lengths = [r.length for r in results]
         assert sum(lengths) > 0  # the planner does some subtasks, so the oracle is seen to say yes
@@ -121,8 +132,14 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
     from pathlib import Path
 
     vista_eval = Path(sys.executable).parent / "vista-eval"
-    args = [str(vista_eval), "eval=libero_chains", "policy=expert", "eval.chains=2", "eval.chain_length=2",
-            f"hydra.run.dir={tmp_path / 'run'}"]
+    args = [
+        str(vista_eval),
+        "eval=libero_chains",
+        "policy=expert",
+        "eval.chains=2",
+        "eval.chain_length=2",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     first = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
@@ -155,7 +172,16 @@ def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
     with pytest.raises(VistaError, match="calvin_env") as err:
         CalvinChainEnv(tmp_path)
     assert "git clone" in err.value.fix and "pip install -e ." in err.value.fix
-    proc = subprocess.run([str(Path(sys.executable).parent / "vista-eval"), "eval=calvin", "policy=expert",
-                           f"eval.dataset_path={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "vista-eval"),
+            "eval=calvin",
+            "policy=expert",
+            f"eval.dataset_path={tmp_path}",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "calvin_env" in proc.stderr + proc.stdout

@@ -34,10 +34,26 @@ def plant(path: Path, marker: Path) -> None:
 
 def vista_run(tmp_path: Path, store_path: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [str(BIN / "vista-run"), "profile=smoke", f"data.path={store_path}", f"pipeline.artifacts={tmp_path / 'artifacts'}",
-         "pipeline.evaluate=false", "pipeline.stages=[stage0]", "logger=csv", "vc.enabled=false", "stage0.max_steps=400",
-         "stage0.checkpoint_every=1", f"hydra.run.dir={tmp_path / 'job'}", *extra],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "WANDB_MODE": "offline"})
+        [
+            str(BIN / "vista-run"),
+            "profile=smoke",
+            f"data.path={store_path}",
+            f"pipeline.artifacts={tmp_path / 'artifacts'}",
+            "pipeline.evaluate=false",
+            "pipeline.stages=[stage0]",
+            "logger=csv",
+            "vc.enabled=false",
+            "stage0.max_steps=400",
+            "stage0.checkpoint_every=1",
+            f"hydra.run.dir={tmp_path / 'job'}",
+            *extra,
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
 
 
 @pytest.mark.slow
@@ -68,9 +84,21 @@ def test_vista_train_refuses_a_planted_checkpoint_in_its_output_folder(tmp_path,
     ckpt, marker = tmp_path / "job" / "checkpoints" / "last.ckpt", tmp_path / "pwned"
     ckpt.parent.mkdir(parents=True)
     plant(ckpt, marker)
-    done = subprocess.run([str(BIN / "vista-train"), "profile=smoke", f"data.path={store_path}", "logger=csv",
-                           "vc.enabled=false", f"hydra.run.dir={tmp_path / 'job'}"], cwd=tmp_path, capture_output=True,
-                          text=True, env={**os.environ, "WANDB_MODE": "offline"}, timeout=300)
+    done = subprocess.run(
+        [
+            str(BIN / "vista-train"),
+            "profile=smoke",
+            f"data.path={store_path}",
+            "logger=csv",
+            "vc.enabled=false",
+            f"hydra.run.dir={tmp_path / 'job'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "WANDB_MODE": "offline"},
+        timeout=300,
+    )
     assert done.returncode == 2 and not marker.exists(), done.stderr[-3000:]
     assert "is not a checkpoint this project wrote" in done.stderr and "Traceback" not in done.stderr
 

@@ -19,8 +19,9 @@ BIN = Path(sys.executable).parent
 def vista_train(tmp_path, *overrides, env=None):
     run_dir = tmp_path / "run"
     cmd = [str(BIN / "vista-train"), "profile=smoke", f"hydra.run.dir={run_dir}", *overrides]
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "WANDB_MODE": "offline", **(env or {})})
+    proc = subprocess.run(
+        cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env={**os.environ, "WANDB_MODE": "offline", **(env or {})}
+    )
     return proc, run_dir
 
 
@@ -55,8 +56,18 @@ def test_profiler_report_splits_the_stage_time(tmp_path, store_path, monkeypatch
 
 @pytest.mark.slow
 def test_module_entry_point_and_multirun(tmp_path, store_path):
-    cmd = [sys.executable, "-m", "vista_exp.train", "-m", "profile=smoke", "logger=csv", f"data.path={store_path}",
-           "stage.lr=1e-3,3e-4", f"hydra.sweep.dir={tmp_path / 'sweep'}", "trainer.max_steps=2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "vista_exp.train",
+        "-m",
+        "profile=smoke",
+        "logger=csv",
+        f"data.path={store_path}",
+        "stage.lr=1e-3,3e-4",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+        "trainer.max_steps=2",
+    ]
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for job in ("0", "1"):

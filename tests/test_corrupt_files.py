@@ -20,8 +20,15 @@ def policy(cfg, tmp_path_factory):
     """A smoke-profile Stage 0 policy folder (trained for a few steps)."""
     from vista_exp.train import run
 
-    c = OmegaConf.merge(cfg, {"output_dir": str(tmp_path_factory.mktemp("policy")), "trainer": {"max_steps": 2},
-                              "logger": {"wandb": {"enabled": False}}, "vc": {"enabled": False}})
+    c = OmegaConf.merge(
+        cfg,
+        {
+            "output_dir": str(tmp_path_factory.mktemp("policy")),
+            "trainer": {"max_steps": 2},
+            "logger": {"wandb": {"enabled": False}},
+            "vc": {"enabled": False},
+        },
+    )
     run(c)
     return c.output_dir + "/policy"
 
@@ -39,10 +46,14 @@ def truncate(path, keep: float = 0.5):
 
 STORE_CASES = {
     "truncated shard": (lambda root: truncate(sorted(root.glob("*.hdf5"))[0]), "is not a readable HDF5 shard"),
-    "random-bytes shard": (lambda root: (root / "zz.hdf5").write_bytes(np.random.default_rng(0).bytes(4096)),
-                           "is not a readable HDF5 shard"),
-    "foreign HDF5 shard": (lambda root: h5py.File(root / "zz.hdf5", "w").create_dataset("x", data=[1]).file.close(),
-                           "without the store's data/demo_<i> groups"),
+    "random-bytes shard": (
+        lambda root: (root / "zz.hdf5").write_bytes(np.random.default_rng(0).bytes(4096)),
+        "is not a readable HDF5 shard",
+    ),
+    "foreign HDF5 shard": (
+        lambda root: h5py.File(root / "zz.hdf5", "w").create_dataset("x", data=[1]).file.close(),
+        "without the store's data/demo_<i> groups",
+    ),
     "empty meta.json": (lambda root: (root / "meta.json").write_text(""), "meta.json' is empty"),
     "truncated meta.json": (lambda root: truncate(root / "meta.json"), "meta.json' is not valid JSON"),
     "foreign meta.json": (lambda root: (root / "meta.json").write_text("[1, 2]"), "is not a vista-episodes store"),

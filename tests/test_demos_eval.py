@@ -23,8 +23,18 @@ TASKS = "[reach-v3,drawer-close-v3]"
 
 def demos_cfg(path, *extra):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="demos", overrides=[f"data.path={path}", "data.render_size=32", "demos.per_task=2",
-                                                       "demos.block=1", "demos.workers=2", f"data.tasks={TASKS}", *extra])
+        return compose(
+            config_name="demos",
+            overrides=[
+                f"data.path={path}",
+                "data.render_size=32",
+                "demos.per_task=2",
+                "demos.block=1",
+                "demos.workers=2",
+                f"data.tasks={TASKS}",
+                *extra,
+            ],
+        )
 
 
 @pytest.fixture(scope="module")
@@ -77,10 +87,22 @@ def test_unknown_task_in_demos_is_refused(tmp_path):
 def mw_policy(mw_store, tmp_path_factory) -> Path:
     """A smoke policy trained through vista-train on the Meta-World store."""
     run = tmp_path_factory.mktemp("mw_train") / "train"
-    train = subprocess.run([str(BIN / "vista-train"), "experiment=metaworld_demo", "profile=smoke", "logger=csv",
-                            f"data.path={mw_store}", f"data.tasks={TASKS}", "data.render_size=32",
-                            f"hydra.run.dir={run}"], capture_output=True, text=True,
-                           env={**os.environ, "WANDB_MODE": "offline"}, timeout=300)
+    train = subprocess.run(
+        [
+            str(BIN / "vista-train"),
+            "experiment=metaworld_demo",
+            "profile=smoke",
+            "logger=csv",
+            f"data.path={mw_store}",
+            f"data.tasks={TASKS}",
+            "data.render_size=32",
+            f"hydra.run.dir={run}",
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "WANDB_MODE": "offline"},
+        timeout=300,
+    )
     assert train.returncode == 0, train.stderr[-3000:]
     return run / "policy"
 
@@ -90,9 +112,20 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
     env = {**os.environ, "WANDB_MODE": "offline"}
     info = json.loads((mw_policy / "policy.json").read_text())["data"]
     assert info["suite"] == "metaworld_mt10" and info["tasks"] == ["reach-v3", "drawer-close-v3"]
-    ev = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.episodes_per_task=1",
-                         "eval.max_steps=12", "eval.blind_baseline=true", f"hydra.run.dir={tmp_path / 'eval'}"],
-                        capture_output=True, text=True, env=env, timeout=300)
+    ev = subprocess.run(
+        [
+            str(BIN / "vista-eval"),
+            f"policy={mw_policy}",
+            "eval.episodes_per_task=1",
+            "eval.max_steps=12",
+            "eval.blind_baseline=true",
+            f"hydra.run.dir={tmp_path / 'eval'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert ev.returncode == 0, ev.stderr[-3000:]
     res = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert 0.0 <= res["success_rate"] <= 1.0 and set(res["per_task"]) == {"reach-v3", "drawer-close-v3"}
@@ -100,9 +133,18 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
     assert all(e["steps"] <= 12 for e in res["episodes"])
     assert "| **mean** |" in (tmp_path / "eval" / "results.md").read_text()
     assert sorted(p.name for p in (tmp_path / "eval" / "videos").iterdir()) == [
-        "drawer-close-v3.mp4", "drawer-close-v3_blind.mp4", "reach-v3.mp4", "reach-v3_blind.mp4"]
-    bad = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.suite=libero_spatial",
-                          f"hydra.run.dir={tmp_path / 'eval2'}"], capture_output=True, text=True, env=env, timeout=300)
+        "drawer-close-v3.mp4",
+        "drawer-close-v3_blind.mp4",
+        "reach-v3.mp4",
+        "reach-v3_blind.mp4",
+    ]
+    bad = subprocess.run(
+        [str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.suite=libero_spatial", f"hydra.run.dir={tmp_path / 'eval2'}"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert bad.returncode == 2 and "takes 7" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -113,9 +155,19 @@ def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, workers):
     import time
 
     start = time.monotonic()
-    ev = subprocess.run([str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.episodes_per_task=2", f"eval.workers={workers}",
-                         f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True, timeout=120,
-                        env={**os.environ, "WANDB_MODE": "offline", "MUJOCO_GL": "glx"})
+    ev = subprocess.run(
+        [
+            str(BIN / "vista-eval"),
+            f"policy={mw_policy}",
+            "eval.episodes_per_task=2",
+            f"eval.workers={workers}",
+            f"hydra.run.dir={tmp_path / 'eval'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "WANDB_MODE": "offline", "MUJOCO_GL": "glx"},
+    )
     assert ev.returncode == 2 and "MUJOCO_GL='glx' is not an offscreen rendering backend" in ev.stderr, ev.stderr[-2000:]
     assert "Traceback" not in ev.stderr and time.monotonic() - start < 60
     assert not (tmp_path / "eval").exists()

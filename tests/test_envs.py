@@ -43,11 +43,11 @@ def test_metaworld_seed_whose_first_draw_the_task_rejects_resets_with_its_redraw
     with make_env("metaworld_mt10", "reach-v3", image_size=32) as env:
         space = env._env._random_reset_space
         first = np.random.default_rng(seed).uniform(space.low, space.high, size=space.low.size)
-        assert np.linalg.norm(first[:2] - first[3:5]) < 0.15           # the case this test is about
+        assert np.linalg.norm(first[:2] - first[3:5]) < 0.15  # the case this test is about
         vec = env.random_init_state(seed)
         assert np.linalg.norm(vec[:2] - vec[3:5]) >= 0.15 and not np.array_equal(vec, first)
         np.testing.assert_array_equal(vec, env.random_init_state(seed))  # still a function of the seed
-        obs = env.reset(seed=seed)                                      # returns (it used to spin here)
+        obs = env.reset(seed=seed)  # returns (it used to spin here)
         np.testing.assert_allclose(env._env._target_pos, vec[3:], atol=1e-9)
         # a seed the task accepts at once keeps the plain first draw (stores made before stay valid)
         ok = np.random.default_rng(seed + 1).uniform(space.low, space.high, size=space.low.size)
@@ -66,9 +66,22 @@ def test_metaworld_expert_solves_a_seeded_episode(task):
 @pytest.mark.slow
 def test_evaluation_loop_with_rhc_reaches_success_on_metaworld(tmp_path):
     with make_env("metaworld_mt10", "drawer-close-v3", image_size=32) as env:
-        job = EvalJob(policy="expert", suite="metaworld_mt10", task="drawer-close-v3", seeds=(10**9, 10**9 + 1),
-                      init_states=False, render_size=32, execute_horizon=4, max_steps=300, wait_steps=0,
-                      wait_action=(0.0, 0.0, 0.0, -1.0), gripper="env", blind=False, video_dir=str(tmp_path), threads=1)
+        job = EvalJob(
+            policy="expert",
+            suite="metaworld_mt10",
+            task="drawer-close-v3",
+            seeds=(10**9, 10**9 + 1),
+            init_states=False,
+            render_size=32,
+            execute_horizon=4,
+            max_steps=300,
+            wait_steps=0,
+            wait_action=(0.0, 0.0, 0.0, -1.0),
+            gripper="env",
+            blind=False,
+            video_dir=str(tmp_path),
+            threads=1,
+        )
         results = rollout_episodes(env, ExpertChunkPolicy(env, horizon=8), job)
     summary = summarize(results)
     assert summary["success_rate"] > 0 and summary["per_task"]["drawer-close-v3"]["episodes"] == 2
@@ -140,6 +153,7 @@ def test_wilson_interval_hand_values():
 def test_skipping_unobserved_renders_changes_no_frame_and_no_state(suite):
     """step(render=False) skips only the camera images: the frames rendered every 4th step (where a policy
     with RHC 8-4 looks) and every state equal those of a run that renders each step."""
+
     def play(lazy: bool):
         task = task_names(suite)[0]
         env = make_env(suite, task, image_size=48, **({"seed": 0} if suite.startswith("libero") else {}))

@@ -26,12 +26,14 @@ def tree(root: Path) -> list[str]:
 
 def command(tmp_path, name, *overrides, env=None, timeout=120):
     start = time.monotonic()
-    proc = subprocess.run([str(BIN / name), *overrides], cwd=tmp_path, capture_output=True, text=True, timeout=timeout,
-                          env={**ENV, **(env or {})})
+    proc = subprocess.run(
+        [str(BIN / name), *overrides], cwd=tmp_path, capture_output=True, text=True, timeout=timeout, env={**ENV, **(env or {})}
+    )
     return proc, time.monotonic() - start
 
 
 # --- the snapshot rule ---------------------------------------------------------------------------------
+
 
 def test_undo_in_an_existing_folder_removes_only_new_entries(tmp_path):
     user = tmp_path / "user"
@@ -65,6 +67,7 @@ def test_undo_keeps_a_new_parent_that_another_job_filled(tmp_path):
 
 # --- commands: the job folder ----------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_a_user_error_keeps_an_existing_run_folder_and_its_files(tmp_path):
     user = tmp_path / "mine"
@@ -77,8 +80,9 @@ def test_a_user_error_keeps_an_existing_run_folder_and_its_files(tmp_path):
 
 @pytest.mark.slow
 def test_a_user_error_leaves_nothing_of_a_new_run_folder_or_the_default_layout(tmp_path):
-    proc, _ = command(tmp_path, "vista-train", "profile=smoke", f"data.path={tmp_path / 'absent'}",
-                      f"hydra.run.dir={tmp_path / 'new' / 'deep' / 'run'}")
+    proc, _ = command(
+        tmp_path, "vista-train", "profile=smoke", f"data.path={tmp_path / 'absent'}", f"hydra.run.dir={tmp_path / 'new' / 'deep' / 'run'}"
+    )
     assert proc.returncode == 2
     (tmp_path / "outputs").mkdir()  # the default layout outputs/<date>/<time>, its root already there
     proc, _ = command(tmp_path, "vista-train", "profile=smoke", f"data.path={tmp_path / 'absent'}")
@@ -88,13 +92,21 @@ def test_a_user_error_leaves_nothing_of_a_new_run_folder_or_the_default_layout(t
 
 @pytest.mark.slow
 def test_a_user_error_in_a_multirun_leaves_no_sweep_folder(tmp_path, store_path):
-    proc, _ = command(tmp_path, "vista-train", "-m", "profile=smoke", f"data.path={tmp_path / 'absent'}", "stage.lr=1e-3,1e-4",
-                      f"hydra.sweep.dir={tmp_path / 'sweeps' / 's1'}")
+    proc, _ = command(
+        tmp_path,
+        "vista-train",
+        "-m",
+        "profile=smoke",
+        f"data.path={tmp_path / 'absent'}",
+        "stage.lr=1e-3,1e-4",
+        f"hydra.sweep.dir={tmp_path / 'sweeps' / 's1'}",
+    )
     assert proc.returncode == 2 and "does not exist" in proc.stderr
     assert tree(tmp_path) == []
 
 
 # --- worker pools ------------------------------------------------------------------------------------------
+
 
 def write_then_die(job):
     """A worker that leaves a half-written atomic temporary and is killed (SIGKILL) or fails (a VistaError)."""
@@ -114,8 +126,7 @@ def test_a_killed_worker_ends_the_pool_with_its_signal_and_no_temporary(tmp_path
     (tmp_path / ".old.x.tmp").write_text("a temporary from before this run")
     start = time.monotonic()
     with pytest.raises(VistaError, match="a worker process died \\(killed by signal SIGKILL\\) while running a test job"):
-        list(map_in_workers(write_then_die, [(str(tmp_path), "kill"), (str(tmp_path), "sleep")], workers, "test job",
-                            [tmp_path]))
+        list(map_in_workers(write_then_die, [(str(tmp_path), "kill"), (str(tmp_path), "sleep")], workers, "test job", [tmp_path]))
     assert time.monotonic() - start < 30
     assert sorted(p.name for p in tmp_path.iterdir()) == [".old.x.tmp", "mine.tmp"]
 
@@ -165,8 +176,16 @@ DEMOS = ["data.tasks=[reach-v3,drawer-close-v3]", "data.render_size=32", "demos.
 @pytest.mark.parametrize("workers", [1, 2])
 def test_demos_worker_error_ends_within_seconds(tmp_path, workers):
     # the parent never starts a simulator: the backend is first checked inside a worker
-    proc, seconds = command(tmp_path, "vista-demos", *DEMOS, f"demos.workers={workers}", f"data.path={tmp_path / 'store'}",
-                            f"hydra.run.dir={tmp_path / 'log'}", env={"MUJOCO_GL": "glx"}, timeout=60)
+    proc, seconds = command(
+        tmp_path,
+        "vista-demos",
+        *DEMOS,
+        f"demos.workers={workers}",
+        f"data.path={tmp_path / 'store'}",
+        f"hydra.run.dir={tmp_path / 'log'}",
+        env={"MUJOCO_GL": "glx"},
+        timeout=60,
+    )
     assert proc.returncode == 2 and "MUJOCO_GL='glx' is not an offscreen rendering backend" in proc.stderr, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr and seconds < 45
     assert tree(tmp_path) == []  # neither the store nor the log folder this command created
@@ -181,10 +200,24 @@ def test_demos_worker_killed_by_a_file_size_limit_leaves_no_temporary(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (200 * 1024, 200 * 1024))
 
     start = time.monotonic()
-    proc = subprocess.run([str(BIN / "vista-demos"), *DEMOS[:1], "data.render_size=64", "demos.per_task=2", "demos.block=2",
-                           "demos.workers=2", f"data.path={tmp_path / 'store'}", f"hydra.run.dir={tmp_path / 'log'}"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=120, env={**ENV, "MUJOCO_GL": "egl"},
-                          preexec_fn=limit)
+    proc = subprocess.run(
+        [
+            str(BIN / "vista-demos"),
+            *DEMOS[:1],
+            "data.render_size=64",
+            "demos.per_task=2",
+            "demos.block=2",
+            "demos.workers=2",
+            f"data.path={tmp_path / 'store'}",
+            f"hydra.run.dir={tmp_path / 'log'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**ENV, "MUJOCO_GL": "egl"},
+        preexec_fn=limit,
+    )
     assert proc.returncode != 0 and time.monotonic() - start < 100
     assert "a worker process died" in proc.stderr or "File too large" in proc.stderr, proc.stderr[-2000:]
     assert not list(tmp_path.rglob("*.tmp")) and not (tmp_path / "store").exists()
@@ -204,9 +237,18 @@ def damaged_store(tmp_path, store_path) -> Path:
 @pytest.mark.parametrize("workers", [1, 2])
 def test_annotate_worker_error_ends_within_seconds(tmp_path, store_path, workers):
     root = damaged_store(tmp_path, store_path)
-    proc, seconds = command(tmp_path, "vista-annotate", "data=synthetic", f"data.path={root}", f"tracks.workers={workers}",
-                            f"tracks.path={tmp_path / 'tracks'}", "tracks.segment_length=8", "tracks.segment_stride=4",
-                            f"hydra.run.dir={tmp_path / 'log'}", timeout=120)
+    proc, seconds = command(
+        tmp_path,
+        "vista-annotate",
+        "data=synthetic",
+        f"data.path={root}",
+        f"tracks.workers={workers}",
+        f"tracks.path={tmp_path / 'tracks'}",
+        "tracks.segment_length=8",
+        "tracks.segment_stride=4",
+        f"hydra.run.dir={tmp_path / 'log'}",
+        timeout=120,
+    )
     assert proc.returncode == 2 and "demo_3" in proc.stderr and "has no readable 'image' images" in proc.stderr, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr and seconds < 60
     assert not (tmp_path / "log").exists() and not list(tmp_path.rglob("*.tmp"))
@@ -221,7 +263,7 @@ def test_processes_spawned_with_main_hidden_do_not_import_the_commands_main(tmp_
     marker = tmp_path / "imported"
     script.write_text(
         "import multiprocessing as mp, pathlib, sys\n"
-        f"pathlib.Path({str(marker)!r}).open('a').write('x')\n"   # runs once per import of this file
+        f"pathlib.Path({str(marker)!r}).open('a').write('x')\n"  # runs once per import of this file
         "from vista_exp.workers import main_module_hidden\n"
         "if __name__ == '__main__':\n"
         "    ctx = mp.get_context('spawn')\n"
@@ -231,8 +273,9 @@ def test_processes_spawned_with_main_hidden_do_not_import_the_commands_main(tmp_
         "            p.start()\n"
         "        p.join()\n"
         "    main = sys.modules['__main__']\n"
-        "    print(main.__file__ == __file__, main.__spec__ is None)\n")
+        "    print(main.__file__ == __file__, main.__spec__ is None)\n"
+    )
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert marker.read_text() == "xx"    # the parent, then the unhidden child only
+    assert marker.read_text() == "xx"  # the parent, then the unhidden child only
     assert proc.stdout.split()[-2:] == ["True", "True"]

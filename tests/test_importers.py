@@ -22,7 +22,7 @@ def frames(rng, T, size=16):
 def actions_with_noop(rng, T):
     a = rng.uniform(-1, 1, (T, 7)).astype(np.float32)
     a[:, -1] = np.sign(a[:, -1])
-    a[2, :6] = 0.0          # a no-op: no motion and the gripper as in the step before
+    a[2, :6] = 0.0  # a no-op: no motion and the gripper as in the step before
     a[2, 6] = a[1, 6]
     return a
 
@@ -65,15 +65,19 @@ def test_rlds_round_trip_and_openvla_gripper(tmp_path):
         a[2, :6] = 0.3  # OpenVLA's RLDS already has no no-ops
         png = [cv2.imencode(".png", x[:, :, ::-1])[1].tobytes() for x in img]
         episodes.append((img, a))
-        ex = {"steps/observation/image": png, "steps/observation/wrist_image": png,
-              "steps/observation/state": rng.normal(size=T * 8).astype(np.float32),
-              "steps/action": a.reshape(-1), "steps/language_instruction": [b"put the bowl on the plate"] * T,
-              "steps/is_first": np.eye(1, T, 0, dtype=np.int64)[0], "steps/reward": np.zeros(T, np.float32),
-              "episode_metadata/file_path": [b"/data/libero_spatial/put_the_bowl_on_the_plate_demo.hdf5"]}
+        ex = {
+            "steps/observation/image": png,
+            "steps/observation/wrist_image": png,
+            "steps/observation/state": rng.normal(size=T * 8).astype(np.float32),
+            "steps/action": a.reshape(-1),
+            "steps/language_instruction": [b"put the bowl on the plate"] * T,
+            "steps/is_first": np.eye(1, T, 0, dtype=np.int64)[0],
+            "steps/reward": np.zeros(T, np.float32),
+            "episode_metadata/file_path": [b"/data/libero_spatial/put_the_bowl_on_the_plate_demo.hdf5"],
+        }
         records = encode_example(ex)
         write_records(src / f"libero_spatial-train.tfrecord-0000{T % 2}-of-00002", [records])
-    out = import_run("rlds", str(tmp_path / "libero_spatial_no_noops"), str(tmp_path / "store"), gripper="openvla",
-                     wrist=True)
+    out = import_run("rlds", str(tmp_path / "libero_spatial_no_noops"), str(tmp_path / "store"), gripper="openvla", wrist=True)
     store = EpisodeStore(out)
     assert len(store) == 2 and store.cameras == ["image", "wrist"] and store.meta["gripper"] == "openvla"
     by_len = {store.lengths[i]: i for i in range(2)}
@@ -93,11 +97,19 @@ def write_lerobot(root, as_video: bool, data_path: str = "data/chunk-{episode_ch
     rng = np.random.default_rng(2)
     (root / "meta").mkdir(parents=True)
     key = "observation.images.image"
-    info = {"codebase_version": "v2.1", "fps": 10, "chunks_size": 1000, "total_episodes": 2,
-            "data_path": data_path,
-            "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4",
-            "features": {key: {"dtype": "video" if as_video else "image", "shape": [32, 32, 3]},
-                         "action": {"dtype": "float32", "shape": [7]}, "observation.state": {"dtype": "float32", "shape": [8]}}}
+    info = {
+        "codebase_version": "v2.1",
+        "fps": 10,
+        "chunks_size": 1000,
+        "total_episodes": 2,
+        "data_path": data_path,
+        "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4",
+        "features": {
+            key: {"dtype": "video" if as_video else "image", "shape": [32, 32, 3]},
+            "action": {"dtype": "float32", "shape": [7]},
+            "observation.state": {"dtype": "float32", "shape": [8]},
+        },
+    }
     (root / "meta" / "info.json").write_text(json.dumps(info))
     (root / "meta" / "tasks.jsonl").write_text('{"task_index": 0, "task": "open the drawer"}\n')
     eps = []
@@ -105,9 +117,14 @@ def write_lerobot(root, as_video: bool, data_path: str = "data/chunk-{episode_ch
         img = np.repeat(np.repeat(rng.integers(0, 255, (T, 4, 4, 3), dtype=np.uint8), 8, 1), 8, 2)
         a = rng.uniform(-1, 1, (T, 7)).astype(np.float32)
         eps.append((img, a))
-        cols = {"action": a.tolist(), "observation.state": rng.normal(size=(T, 8)).tolist(),
-                "episode_index": [idx] * T, "frame_index": list(range(T)), "task_index": [0] * T,
-                "timestamp": [t / 10 for t in range(T)]}
+        cols = {
+            "action": a.tolist(),
+            "observation.state": rng.normal(size=(T, 8)).tolist(),
+            "episode_index": [idx] * T,
+            "frame_index": list(range(T)),
+            "task_index": [0] * T,
+            "timestamp": [t / 10 for t in range(T)],
+        }
         if as_video:
             vdir = root / "videos" / "chunk-000" / key
             vdir.mkdir(parents=True, exist_ok=True)
@@ -119,8 +136,9 @@ def write_lerobot(root, as_video: bool, data_path: str = "data/chunk-{episode_ch
             cols[key] = [{"bytes": cv2.imencode(".png", x[:, :, ::-1])[1].tobytes(), "path": None} for x in img]
         (root / "data" / "chunk-000").mkdir(parents=True, exist_ok=True)
         pq.write_table(pa.table(cols), root / "data" / "chunk-000" / f"episode_{idx:06d}.parquet")
-    (root / "meta" / "episodes.jsonl").write_text("".join(json.dumps({"episode_index": i, "tasks": ["open the drawer"],
-                                                                      "length": len(e[1])}) + "\n" for i, e in enumerate(eps)))
+    (root / "meta" / "episodes.jsonl").write_text(
+        "".join(json.dumps({"episode_index": i, "tasks": ["open the drawer"], "length": len(e[1])}) + "\n" for i, e in enumerate(eps))
+    )
     return eps
 
 
@@ -207,9 +225,11 @@ def test_libero_replay_keeps_a_successful_demo_and_drops_a_perturbed_one(tmp_pat
     src = tmp_path / "libero_spatial"
     src.mkdir()
     frames_ = np.stack(images)
-    write_libero_demo_file(src / f"{task}_demo.hdf5", env, [
-        (np.stack(states), np.insert(frames_, 5, frames_[4], axis=0), with_noop),
-        (np.stack(states), frames_, perturbed)])
+    write_libero_demo_file(
+        src / f"{task}_demo.hdf5",
+        env,
+        [(np.stack(states), np.insert(frames_, 5, frames_[4], axis=0), with_noop), (np.stack(states), frames_, perturbed)],
+    )
     out = import_run("libero-hdf5", str(src), str(tmp_path / "replayed"), replay=Replay(image_size=32))
     store = EpisodeStore(out)
     assert len(store) == 1 and store.meta["verified"] and not store.meta["fast_render"] and store.meta["image_size"] == 32

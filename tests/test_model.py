@@ -14,9 +14,14 @@ def full_forward(vla, batch):
     """Reference: transformers' own forward over the whole sequence (full-vocabulary logits everywhere)."""
     from vista_exp.models.vla import position_ids
 
-    return vla.llava(input_ids=batch["input_ids"], pixel_values=batch["pixel_values"],
-                     attention_mask=batch["attention_mask"], position_ids=position_ids(batch["attention_mask"]),
-                     labels=batch["labels"], output_hidden_states=True)
+    return vla.llava(
+        input_ids=batch["input_ids"],
+        pixel_values=batch["pixel_values"],
+        attention_mask=batch["attention_mask"],
+        position_ids=position_ids(batch["attention_mask"]),
+        labels=batch["labels"],
+        output_hidden_states=True,
+    )
 
 
 def test_action_position_loss_equals_transformers_loss(tiny, batch):
@@ -37,8 +42,7 @@ def test_chunk_logprob_and_encode_match_full_forward(tiny, batch):
     latents = vla.encode(batch)
     assert latents.shape == (len(targets), m, vla.llava.config.text_config.hidden_size)
     hidden = ref.hidden_states[-1]  # post-norm last layer in transformers' Llama
-    torch.testing.assert_close(latents, hidden[:, :-1][keep].view(len(targets), -1, hidden.shape[-1])[:, :m],
-                               atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(latents, hidden[:, :-1][keep].view(len(targets), -1, hidden.shape[-1])[:, :m], atol=1e-5, rtol=1e-5)
 
 
 def test_kv_cache_decoding_equals_recomputing_the_sequence(tiny, batch):
@@ -51,7 +55,7 @@ def test_kv_cache_decoding_equals_recomputing_the_sequence(tiny, batch):
         hidden = vla.hidden_states({"input_ids": ids, "attention_mask": mask, "pixel_values": prompt["pixel_values"]})
         nxt = vla.llava.lm_head(hidden[:, -1]).argmax(-1, keepdim=True)
         ids, mask = torch.cat([ids, nxt], 1), torch.cat([mask, torch.ones_like(nxt)], 1)
-    assert torch.equal(fast, ids[:, -vla.n_action_tokens:])
+    assert torch.equal(fast, ids[:, -vla.n_action_tokens :])
 
 
 def test_prediction_does_not_depend_on_left_padding(tiny):
@@ -89,8 +93,14 @@ def test_save_load_predict_identical(tiny, batch, tmp_path, cfg):
     imgs = [np.zeros((40, 40, 3), np.uint8), np.full((40, 40, 3), 200, np.uint8)]
     a = loaded.act(imgs, ["move the dot to the red square"] * 2)
     assert a.shape == (2, vla.horizon, vla.action_dim) and a.dtype == np.float32
-    assert sorted(p.name for p in path.iterdir()) == ["config.yaml", "model.safetensors", "normalizer.json",
-                                                     "policy.json", "tokenizer.json", "tokenizer_meta.json"]
+    assert sorted(p.name for p in path.iterdir()) == [
+        "config.yaml",
+        "model.safetensors",
+        "normalizer.json",
+        "policy.json",
+        "tokenizer.json",
+        "tokenizer_meta.json",
+    ]
 
 
 def test_lora_trains_and_saves_only_the_adapter(tiny, batch, tmp_path, cfg):
@@ -130,7 +140,7 @@ def test_a_stage_policy_loads_with_its_adapter_merged_and_acts_as_the_unmerged_o
     child.new_adapter(lora)
     g = torch.Generator().manual_seed(0)
     for name, p in child.named_parameters():
-        if "lora_B" in name:    # a trained adapter (a fresh one is zero and would prove nothing)
+        if "lora_B" in name:  # a trained adapter (a fresh one is zero and would prove nothing)
             p.data.normal_(0, 0.05, generator=g)
     path = save_policy(child, tmp_path / "stage2", cfg.model, cfg.head, cfg, parent=str(parent), adapter=lora)
     merged, kept = load_policy(path), load_policy(path, merged=False)
@@ -138,7 +148,7 @@ def test_a_stage_policy_loads_with_its_adapter_merged_and_acts_as_the_unmerged_o
     prompt = prompt_part(batch, vla.n_action_tokens + 1)
     torch.testing.assert_close(merged.hidden_states(batch), kept.hidden_states(batch), rtol=0, atol=1e-5)
     assert torch.equal(merged.predict_tokens(prompt), kept.predict_tokens(prompt))
-    assert not torch.equal(merged.predict_tokens(prompt), vla.predict_tokens(prompt))   # the adapter does act
+    assert not torch.equal(merged.predict_tokens(prompt), vla.predict_tokens(prompt))  # the adapter does act
 
 
 @pytest.mark.parametrize("size", [30, 8])

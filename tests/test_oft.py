@@ -4,8 +4,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-OFT = OmegaConf.create({"name": "oft", "n_bins": 256, "placeholder": "zero", "mlp": "residual", "hidden": None,
-                        "attention": "openvla_oft"})
+OFT = OmegaConf.create({"name": "oft", "n_bins": 256, "placeholder": "zero", "mlp": "residual", "hidden": None, "attention": "openvla_oft"})
 CAUSAL_PREFIX = OmegaConf.merge(OFT, {"attention": "causal_prefix"})
 
 
@@ -72,7 +71,7 @@ def test_openvla_oft_reads_the_position_before_each_placeholder(oft, batch):
         changed = vla.oft_hidden(ids, mask, batch["pixel_values"])
         handle.remove()
         latents = vla.oft_latents(batch)
-    torch.testing.assert_close(latents, hidden[:, -(m + 2):-2])  # last prompt token .. the (M-1)th placeholder
+    torch.testing.assert_close(latents, hidden[:, -(m + 2) : -2])  # last prompt token .. the (M-1)th placeholder
     assert (changed[:, 0] - hidden[:, 0]).abs().max() > 1e-4  # even the first prefix position sees the placeholders
 
 

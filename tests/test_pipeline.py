@@ -22,16 +22,37 @@ def demo_store(tmp_path_factory):
 
     path = tmp_path_factory.mktemp("pipe") / "store"
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="demos", overrides=[f"data.path={path}", "data.render_size=64", "demos.per_task=2",
-                                                     "demos.block=2", "demos.workers=1", "data.tasks=[drawer-close-v3]"])
+        cfg = compose(
+            config_name="demos",
+            overrides=[
+                f"data.path={path}",
+                "data.render_size=64",
+                "demos.per_task=2",
+                "demos.block=2",
+                "demos.workers=1",
+                "data.tasks=[drawer-close-v3]",
+            ],
+        )
     run(cfg)
     return path
 
 
 def vista_run(store, artifacts, sweep_dir, *args):
-    cmd = [str(BIN / "vista-run"), "-m", "experiment=vista", "profile=smoke", "data=metaworld_mt10", f"data.path={store}",
-           "data.tasks=[drawer-close-v3]", "data.render_size=64", "logger=csv", "trainer.progress_bar=none",
-           f"pipeline.artifacts={artifacts}", f"hydra.sweep.dir={sweep_dir}", *args]
+    cmd = [
+        str(BIN / "vista-run"),
+        "-m",
+        "experiment=vista",
+        "profile=smoke",
+        "data=metaworld_mt10",
+        f"data.path={store}",
+        "data.tasks=[drawer-close-v3]",
+        "data.render_size=64",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        f"pipeline.artifacts={artifacts}",
+        f"hydra.sweep.dir={sweep_dir}",
+        *args,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
 
 
@@ -40,8 +61,9 @@ def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store
     from vista_exp.pipeline import trained_counts
 
     artifacts = tmp_path / "artifacts"
-    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "stage2.gamma=0.01,0.1", "distill_loss=cosine,l2",
-                     "eval.execute_horizon=4,8")
+    proc = vista_run(
+        demo_store, artifacts, tmp_path / "sweep", "stage2.gamma=0.01,0.1", "distill_loss=cosine,l2", "eval.execute_horizon=4,8"
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}
     results = sorted((tmp_path / "sweep").rglob("results.json"))

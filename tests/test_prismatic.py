@@ -18,15 +18,31 @@ from vista_exp.models.prismatic import build_llava
 from vista_exp.models.vit import ViTSpec
 
 FIXTURES = Path(__file__).parent / "fixtures"
-OPENVLA_7B = {"model_type": "openvla", "use_fused_vision_backbone": True, "arch_specifier": ARCH, "image_sizes": [224, 224],
-              "timm_model_ids": ["vit_large_patch14_reg4_dinov2.lvd142m", "vit_so400m_patch14_siglip_224"],
-              "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000}}
+OPENVLA_7B = {
+    "model_type": "openvla",
+    "use_fused_vision_backbone": True,
+    "arch_specifier": ARCH,
+    "image_sizes": [224, 224],
+    "timm_model_ids": ["vit_large_patch14_reg4_dinov2.lvd142m", "vit_so400m_patch14_siglip_224"],
+    "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000},
+}
 FEATURIZER = ViTSpec(32, 3, 2, 128, patch=8, image_size=32, class_token=True, reg_tokens=4, layer_scale=True, no_embed_class=True)
 FUSED = ViTSpec(48, 3, 2, 96, patch=8, image_size=32, attn_pool=True)
-STATS = {"libero_spatial_no_noops": {"action": {"mean": [0.0] * 7, "std": [1.0] * 7, "max": [1.0] * 7, "min": [-1.0] * 7,
-                                                "q01": [-0.5, -0.6, -0.7, -0.1, -0.2, -0.3, 0.0],
-                                                "q99": [0.5, 0.6, 0.7, 0.1, 0.2, 0.3, 1.0], "mask": [True] * 6 + [False]},
-                                     "num_transitions": 100, "num_trajectories": 4}}
+STATS = {
+    "libero_spatial_no_noops": {
+        "action": {
+            "mean": [0.0] * 7,
+            "std": [1.0] * 7,
+            "max": [1.0] * 7,
+            "min": [-1.0] * 7,
+            "q01": [-0.5, -0.6, -0.7, -0.1, -0.2, -0.3, 0.0],
+            "q99": [0.5, 0.6, 0.7, 0.1, 0.2, 0.3, 1.0],
+            "mask": [True] * 6 + [False],
+        },
+        "num_transitions": 100,
+        "num_trajectories": 4,
+    }
+}
 
 
 def test_the_released_7b_key_list_is_consumed_exactly():
@@ -51,8 +67,7 @@ def llama_style_tokenizer(texts):
     tok = Tokenizer(models.BPE(unk_token="<unk>"))
     tok.pre_tokenizer = pre_tokenizers.Metaspace(replacement="▁", prepend_scheme="first")
     tok.decoder = decoders.Metaspace(replacement="▁", prepend_scheme="first")
-    tok.train_from_iterator(texts, trainers.BpeTrainer(vocab_size=400, special_tokens=["<unk>", "<s>", "</s>"],
-                                                       initial_alphabet=["▁"]))
+    tok.train_from_iterator(texts, trainers.BpeTrainer(vocab_size=400, special_tokens=["<unk>", "<s>", "</s>"], initial_alphabet=["▁"]))
     fast = PreTrainedTokenizerFast(tokenizer_object=tok, bos_token="<s>", eos_token="</s>", unk_token="<unk>")
     fast.add_special_tokens({"pad_token": "<PAD>"})
     return fast
@@ -64,20 +79,43 @@ def write_snapshot(folder: Path, seed: int = 0) -> Path:
 
     rng = np.random.default_rng(seed)  # enough distinct words for a 400-token vocabulary (above the 256 bins)
     words = ["".join(rng.choice(list("abcdefghijklmnopqrstuvwxyz"), size=rng.integers(3, 9))) for _ in range(600)]
-    tok = llama_style_tokenizer(["In: What action should the robot take to pick up the black bowl?\nOut:",
-                                 "move the dot to the blue square", "place it on the plate", " ".join(words)] * 5)
+    tok = llama_style_tokenizer(
+        [
+            "In: What action should the robot take to pick up the black bowl?\nOut:",
+            "move the dot to the blue square",
+            "place it on the plate",
+            " ".join(words),
+        ]
+        * 5
+    )
     rows = -(-(len(tok) + 1) // 64) * 64  # OpenVLA pads the embedding to a multiple of 64, past <PAD>
-    text = {"vocab_size": rows, "hidden_size": 64, "intermediate_size": 172, "num_hidden_layers": 2,
-            "num_attention_heads": 2, "num_key_value_heads": 2, "pad_token_id": len(tok) - 1, "rms_norm_eps": 1e-6}
+    text = {
+        "vocab_size": rows,
+        "hidden_size": 64,
+        "intermediate_size": 172,
+        "num_hidden_layers": 2,
+        "num_attention_heads": 2,
+        "num_key_value_heads": 2,
+        "pad_token_id": len(tok) - 1,
+        "rms_norm_eps": 1e-6,
+    }
     torch.manual_seed(seed)
     model = build_llava(FEATURIZER, FUSED, LlamaConfig(**text, tie_word_embeddings=False), len(tok))
     with torch.no_grad():
         for p in model.parameters():  # non-trivial values everywhere (LayerScale, biases, registers)
             p.add_(torch.randn_like(p) * 0.02)
     towers = [{k: v for k, v in asdict(s).items() if k != "image_size"} for s in (FEATURIZER, FUSED)]
-    config = {**OPENVLA_7B, "image_sizes": [32, 32], "timm_model_ids": ["tiny_dinov2", "tiny_siglip"], "vista_towers": towers,
-              "text_config": {"model_type": "llama", **text}, "pad_token_id": len(tok) - 1, "pad_to_multiple_of": 64,
-              "n_action_bins": 256, "norm_stats": STATS}
+    config = {
+        **OPENVLA_7B,
+        "image_sizes": [32, 32],
+        "timm_model_ids": ["tiny_dinov2", "tiny_siglip"],
+        "vista_towers": towers,
+        "text_config": {"model_type": "llama", **text},
+        "pad_token_id": len(tok) - 1,
+        "pad_to_multiple_of": 64,
+        "n_action_bins": 256,
+        "norm_stats": STATS,
+    }
     return save_released(model, folder, config, tok, STATS, shard_bytes=200_000)
 
 
@@ -214,12 +252,29 @@ def test_every_stage_trains_on_prismatic_tiny_from_a_snapshot(snapshot, store_pa
 
     bin_ = Path(sys.executable).parent
     for head in ("discrete", "oft"):
-        proc = subprocess.run([str(bin_ / "vista-run"), "profile=smoke", "experiment=vista", "model=prismatic_tiny",
-                               f"model.path={snapshot}", f"head={head}", f"data.path={store_path}", "logger=csv",
-                               "pipeline.evaluate=false", f"pipeline.artifacts={tmp_path / 'artifacts'}",
-                               f"tracks.path={tmp_path / 'tracks'}", "tracks.segment_length=8", "tracks.segment_stride=4",
-                               "trainer.progress_bar=none", f"hydra.run.dir={tmp_path / head}"],
-                              capture_output=True, text=True, timeout=600, env={**os.environ, "WANDB_MODE": "offline"})
+        proc = subprocess.run(
+            [
+                str(bin_ / "vista-run"),
+                "profile=smoke",
+                "experiment=vista",
+                "model=prismatic_tiny",
+                f"model.path={snapshot}",
+                f"head={head}",
+                f"data.path={store_path}",
+                "logger=csv",
+                "pipeline.evaluate=false",
+                f"pipeline.artifacts={tmp_path / 'artifacts'}",
+                f"tracks.path={tmp_path / 'tracks'}",
+                "tracks.segment_length=8",
+                "tracks.segment_stride=4",
+                "trainer.progress_bar=none",
+                f"hydra.run.dir={tmp_path / head}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env={**os.environ, "WANDB_MODE": "offline"},
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         pipeline = json.loads((tmp_path / head / "pipeline.json").read_text())
         assert [s["trained"] for s in pipeline["stages"]] == ([True, True, True] if head == "discrete" else [False, False, True])
@@ -247,8 +302,13 @@ def test_bad_snapshots_get_one_clear_message(snapshot, tmp_path, case):
         else:
             config["text_config"]["vocab_size"] = 64  # a checkpoint whose embedding is smaller than this tokenizer
         (folder / "config.json").write_text(json.dumps(config))
-    needle = {"absent": "does not exist", "no weights": "no safetensors weights", "pickle": "pickle weights",
-              "architecture": "not OpenVLA's fused DINOv2 \\+ SigLIP", "tokenizer size": "embedding only 64 rows"}[case]
+    needle = {
+        "absent": "does not exist",
+        "no weights": "no safetensors weights",
+        "pickle": "pickle weights",
+        "architecture": "not OpenVLA's fused DINOv2 \\+ SigLIP",
+        "tokenizer size": "embedding only 64 rows",
+    }[case]
     with pytest.raises(VistaError, match=needle):
         build_backbone(snapshot_cfg(folder).model, HFTokenizer.from_folder(snapshot))
 
@@ -302,9 +362,20 @@ def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
     import subprocess
     import sys
 
-    proc = subprocess.run([str(Path(sys.executable).parent / "vista-train"), "profile=smoke", "model=prismatic_tiny",
-                           f"data.path={store_path}", "data.batch_size=400000", "logger=csv", f"hydra.run.dir={tmp_path / 'run'}"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "vista-train"),
+            "profile=smoke",
+            "model=prismatic_tiny",
+            f"data.path={store_path}",
+            "data.batch_size=400000",
+            "logger=csv",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "per device" in proc.stderr and "cap the per-device batch" in proc.stderr
     assert not (tmp_path / "run").exists()
 

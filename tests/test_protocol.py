@@ -29,8 +29,7 @@ def test_the_policy_gets_the_whole_libero_budget_after_the_wait():
     from vista_exp.envs import make_env
     from vista_exp.eval.runner import EvalJob, env_options, rollout_episodes
 
-    job = EvalJob("", "libero_spatial", "", (0,), True, 32, 8, 220, 10, (0.0,) * 6 + (-1.0,), "env", False, None, 1,
-                  env_seed=0)
+    job = EvalJob("", "libero_spatial", "", (0,), True, 32, 8, 220, 10, (0.0,) * 6 + (-1.0,), "env", False, None, 1, env_seed=0)
     with make_env("libero_spatial", 0, image_size=32, **env_options(job)) as env:  # task 0, by LIBERO's id
         [result] = rollout_episodes(env, StillPolicy(), job)
     assert not result.success and result.steps == 220  # 210 when the wait ate into the budget
@@ -60,9 +59,17 @@ def test_evaluation_renders_as_the_training_store_was_rendered(tiny, tmp_path):
     jobs, setup = plan(eval_cfg(policy, "eval.tasks=[0]"))
     assert jobs[0].render_size == 256 and not jobs[0].fast_render and jobs[0].center_crop
     assert jobs[0].max_steps == 220 and jobs[0].env_seed == 0
-    assert setup["protocol"] == {"policy_steps": 220, "wait_steps": 10, "wait_action": [0.0] * 6 + [-1.0],
-                                 "init_states": True, "env_seed": 0, "render_size": 256, "fast_render": False,
-                                 "center_crop": True, "gripper": "env"}
+    assert setup["protocol"] == {
+        "policy_steps": 220,
+        "wait_steps": 10,
+        "wait_action": [0.0] * 6 + [-1.0],
+        "init_states": True,
+        "env_seed": 0,
+        "render_size": 256,
+        "fast_render": False,
+        "center_crop": True,
+        "gripper": "env",
+    }
     with pytest.raises(VistaError, match="eval.render_size=128 but the policy was trained on 256-px frames"):
         plan(eval_cfg(policy, "eval.render_size=128"))
     plan(eval_cfg(policy, "eval.render_size=256"))  # confirming the size is fine
@@ -121,6 +128,9 @@ def test_openvla_1step_uses_openvlas_own_prompt():
 
     cfg = compose_cfg("experiment=openvla_1step", "output_dir=/tmp/x")
     instruction, _ = prompts(cfg)
-    assert instruction.render("Pick up the black bowl.", cfg.horizon) == "In: What action should the robot take to pick up the black bowl?\nOut: "
+    assert (
+        instruction.render("Pick up the black bowl.", cfg.horizon)
+        == "In: What action should the robot take to pick up the black bowl?\nOut: "
+    )
     paper = compose_cfg("experiment=openvla_8step", "output_dir=/tmp/x")
     assert prompts(paper)[0].render("pick up the bowl", 8) == "In: What 8 step actions should the robot take to pick up the bowl?\nOut: "

@@ -10,13 +10,31 @@ BIN = Path(sys.executable).parent
 
 def write_job(folder: Path, method: str, suite: str, rhc: int, successes: int, gamma=0.1, stages=(), vc_level=1.0):
     folder.mkdir(parents=True)
-    episodes = [{"task": "t", "seed": i, "success": i < successes, "steps": 10, "blind": False,
-                 "vc": [[vc_level * (2.0 if i < successes else 1.0)] * 56] * 3} for i in range(10)]
-    result = {"success_rate": successes / 10, "ci95": [0.0, 1.0], "suite": suite, "rhc": f"8-{rhc}", "horizon": 8,
-              "per_task": {"t": {"success_rate": successes / 10, "successes": successes, "episodes": 10, "ci95": [0, 1]}},
-              "variants": {"policy": {"success_rate": successes / 10, "ci95": [0.0, 1.0]}}, "episodes": episodes,
-              "pipeline": {"stages": list(stages), "settings": {"experiment": method, "gamma": gamma, "distill_loss": "cosine",
-                                                                "head": "discrete", "execute_horizon": rhc}}}
+    episodes = [
+        {
+            "task": "t",
+            "seed": i,
+            "success": i < successes,
+            "steps": 10,
+            "blind": False,
+            "vc": [[vc_level * (2.0 if i < successes else 1.0)] * 56] * 3,
+        }
+        for i in range(10)
+    ]
+    result = {
+        "success_rate": successes / 10,
+        "ci95": [0.0, 1.0],
+        "suite": suite,
+        "rhc": f"8-{rhc}",
+        "horizon": 8,
+        "per_task": {"t": {"success_rate": successes / 10, "successes": successes, "episodes": 10, "ci95": [0, 1]}},
+        "variants": {"policy": {"success_rate": successes / 10, "ci95": [0.0, 1.0]}},
+        "episodes": episodes,
+        "pipeline": {
+            "stages": list(stages),
+            "settings": {"experiment": method, "gamma": gamma, "distill_loss": "cosine", "head": "discrete", "execute_horizon": rhc},
+        },
+    }
     (folder / "results.json").write_text(json.dumps(result))
 
 
@@ -26,7 +44,9 @@ def test_report_renders_tables_and_figures(tmp_path):
     for i, (key, name, view) in enumerate([("stage0", "sft", "plain"), ("stage1", "track_dpo", "track"), ("stage2", "distill", "plain")]):
         a = art / f"{key}-{name}-abc"
         a.mkdir(parents=True)
-        (a / "visual_conditioning.json").write_text(json.dumps({"view": view, "action_dim": 7, "curves": [{"step": 5, "vc": [0.1 * (i + 1)] * 56}]}))
+        (a / "visual_conditioning.json").write_text(
+            json.dumps({"view": view, "action_dim": 7, "curves": [{"step": 5, "vc": [0.1 * (i + 1)] * 56}]})
+        )
         stages.append({"stage": key, "name": name, "artifact": str(a), "trained": True})
     runs = tmp_path / "runs"
     n = 0
@@ -58,4 +78,5 @@ def test_latex_escapes_every_special_character():
     from vista_exp.report.tables import latex_escape
 
     assert latex_escape("my_run#2 (50%) & $x^2$ {a} ~b \\c") == (
-        r"my\_run\#2 (50\%) \& \$x\textasciicircum{}2\$ \{a\} \textasciitilde{}b \textbackslash{}c")
+        r"my\_run\#2 (50\%) \& \$x\textasciicircum{}2\$ \{a\} \textasciitilde{}b \textbackslash{}c"
+    )

@@ -52,9 +52,18 @@ def test_lightning_runs_each_epoch_in_its_own_order_with_or_without_workers(cfg,
 
     dm.setup()
     per_epoch = len(dm.train_set) // 8
-    trainer = L.Trainer(accelerator="cpu", max_steps=per_epoch + 2, logger=False, enable_checkpointing=False,
-                        enable_progress_bar=False, enable_model_summary=False, use_distributed_sampler=False,
-                        limit_val_batches=0, callbacks=[Record()], default_root_dir=str(tmp_path))
+    trainer = L.Trainer(
+        accelerator="cpu",
+        max_steps=per_epoch + 2,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        use_distributed_sampler=False,
+        limit_val_batches=0,
+        callbacks=[Record()],
+        default_root_dir=str(tmp_path),
+    )
     trainer.fit(module, dm)
     assert not torch.equal(seen[0], seen[per_epoch]) and not torch.equal(seen[1], seen[per_epoch + 1])
 
@@ -86,14 +95,30 @@ def run(tmp_path, artifacts, *extra, kill_at: str | None = None):
     if kill_at:
         env["VISTA_KILL_AT"] = kill_at
     return subprocess.Popen(
-        [str(BIN / "vista-run"), "profile=smoke", f"pipeline.artifacts={artifacts}", "pipeline.evaluate=false",
-         "logger=csv", "vc.enabled=false", *[f"stage{i}.max_steps={STEPS}" for i in range(3)],
-         *[f"stage{i}.checkpoint_every=3" for i in range(3)], f"hydra.run.dir={tmp_path / 'job'}",
-         f"tracks.path={tmp_path / 'tracks'}", "tracks.segment_length=8", "tracks.segment_stride=4", *extra],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            str(BIN / "vista-run"),
+            "profile=smoke",
+            f"pipeline.artifacts={artifacts}",
+            "pipeline.evaluate=false",
+            "logger=csv",
+            "vc.enabled=false",
+            *[f"stage{i}.max_steps={STEPS}" for i in range(3)],
+            *[f"stage{i}.checkpoint_every=3" for i in range(3)],
+            f"hydra.run.dir={tmp_path / 'job'}",
+            f"tracks.path={tmp_path / 'tracks'}",
+            "tracks.segment_length=8",
+            "tracks.segment_stride=4",
+            *extra,
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
         # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
         # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def weights(artifacts: Path) -> dict[str, bytes]:
@@ -163,10 +188,14 @@ def test_a_sigkill_in_each_stage_resumes_to_the_uninterrupted_weights(tmp_path, 
 
 # Stage 0 alone (vista-train), 12 steps of 8 samples over the 82 training frames (10 steps an epoch), a
 # checkpoint every 2 steps: the kill positions that matter
-KILLS = {1: "before the first checkpoint (restarts from step 0)", 5: "a step after a checkpoint (step 5 redone)",
-         "6:saving": "in the middle of a checkpoint write (resumes from step 4)",
-         10: "at the checkpoint on an epoch's last step", 11: "on the next epoch's first step (resumes at the boundary)",
-         12: "after the last step, before the policy is written"}
+KILLS = {
+    1: "before the first checkpoint (restarts from step 0)",
+    5: "a step after a checkpoint (step 5 redone)",
+    "6:saving": "in the middle of a checkpoint write (resumes from step 4)",
+    10: "at the checkpoint on an epoch's last step",
+    11: "on the next epoch's first step (resumes at the boundary)",
+    12: "after the last step, before the policy is written",
+}
 
 
 def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: str | None = None):
@@ -175,10 +204,26 @@ def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: st
     if kill_at:
         env["VISTA_KILL_AT"] = f"sft@{kill_at}"
     return subprocess.run(
-        [str(BIN / "vista-train"), "profile=smoke", f"data.path={store_path}", "logger=csv", "vc.enabled=false",
-         "trainer.progress_bar=none", "trainer.max_steps=12", "data.batch_size=8", "stage.checkpoint_every=2",
-         f"data.augment={str(augment).lower()}", f"data.num_workers={workers}", f"hydra.run.dir={job}"],
-        cwd=job.parent, capture_output=True, text=True, env=env, timeout=1800)
+        [
+            str(BIN / "vista-train"),
+            "profile=smoke",
+            f"data.path={store_path}",
+            "logger=csv",
+            "vc.enabled=false",
+            "trainer.progress_bar=none",
+            "trainer.max_steps=12",
+            "data.batch_size=8",
+            "stage.checkpoint_every=2",
+            f"data.augment={str(augment).lower()}",
+            f"data.num_workers={workers}",
+            f"hydra.run.dir={job}",
+        ],
+        cwd=job.parent,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=1800,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -196,8 +241,7 @@ def stage0_reference(tmp_path_factory, store_path):
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize("augment,workers", [(True, 2), (False, 0)])
-def test_kills_at_every_position_that_matters_resume_to_the_same_weights(tmp_path, store_path, stage0_reference,
-                                                                         augment, workers):
+def test_kills_at_every_position_that_matters_resume_to_the_same_weights(tmp_path, store_path, stage0_reference, augment, workers):
     """One stage killed at each position of KILLS in turn, each run resuming the last one's checkpoint, ends
     with the uninterrupted run's bytes; with 2 loader workers as without (the reference has none)."""
     job = tmp_path / "job"

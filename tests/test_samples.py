@@ -28,14 +28,13 @@ def test_dataset_chunk_repeats_last_action(tiny):
     actions = ds.store.actions(e)
     T = len(actions)
     chunk = ds.chunk(e, T - 3)
-    np.testing.assert_array_equal(chunk[:3], actions[T - 3:])
+    np.testing.assert_array_equal(chunk[:3], actions[T - 3 :])
     np.testing.assert_array_equal(chunk[3:], np.repeat(actions[-1:], vla.horizon - 3, 0))
 
 
 def test_instruction_prompt_is_the_papers_inside_openvla_wrapper():
     p = PromptTemplate()
-    assert p.render("Pick up the black bowl.", 8) == \
-        "In: What 8 step actions should the robot take to pick up the black bowl?\nOut: "
+    assert p.render("Pick up the black bowl.", 8) == "In: What 8 step actions should the robot take to pick up the black bowl?\nOut: "
 
 
 @pytest.mark.parametrize("template", ["What should the robot do?", "Do {task} with {speed}"])
@@ -53,11 +52,11 @@ def test_labels_mask_everything_but_action_tokens_and_stop(tiny):
     labels, ids = s["labels"], s["input_ids"]
     assert (labels[: -(m + 1)] == IGNORE).all()
     expected = vla.action_tokenizer.encode(vla.normalizer.normalize(ds.chunk(e, t))).reshape(-1)
-    np.testing.assert_array_equal(labels[-(m + 1):-1].numpy(), expected)
+    np.testing.assert_array_equal(labels[-(m + 1) : -1].numpy(), expected)
     assert labels[-1] == vla.tokenizer.eos_id
-    assert torch.equal(ids[-(m + 1):], labels[-(m + 1):])
+    assert torch.equal(ids[-(m + 1) :], labels[-(m + 1) :])
     assert ids[0] == vla.tokenizer.bos_id
-    assert (ids[1:1 + vla.spec.n_image_tokens] == vla.tokenizer.image_id).all()
+    assert (ids[1 : 1 + vla.spec.n_image_tokens] == vla.tokenizer.image_id).all()
 
 
 def test_collate_left_pads(tiny):

@@ -26,6 +26,7 @@ PROFILES = ("smoke", "cpu", "gpu", "paper")
 
 # ----- global batches
 
+
 @pytest.mark.parametrize("world", [1, 2, 8])
 def test_the_papers_global_batches_split_over_1_2_and_8_devices(world):
     from vista_exp.distributed import plan_batch
@@ -64,15 +65,16 @@ def test_every_device_count_and_accumulation_sees_the_same_global_batches_and_pa
         ranks = [list(GlobalBatchSampler(n, plan, r, seed)) for r in range(world)]
         assert all(len(r) == len(one) * acc for r in ranks)
         for step, batch in enumerate(one):
-            parts = [b for r in ranks for b in r[step * acc:(step + 1) * acc]]
+            parts = [b for r in ranks for b in r[step * acc : (step + 1) * acc]]
             assert sorted(i for p in parts for i in p) == sorted(batch)
-            pairs = {tuple(p[i:i + 2]) for p in parts for i in range(0, len(p), 2)}
-            assert pairs == {tuple(batch[i:i + 2]) for i in range(0, 16, 2)}  # Stage 1's (b, b^1) pairs
+            pairs = {tuple(p[i : i + 2]) for p in parts for i in range(0, len(p), 2)}
+            assert pairs == {tuple(batch[i : i + 2]) for i in range(0, 16, 2)}  # Stage 1's (b, b^1) pairs
     sampler = GlobalBatchSampler(n, BatchPlan(16, 1, 16, 1), 0, seed, passes_done=lambda: len(one))
     assert list(sampler) != one  # each epoch draws a new order
 
 
 # ----- composition and precedence
+
 
 def compose_job(*overrides: str, hydra_config: bool = False):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
@@ -105,8 +107,12 @@ def test_every_trainer_launcher_and_profile_composes(trainer):
 
 
 def test_the_paper_profile_is_the_appendix_per_suite():
-    expected = {"libero_spatial": (60000, 20000), "libero_object": (60000, 30000), "libero_goal": (60000, 20000),
-                "libero_10": (80000, 30000)}
+    expected = {
+        "libero_spatial": (60000, 20000),
+        "libero_object": (60000, 30000),
+        "libero_goal": (60000, 20000),
+        "libero_10": (80000, 30000),
+    }
     for suite, (stage0, stage2) in expected.items():
         cfg = compose_job("profile=paper", f"data={suite}")
         assert (cfg.stage0.max_steps, cfg.stage1.max_steps, cfg.stage2.max_steps) == (stage0, 60000, stage2)
@@ -135,12 +141,14 @@ def test_the_paper_profile_gives_calvin_its_appendix_rows_in_epochs():
 
 def test_experiment_values_win_over_the_profile_and_the_command_line_over_both(tmp_path):
     (tmp_path / "experiment").mkdir()
-    (tmp_path / "experiment" / "lr_ablation.yaml").write_text(textwrap.dedent("""\
+    (tmp_path / "experiment" / "lr_ablation.yaml").write_text(
+        textwrap.dedent("""\
         # @package _global_
         stage1:
           lr: 3e-5
           max_steps: 77
-        """))
+        """)
+    )
     search = f"hydra.searchpath=[file://{tmp_path}]"
     cfg = compose_job("profile=paper", "experiment=lr_ablation", search)
     assert (cfg.stage1.lr, cfg.stage1.max_steps, cfg.stage1.batch_size) == (3e-5, 77, 16)  # the rest stays the profile's
@@ -167,13 +175,22 @@ def test_the_artifact_hash_changes_with_the_world_size_and_the_data_not_its_path
 
 # ----- no parameter trains without a gradient
 
+
 @pytest.mark.parametrize("model,head", [("tiny", "discrete"), ("tiny", "oft"), ("prismatic_tiny", "discrete")])
 def test_every_trainable_parameter_gets_a_gradient_in_every_stage(store_path, tmp_path, model, head):
     from vista_exp.train import build_datamodule, build_module, setup_stage
 
-    cfg = compose_job("profile=smoke", f"data.path={store_path}", f"model={model}", f"head={head}", "trainer.progress_bar=none",
-                      f"tracks.path={tmp_path}/tracks", "tracks.segment_length=8", "tracks.segment_stride=4",
-                      f"output_dir={tmp_path}")
+    cfg = compose_job(
+        "profile=smoke",
+        f"data.path={store_path}",
+        f"model={model}",
+        f"head={head}",
+        "trainer.progress_bar=none",
+        f"tracks.path={tmp_path}/tracks",
+        "tracks.segment_length=8",
+        "tracks.segment_stride=4",
+        f"output_dir={tmp_path}",
+    )
     from vista_exp.pipeline import ensure_tracks
 
     ensure_tracks(cfg)
@@ -226,8 +243,18 @@ def test_a_killed_holders_lock_is_taken_over_and_a_waiter_names_the_holder(tmp_p
 
 
 def smoke_run(store, artifacts, out, *args, env=None):
-    cmd = [str(BIN / "vista-run"), "profile=smoke", f"data.path={store}", "logger=csv", "trainer.progress_bar=none",
-           "vc.enabled=false", "pipeline.evaluate=false", f"pipeline.artifacts={artifacts}", f"hydra.run.dir={out}", *args]
+    cmd = [
+        str(BIN / "vista-run"),
+        "profile=smoke",
+        f"data.path={store}",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        "vc.enabled=false",
+        "pipeline.evaluate=false",
+        f"pipeline.artifacts={artifacts}",
+        f"hydra.run.dir={out}",
+        *args,
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
@@ -255,14 +282,20 @@ def current_umask() -> int:
 
 # ----- DDP on the CPU through vista-run
 
+
 @pytest.mark.slow
 def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_path, tmp_path):
     """2 processes (gloo) through vista-run at the global batch of 4: Stage 0 and Stage 1 train once, rank 0
     alone writes, and Stage 0's weights equal a one-process run's at the same global batch."""
     from vista_exp.pipeline import trained_counts
 
-    stages = ["pipeline.stages=[stage0,stage1]", "data.batch_size=4", f"tracks.path={tmp_path}/tracks",
-              "tracks.segment_length=8", "tracks.segment_stride=4"]
+    stages = [
+        "pipeline.stages=[stage0,stage1]",
+        "data.batch_size=4",
+        f"tracks.path={tmp_path}/tracks",
+        "tracks.segment_length=8",
+        "tracks.segment_stride=4",
+    ]
     ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *stages, "trainer.devices=2", "trainer.strategy=ddp")
     out, err = ddp.communicate(timeout=900)
     assert ddp.returncode == 0, err[-3000:]
@@ -288,15 +321,28 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     (tmp_path / "ddp").rename(moved)
     assert load_policy(next(moved.glob("stage1-*")) / "policy").head_name == "discrete"
     ddp_folder = moved / ddp_folder.name
-    seconds = {name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in
-               (("ddp", ddp_folder), ("one", one_folder))}
+    seconds = {
+        name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in (("ddp", ddp_folder), ("one", one_folder))
+    }
     print(f"Stage 0, 6 steps at global batch 4: 2 processes {seconds['ddp']:.2f} s, 1 process {seconds['one']:.2f} s")
 
 
 def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):
-    proc = subprocess.run([str(BIN / "vista-run"), "-m", "profile=smoke", f"data.path={store_path}", "trainer.devices=2",
-                           "trainer.strategy=ddp", f"hydra.sweep.dir={tmp_path}/sweep", f"pipeline.artifacts={tmp_path}/a"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            str(BIN / "vista-run"),
+            "-m",
+            "profile=smoke",
+            f"data.path={store_path}",
+            "trainer.devices=2",
+            "trainer.strategy=ddp",
+            f"hydra.sweep.dir={tmp_path}/sweep",
+            f"pipeline.artifacts={tmp_path}/a",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "ddp_spawn" in proc.stderr and "relaunch the sweep" in proc.stderr
     assert not (tmp_path / "a").exists()
 
@@ -305,13 +351,38 @@ def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):
 def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_path, tmp_path):
     """In a multirun, ddp_spawn's workers live inside trainer.fit: the sweep is not relaunched, and the weights
     rank 0 trained come back to the job's process, which saves them."""
-    common = ["profile=smoke", f"data.path={store_path}", "logger=csv", "trainer.progress_bar=none",
-              "vc.enabled=false", "pipeline.evaluate=false", "pipeline.stages=[stage0]", "data.batch_size=4"]
-    spawn = subprocess.run([str(BIN / "vista-run"), "-m", *common, "trainer.devices=2", "trainer.strategy=ddp_spawn", f"pipeline.artifacts={tmp_path}/spawn",
-                            f"hydra.sweep.dir={tmp_path}/sweep", "seed=0"], capture_output=True, text=True, timeout=600)
+    common = [
+        "profile=smoke",
+        f"data.path={store_path}",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        "vc.enabled=false",
+        "pipeline.evaluate=false",
+        "pipeline.stages=[stage0]",
+        "data.batch_size=4",
+    ]
+    spawn = subprocess.run(
+        [
+            str(BIN / "vista-run"),
+            "-m",
+            *common,
+            "trainer.devices=2",
+            "trainer.strategy=ddp_spawn",
+            f"pipeline.artifacts={tmp_path}/spawn",
+            f"hydra.sweep.dir={tmp_path}/sweep",
+            "seed=0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert spawn.returncode == 0, spawn.stderr[-3000:]
-    one = subprocess.run([str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
-                         capture_output=True, text=True, timeout=600)
+    one = subprocess.run(
+        [str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert one.returncode == 0, one.stderr[-3000:]
     a, b = (load_file(str(next((tmp_path / d).glob("stage0-*")) / "policy" / "model.safetensors")) for d in ("spawn", "one"))
     assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-4
@@ -369,8 +440,19 @@ def test_gradient_checkpointing_gives_the_same_loss_and_gradients(store_path, tm
 
 
 def test_an_evaluation_only_job_refuses_to_train(store_path, tmp_path):
-    proc = subprocess.run([str(BIN / "vista-run"), "profile=smoke", f"data.path={store_path}", "pipeline.stages=[stage0]",
-                           "pipeline.train=false", f"pipeline.artifacts={tmp_path}/a", f"hydra.run.dir={tmp_path}/job"],
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            str(BIN / "vista-run"),
+            "profile=smoke",
+            f"data.path={store_path}",
+            "pipeline.stages=[stage0]",
+            "pipeline.train=false",
+            f"pipeline.artifacts={tmp_path}/a",
+            f"hydra.run.dir={tmp_path}/job",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 2 and "pipeline.train=false" in proc.stderr and "pipeline.train=true" in proc.stderr
     assert not list((tmp_path / "a").glob("stage0-*"))

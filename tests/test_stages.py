@@ -14,8 +14,14 @@ from vista_exp.stages.losses import (
     other_episode_rejected_index,
 )
 
-LORA = OmegaConf.create({"r": 32, "alpha": 16, "dropout": 0.0,
-                         "target_modules": r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)$"})
+LORA = OmegaConf.create(
+    {
+        "r": 32,
+        "alpha": 16,
+        "dropout": 0.0,
+        "target_modules": r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)$",
+    }
+)
 
 
 def test_in_batch_pairing_is_the_papers():
@@ -82,9 +88,17 @@ def test_prefix_sharing_gives_the_log_probabilities_of_separate_passes(stage1, b
     assert not torch.allclose(shared["pi_chosen"], shared["ref_chosen"])  # the adapter matters
     # and both equal a plain forward of each completion on its own
     m = vla.n_action_tokens
-    rejected = dict(batch, input_ids=torch.cat([batch["input_ids"][:, :-(m + 1)],
-                                                batch["input_ids"][:, -(m + 1):-1][in_batch_rejected_index(4)],
-                                                batch["input_ids"][:, -1:]], 1))
+    rejected = dict(
+        batch,
+        input_ids=torch.cat(
+            [
+                batch["input_ids"][:, : -(m + 1)],
+                batch["input_ids"][:, -(m + 1) : -1][in_batch_rejected_index(4)],
+                batch["input_ids"][:, -1:],
+            ],
+            1,
+        ),
+    )
     with torch.no_grad():
         torch.testing.assert_close(shared["pi_rejected"], vla.chunk_logprob(rejected), atol=1e-5, rtol=0)
 
@@ -185,11 +199,23 @@ def test_stage1_validation_pairs_join_different_frames(tiny, store_path, tmp_pat
 
     tracks = tmp_path / "tracks"
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        annotate(compose(config_name="annotate", overrides=["data=synthetic", f"data.path={store_path}", "tracks.workers=1",
-                                                            f"tracks.path={tracks}", "tracks.segment_length=8",
-                                                            "tracks.segment_stride=4", "tracks.previews=0"]))
-    cfg = compose_cfg("profile=smoke", f"data.path={store_path}", f"tracks.path={tracks}", "output_dir=/tmp/x",
-                      "stage=track_dpo", "data.val_fraction=0.5")
+        annotate(
+            compose(
+                config_name="annotate",
+                overrides=[
+                    "data=synthetic",
+                    f"data.path={store_path}",
+                    "tracks.workers=1",
+                    f"tracks.path={tracks}",
+                    "tracks.segment_length=8",
+                    "tracks.segment_stride=4",
+                    "tracks.previews=0",
+                ],
+            )
+        )
+    cfg = compose_cfg(
+        "profile=smoke", f"data.path={store_path}", f"tracks.path={tracks}", "output_dir=/tmp/x", "stage=track_dpo", "data.val_fraction=0.5"
+    )
     dm = build_datamodule(cfg, cfg.stage, tiny[0], open_store(cfg.data))
     dm.setup()
     order = list(dm.val_dataloader().sampler)

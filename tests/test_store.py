@@ -15,9 +15,15 @@ from vista_exp.errors import VistaError
 
 
 def make_episode(rng, T=5, D=7, size=8, task="t"):
-    return Episode(images={"agentview": rng.integers(0, 255, (T, size, size, 3), dtype=np.uint8)},
-                   actions=rng.normal(size=(T, D)).astype(np.float32), language=f"do {task}", task=task,
-                   success=True, source="scripted", seed=7)
+    return Episode(
+        images={"agentview": rng.integers(0, 255, (T, size, size, 3), dtype=np.uint8)},
+        actions=rng.normal(size=(T, D)).astype(np.float32),
+        language=f"do {task}",
+        task=task,
+        success=True,
+        source="scripted",
+        seed=7,
+    )
 
 
 def test_round_trip_random_access_and_stats(tmp_path):
@@ -31,8 +37,7 @@ def test_round_trip_random_access_and_stats(tmp_path):
     assert len(store) == 3 and store.lengths == [4, 5, 6] and store.num_frames == 15
     np.testing.assert_array_equal(store.frame(1, 3), eps[1].images["agentview"][3])
     np.testing.assert_array_equal(store.actions(2), eps[2].actions)
-    assert store.attrs(1) == {"language": "do t1", "task": "t1", "success": True, "source": "scripted", "seed": 7,
-                              "num_samples": 5}
+    assert store.attrs(1) == {"language": "do t1", "task": "t1", "success": True, "source": "scripted", "seed": 7, "num_samples": 5}
     saved = json.loads((root / "stats.json").read_text())
     assert set(saved) >= {"q01", "q99", "min", "max", "mean", "std"}
     all_a = np.concatenate([e.actions for e in eps]).astype(np.float64)

@@ -24,8 +24,20 @@ BIN = Path(sys.executable).parent
 TASKS = ("button-press-topdown-v3", "window-open-v3")
 
 
-def write_run(folder: Path, method: str, seed: int, rhc: int, wins, blind_wins=None, gamma=0.1, loss="cosine",
-              tracker="lk", lora="all_linear", vc=(2.0, 1.0), stages=()):
+def write_run(
+    folder: Path,
+    method: str,
+    seed: int,
+    rhc: int,
+    wins,
+    blind_wins=None,
+    gamma=0.1,
+    loss="cosine",
+    tracker="lk",
+    lora="all_linear",
+    vc=(2.0, 1.0),
+    stages=(),
+):
     """A vista-run job's results.json: wins[task] = the episode indices (of 10 per task) that succeed."""
     folder.mkdir(parents=True)
     episodes = []
@@ -35,8 +47,16 @@ def write_run(folder: Path, method: str, seed: int, rhc: int, wins, blind_wins=N
         for t in TASKS:
             for i in range(10):
                 ok = i in won[t]
-                episodes.append({"task": t, "seed": 10**9 + i, "success": ok, "steps": 10, "blind": variant == "blind",
-                                 "vc": None if variant == "blind" else [[vc[0] if ok else vc[1]] * 32] * 2})
+                episodes.append(
+                    {
+                        "task": t,
+                        "seed": 10**9 + i,
+                        "success": ok,
+                        "steps": 10,
+                        "blind": variant == "blind",
+                        "vc": None if variant == "blind" else [[vc[0] if ok else vc[1]] * 32] * 2,
+                    }
+                )
     variants = {}
     for name, blind in (("policy", False), ("blind (blank image)", True)):
         mine = [e for e in episodes if e["blind"] == blind]
@@ -45,13 +65,27 @@ def write_run(folder: Path, method: str, seed: int, rhc: int, wins, blind_wins=N
         per_task = {t: {"successes": sum(e["success"] for e in mine if e["task"] == t), "episodes": 10} for t in TASKS}
         k = sum(v["successes"] for v in per_task.values())
         variants[name] = {"success_rate": k / 20, "ci95": [0, 1], "per_task": per_task}
-    result = {**{k: variants["policy"][k] for k in ("success_rate", "ci95", "per_task")}, "suite": "metaworld_mt10",
-              "rhc": f"8-{rhc}", "horizon": 8, "variants": variants, "episodes": episodes,
-              "pipeline": {"stages": list(stages), "settings": {
-                  "experiment": method, "gamma": gamma if method in ("vista", "dpo_then_sft") else None,
-                  "distill_loss": loss if method in ("vista", "dpo_then_sft") else None, "head": "discrete",
-                  "execute_horizon": rhc, "seed": seed, "tracker": tracker if method != "openvla_8step" else None,
-                  "stage1_lora": lora if method in ("vista", "dpo_then_sft") else None}}}
+    result = {
+        **{k: variants["policy"][k] for k in ("success_rate", "ci95", "per_task")},
+        "suite": "metaworld_mt10",
+        "rhc": f"8-{rhc}",
+        "horizon": 8,
+        "variants": variants,
+        "episodes": episodes,
+        "pipeline": {
+            "stages": list(stages),
+            "settings": {
+                "experiment": method,
+                "gamma": gamma if method in ("vista", "dpo_then_sft") else None,
+                "distill_loss": loss if method in ("vista", "dpo_then_sft") else None,
+                "head": "discrete",
+                "execute_horizon": rhc,
+                "seed": seed,
+                "tracker": tracker if method != "openvla_8step" else None,
+                "stage1_lora": lora if method in ("vista", "dpo_then_sft") else None,
+            },
+        },
+    }
     (folder / "results.json").write_text(json.dumps(result))
 
 
@@ -68,7 +102,7 @@ def test_paired_difference_matches_episodes_by_seed_task_and_episode_seed(tmp_pa
     d = paired_difference(results, "vista", "openvla_8step", "8-4")
     assert d.seeds == 3 and d.n == 60 and d.per_seed == pytest.approx((10.0, 10.0, 10.0))
     assert d.mean == pytest.approx(10.0)
-    assert 0 < d.lo <= 10.0 <= d.hi < 25      # every pair differs by 0 or +1: the interval stays positive
+    assert 0 < d.lo <= 10.0 <= d.hi < 25  # every pair differs by 0 or +1: the interval stays positive
     again = paired_difference(results, "vista", "openvla_8step", "8-4")
     assert (again.lo, again.hi) == (d.lo, d.hi)  # seeded
     assert paired_difference(results, "vista", "openvla_8step", "8-8") is None  # nothing played at 8-8
@@ -97,13 +131,16 @@ def test_over_seeds_is_students_t_and_one_seed_has_no_interval():
     assert one.seeds == 1 and math.isnan(one.lo) and "one seed" in one.text()
 
 
-@pytest.mark.parametrize("lo, hi, effect, expected", [
-    (0.5, 9.0, 3.1, "reproduced"),
-    (-9.0, -0.5, 3.1, "not reproduced (the opposite)"),
-    (-9.0, 2.0, 3.1, "not reproduced (rules out the paper's +3.1)"),
-    (-9.0, 5.0, 3.1, "inconclusive"),
-    (-9.0, 2.0, None, "inconclusive"),
-])
+@pytest.mark.parametrize(
+    "lo, hi, effect, expected",
+    [
+        (0.5, 9.0, 3.1, "reproduced"),
+        (-9.0, -0.5, 3.1, "not reproduced (the opposite)"),
+        (-9.0, 2.0, 3.1, "not reproduced (rules out the paper's +3.1)"),
+        (-9.0, 5.0, 3.1, "inconclusive"),
+        (-9.0, 2.0, None, "inconclusive"),
+    ],
+)
 def test_verdict_rules(lo, hi, effect, expected):
     claim = Claim("c", "p", effect, Interval((lo + hi) / 2, lo, hi, 3, 60, ()))
     assert verdict(claim) == expected
@@ -134,8 +171,7 @@ def test_claims_name_the_one_seed_ablations_and_the_blind_baseline(tmp_path):
     write_run(tmp_path / "or", "vista", 0, 4, all_tasks(range(8)), tracker="sim_oracle")
     results = collect(tmp_path)
     methods = {r.method for r in results}
-    assert {"vista", "vista (gamma=0.01)", "vista (l2)", "vista (stage1 lm_only)", "vista (sim_oracle)",
-            "openvla_8step (blind)"} <= methods
+    assert {"vista", "vista (gamma=0.01)", "vista (l2)", "vista (stage1 lm_only)", "vista (sim_oracle)", "openvla_8step (blind)"} <= methods
     found = {c.text: c for c in claims(results)}
     assert found["gamma 0.1 beats gamma 0.01, RHC 8-4"].measured.mean == pytest.approx(30.0)
     assert found["cosine distillation beats L2, RHC 8-4"].measured.mean == pytest.approx(-10.0)
@@ -158,7 +194,7 @@ def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
     assert "## Success per training seed" in md and "| vista | 8-4 | 60 | 60 | 60 | 60.0 (36/60) |" in md
     assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in md and "| reproduced |" in md
     assert "openvla_8step (blind)" in md and (runs / "forest_plot.png").stat().st_size > 1000
-    tex = (runs / "report.tex").read_text()      # the study's tables reach the LaTeX report too, escaped
+    tex = (runs / "report.tex").read_text()  # the study's tables reach the LaTeX report too, escaped
     assert "% The paper's claims" in tex and r"VISTA beats OpenVLA-8step, RHC 8-4 & +3.1 (LIBERO mean 76.3 -> 79.4" in tex
     assert r"openvla\_8step & 8-4 & 50 & 50 & 50 & 50.0 (30/60) \\" in tex
 
@@ -185,7 +221,7 @@ def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(run_study, tmp
 def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(run_study, tmp_path):
     log = tmp_path / "phases.json"
     run_study.record_phase(log, "methods", 100.0, finished=False)
-    run_study.record_phase(log, "report", 2.0, finished=True)      # e.g. `--only report` while methods runs
+    run_study.record_phase(log, "report", 2.0, finished=True)  # e.g. `--only report` while methods runs
     run_study.record_phase(log, "methods", 50.5, finished=True)
     times = json.loads(log.read_text())
     assert times["methods"] == {"seconds": 150.5, "invocations": 2, "finished": True}
@@ -199,10 +235,11 @@ def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(r
     evaluation = tmp_path / "artifacts" / "eval-def"
     evaluation.mkdir()
     (evaluation / "results.json").write_text(json.dumps({"wall_seconds": 120.0}))
-    for job in ("0", "1"):      # two jobs share the stage and the evaluation: reuse saved half the work
+    for job in ("0", "1"):  # two jobs share the stage and the evaluation: reuse saved half the work
         (tmp_path / "runs" / "p" / job).mkdir(parents=True)
-        (tmp_path / "runs" / "p" / job / "results.json").write_text(json.dumps(
-            {"pipeline": {"stages": [{"artifact": str(stage)}]}, "evaluation": str(evaluation)}))
+        (tmp_path / "runs" / "p" / job / "results.json").write_text(
+            json.dumps({"pipeline": {"stages": [{"artifact": str(stage)}]}, "evaluation": str(evaluation)})
+        )
     run_study.record_phase(tmp_path / "phases.json", "demonstrations", 60.0, finished=True)
     run_study.record_phase(tmp_path / "phases.json", "p", 840.0, finished=False)
     text = run_study.time_split(tmp_path)
@@ -229,7 +266,7 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
     main_readme.write_text("# Main\n<!-- verdicts:start -->\n<!-- verdicts:end -->\n")
     run_study.publish(tmp_path / "out", tmp_path / "results", (readme, main_readme))
     assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in main_readme.read_text()
-    assert "| part | runs | minutes |" not in main_readme.read_text()     # it has no time markers
+    assert "| part | runs | minutes |" not in main_readme.read_text()  # it has no time markers
     text = readme.read_text()
     assert "old" not in text and "| VISTA beats OpenVLA-8step, RHC 8-4 |" in text and "kept" in text
     assert "| part | runs | minutes |" in text and text.count("<!-- verdicts:start -->") == 1

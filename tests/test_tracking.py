@@ -14,12 +14,12 @@ def track(steps):
 
 T = 33  # 32 steps
 STATIC = track([[0, 0]] * (T - 1))
-JITTER = track([[0.6, -0.6], [-0.6, 0.6]] * ((T - 1) // 2))         # L1 1.2 px a step: mean below 2
-STEADY = track([[2.0, 1.0]] * (T - 1))                               # L1 3 px every step
+JITTER = track([[0.6, -0.6], [-0.6, 0.6]] * ((T - 1) // 2))  # L1 1.2 px a step: mean below 2
+STEADY = track([[2.0, 1.0]] * (T - 1))  # L1 3 px every step
 JUMPING = track([[2.0, 1.0]] * 15 + [[11.0, 0.0]] + [[2.0, 1.0]] * 16)  # one 11 px step
-BRIEF = track([[30 / 7, 0.0]] * 7 + [[0.0, 0.0]] * 25)               # moves in 7/32 < 1/4 of the steps; mean 30/32 px
-BRIEF_FAST = track([[9.0, 0.0]] * 7 + [[0.0, 0.0]] * 25)             # mean 63/32 < 2 px too
-BURSTS = track(([[9.0, 0.0]] + [[0.0, 0.0]] * 3) * 8)                # mean 2.25 px but moving in 8/32 = 1/4 of the steps
+BRIEF = track([[30 / 7, 0.0]] * 7 + [[0.0, 0.0]] * 25)  # moves in 7/32 < 1/4 of the steps; mean 30/32 px
+BRIEF_FAST = track([[9.0, 0.0]] * 7 + [[0.0, 0.0]] * 25)  # mean 63/32 < 2 px too
+BURSTS = track(([[9.0, 0.0]] + [[0.0, 0.0]] * 3) * 8)  # mean 2.25 px but moving in 8/32 = 1/4 of the steps
 RARE = track(([[9.5, 0.0]] + [[0.0, 0.0]] * 4) * 6 + [[0.0, 0.0]] * 2)  # mean 1.78 < 2
 
 
@@ -55,8 +55,10 @@ def test_segments_libero_and_calvin():
     assert segments(50, length=None) == [(0, 50)]
 
 
-@pytest.mark.parametrize("t,expected", [(0, (0, 32)), (15, (0, 32)), (16, (16, 48)), (31, (16, 48)),
-                                        (32, (32, 50)), (47, (32, 50)), (48, (48, 50)), (49, (48, 50))])
+@pytest.mark.parametrize(
+    "t,expected",
+    [(0, (0, 32)), (15, (0, 32)), (16, (16, 48)), (31, (16, 48)), (32, (32, 50)), (47, (32, 50)), (48, (48, 50)), (49, (48, 50))],
+)
 def test_segment_choice_near_boundaries_and_the_episode_end(t, expected):
     assert segment_for_frame(t, 50) == expected
     start, end = expected
@@ -129,8 +131,8 @@ def test_track_prompt_is_the_papers():
     from vista_exp.data.prompts import TRACK, PromptTemplate
 
     assert PromptTemplate(TRACK).render("Pick up the black bowl", 8) == (
-        "In: The visual trajectory depicts a way to pick up the black bowl. "
-        "What 8 step actions should the robot take to follow it?\nOut: ")
+        "In: The visual trajectory depicts a way to pick up the black bowl. What 8 step actions should the robot take to follow it?\nOut: "
+    )
 
 
 def test_frame_tracks_sample_active_ones_from_t_seeded():
@@ -195,7 +197,7 @@ def test_filter_thresholds_scale_with_the_frame_size(size, active):
         tracks = np.repeat(queries[:, None, 1:], n, 1).astype(np.float64)
         tracks[0] = np.stack([10 + 1.5 * np.arange(n), np.full(n, 10.0)], -1)  # steady, 1.5 px a step
         tracks[1] = tracks[0]
-        tracks[1, n // 2:, 0] += 7.0                                            # the same, with one 8.5 px step
+        tracks[1, n // 2 :, 0] += 7.0  # the same, with one 8.5 px step
         return tracks, np.ones(tracks.shape[:2], bool)
 
     cfg = compose_cfg("output_dir=/tmp/x", "tracks.segment_length=8", "tracks.segment_stride=4")

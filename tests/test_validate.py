@@ -27,8 +27,12 @@ def composed(name: str = "config", *overrides: str):
 def test_every_shipped_combination_passes(profile):
     for experiment in EXPERIMENTS:
         for data in ("synthetic", "metaworld_mt10", "libero_spatial"):
-            overrides = [f"profile={profile}", f"data={data}", *([f"experiment={experiment}"] if experiment else []),
-                         *(["eval=libero"] if data.startswith("libero") else [])]
+            overrides = [
+                f"profile={profile}",
+                f"data={data}",
+                *([f"experiment={experiment}"] if experiment else []),
+                *(["eval=libero"] if data.startswith("libero") else []),
+            ]
             cfg = composed("config", *overrides)
             validate(cfg, "train")
             validate(cfg, "run")
@@ -95,16 +99,30 @@ def test_libero_init_states_bound_and_demos_ranges():
 
 
 def _command(tmp_path, name, *overrides):
-    return subprocess.run([str(BIN / name), *overrides], cwd=tmp_path, capture_output=True, text=True, timeout=180,
-                          env={**os.environ, "WANDB_MODE": "offline"})
+    return subprocess.run(
+        [str(BIN / name), *overrides],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env={**os.environ, "WANDB_MODE": "offline"},
+    )
 
 
 @pytest.mark.slow
 def test_vista_run_refuses_an_unknown_eval_task_before_stage0(tmp_path, store_path):
     """Today's worst case: all three stages trained, then the unknown task failed (and the artifacts stayed)."""
     artifacts = tmp_path / "artifacts"
-    proc = _command(tmp_path, "vista-run", "profile=smoke", "data=metaworld_mt10", f"data.path={store_path}",
-                    f"pipeline.artifacts={artifacts}", "eval.tasks=[reach-v3,no-such-task]", f"hydra.run.dir={tmp_path / 'job'}")
+    proc = _command(
+        tmp_path,
+        "vista-run",
+        "profile=smoke",
+        "data=metaworld_mt10",
+        f"data.path={store_path}",
+        f"pipeline.artifacts={artifacts}",
+        "eval.tasks=[reach-v3,no-such-task]",
+        f"hydra.run.dir={tmp_path / 'job'}",
+    )
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "eval.tasks: unknown task(s) ['no-such-task']" in proc.stderr and "Traceback" not in proc.stderr
     assert not artifacts.exists() and not (tmp_path / "job").exists()
@@ -113,8 +131,15 @@ def test_vista_run_refuses_an_unknown_eval_task_before_stage0(tmp_path, store_pa
 @pytest.mark.slow
 def test_vista_run_refuses_vista_trains_stage_keys(tmp_path, store_path):
     """stage.* is vista-train's stage: on vista-run it would be silently ignored."""
-    proc = _command(tmp_path, "vista-run", "profile=smoke", f"data.path={store_path}", f"pipeline.artifacts={tmp_path / 'a'}",
-                    "stage.lr=1e-3", f"hydra.run.dir={tmp_path / 'job'}")
+    proc = _command(
+        tmp_path,
+        "vista-run",
+        "profile=smoke",
+        f"data.path={store_path}",
+        f"pipeline.artifacts={tmp_path / 'a'}",
+        "stage.lr=1e-3",
+        f"hydra.run.dir={tmp_path / 'job'}",
+    )
     assert proc.returncode == 2 and "stage.lr=1e-3 sets vista-train's stage" in proc.stderr, proc.stderr[-2000:]
     assert not (tmp_path / "a").exists()
 

@@ -29,10 +29,23 @@ def job(suite: str, task: str, seeds, policy="expert", **kw):
     from vista_exp.eval.runner import EvalJob
 
     libero = suite.startswith("libero")
-    defaults = dict(policy=policy, suite=suite, task=task, seeds=tuple(seeds), init_states=libero, render_size=32,
-                    execute_horizon=4, max_steps=40 if libero else 120, wait_steps=10 if libero else 0,
-                    wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0), gripper="env", blind=False,
-                    video_dir=None, threads=1, env_seed=0 if libero else None)
+    defaults = dict(
+        policy=policy,
+        suite=suite,
+        task=task,
+        seeds=tuple(seeds),
+        init_states=libero,
+        render_size=32,
+        execute_horizon=4,
+        max_steps=40 if libero else 120,
+        wait_steps=10 if libero else 0,
+        wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
+        gripper="env",
+        blind=False,
+        video_dir=None,
+        threads=1,
+        env_seed=0 if libero else None,
+    )
     defaults.update(kw)
     return EvalJob(**defaults)
 
@@ -82,7 +95,11 @@ def test_slots_spread_over_the_tasks_and_keep_their_simulator_where_episodes_are
     runner = VectorRunner(EXPERT, [reach, drawer, blind_reach], num_envs=2)
     pending = runner.queues()
     assert [(j.task, j.blind, s[0][0] - 10**9) for j, s in pending][:4] == [
-        ("drawer-close-v3", False, 0), ("reach-v3", False, 0), ("reach-v3", True, 0), ("drawer-close-v3", False, 1)]
+        ("drawer-close-v3", False, 0),
+        ("reach-v3", False, 0),
+        ("reach-v3", True, 0),
+        ("drawer-close-v3", False, 1),
+    ]
     assert len(pending) == 9
     head = pending[0]
     on_reach = Slot(blind_reach, 10**9, True)
@@ -125,13 +142,35 @@ def mw_policies(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("vec")
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        demos(compose(config_name="demos", overrides=[f"data.path={root}/store", "data.render_size=32", "demos.per_task=2",
-                                                       "demos.block=1", "demos.workers=1", f"data.tasks=[{','.join(MW)}]"]))
+        demos(
+            compose(
+                config_name="demos",
+                overrides=[
+                    f"data.path={root}/store",
+                    "data.render_size=32",
+                    "demos.per_task=2",
+                    "demos.block=1",
+                    "demos.workers=1",
+                    f"data.tasks=[{','.join(MW)}]",
+                ],
+            )
+        )
         policies = {}
         for head in ("discrete", "oft"):
-            cfg = compose(config_name="config", overrides=["profile=smoke", "data=metaworld_mt10", f"data.path={root}/store",
-                                                           f"data.tasks=[{','.join(MW)}]", "data.render_size=32", f"head={head}",
-                                                           "logger=csv", "trainer.progress_bar=none", f"output_dir={root}/{head}"])
+            cfg = compose(
+                config_name="config",
+                overrides=[
+                    "profile=smoke",
+                    "data=metaworld_mt10",
+                    f"data.path={root}/store",
+                    f"data.tasks=[{','.join(MW)}]",
+                    "data.render_size=32",
+                    f"head={head}",
+                    "logger=csv",
+                    "trainer.progress_bar=none",
+                    f"output_dir={root}/{head}",
+                ],
+            )
             train(cfg)
             policies[head] = root / head / "policy"
     return root, policies
@@ -175,8 +214,15 @@ def test_an_oft_policy_runs_vectorised_with_one_batched_pass(mw_policies):
 
 
 def vista_eval(policy, out, *extra):
-    return [str(BIN / "vista-eval"), f"policy={policy}", "eval.episodes_per_task=3", "eval.max_steps=60", "eval.video=false",
-            f"hydra.run.dir={out}", *extra]
+    return [
+        str(BIN / "vista-eval"),
+        f"policy={policy}",
+        "eval.episodes_per_task=3",
+        "eval.max_steps=60",
+        "eval.video=false",
+        f"hydra.run.dir={out}",
+        *extra,
+    ]
 
 
 def strip_timing(results: dict) -> dict:
@@ -213,8 +259,9 @@ def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_
         a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", cut))
         assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
         assert episodes.read_text().count("\n") == 6
-    other = subprocess.run(vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True,
-                           text=True, timeout=600)
+    other = subprocess.run(
+        vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True, text=True, timeout=600
+    )
     assert other.returncode == 2 and "another evaluation" in other.stderr  # never mixes settings in one file
 
 
@@ -223,11 +270,24 @@ def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_po
     from vista_exp.pipeline import evaluation_count
 
     root, _ = mw_policies
-    base = [str(BIN / "vista-run"), "experiment=openvla_8step", "profile=smoke", "data=metaworld_mt10", f"data.path={root}/store",
-            f"data.tasks=[{','.join(MW)}]", "data.render_size=32", "logger=csv", "trainer.progress_bar=none", "vc.enabled=false",
-            f"pipeline.artifacts={tmp_path}/artifacts", "eval.max_steps=30"]
-    runs = [subprocess.run([*base, f"hydra.run.dir={tmp_path}/{name}", *extra], capture_output=True, text=True, timeout=600)
-            for name, extra in (("a", []), ("b", ["eval.num_envs=1"]), ("c", ["eval.execute_horizon=8"]))]
+    base = [
+        str(BIN / "vista-run"),
+        "experiment=openvla_8step",
+        "profile=smoke",
+        "data=metaworld_mt10",
+        f"data.path={root}/store",
+        f"data.tasks=[{','.join(MW)}]",
+        "data.render_size=32",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        "vc.enabled=false",
+        f"pipeline.artifacts={tmp_path}/artifacts",
+        "eval.max_steps=30",
+    ]
+    runs = [
+        subprocess.run([*base, f"hydra.run.dir={tmp_path}/{name}", *extra], capture_output=True, text=True, timeout=600)
+        for name, extra in (("a", []), ("b", ["eval.num_envs=1"]), ("c", ["eval.execute_horizon=8"]))
+    ]
     assert all(r.returncode == 0 for r in runs), [r.stderr[-1500:] for r in runs]
     assert "evaluation: reused" not in runs[0].stdout and "evaluation: reused" in runs[1].stdout
     assert "evaluation: reused" not in runs[2].stdout and evaluation_count(tmp_path / "artifacts") == 2
@@ -263,8 +323,11 @@ def test_failure_videos_on_request_from_both_runners(tmp_path):
         jobs = [job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(videos), video_failures=True)]
         results = runner(jobs, "expert")
         assert not any(r.success for r in results)
-        assert sorted(p.relative_to(videos).as_posix() for p in videos.rglob("*.mp4")) == \
-            ["failures/reach-v3_failed_1000000000.mp4", "failures/reach-v3_failed_1000000001.mp4", "reach-v3.mp4"]
+        assert sorted(p.relative_to(videos).as_posix() for p in videos.rglob("*.mp4")) == [
+            "failures/reach-v3_failed_1000000000.mp4",
+            "failures/reach-v3_failed_1000000001.mp4",
+            "reach-v3.mp4",
+        ]
     plain = tmp_path / "plain"
     vectorised([job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(plain))], "expert")
     assert [p.name for p in plain.rglob("*.mp4")] == ["reach-v3.mp4"]  # off by default: the first episode only

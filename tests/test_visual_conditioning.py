@@ -26,7 +26,7 @@ def test_noise_matches_the_closed_form_moments():
     assert abar == pytest.approx(float(np.prod(1 - np.linspace(1e-5, 5e-3, 999))), rel=1e-9)
     x = torch.full((64, 3, 64, 64), 0.7)
     noisy = diffusion_noise(x, generator=torch.Generator().manual_seed(0))
-    assert noisy.mean().item() == pytest.approx(0.7 * abar ** 0.5, abs=3e-3)
+    assert noisy.mean().item() == pytest.approx(0.7 * abar**0.5, abs=3e-3)
     assert noisy.var().item() == pytest.approx(1 - abar, rel=1e-2)
     again = diffusion_noise(x, generator=torch.Generator().manual_seed(0))
     assert torch.equal(noisy, again)
@@ -97,13 +97,13 @@ def test_vc_measured_in_the_chunks_decoding_loop_equals_the_teacher_forced_pass(
     np.testing.assert_array_equal(chunks, vla.act(images, tasks))
     batch = {k: v[rows] for k, v in vla.prompt_batch(images, tasks).items()}
     gens = [torch.Generator().manual_seed(s) for s in (7, 8)]
-    noisy = diffusion_noise(batch["pixel_values"], generator=gens)      # each generator: its noise, then its prefix
+    noisy = diffusion_noise(batch["pixel_values"], generator=gens)  # each generator: its noise, then its prefix
     prefixes = sample_prefix(vla, batch, gens, greedy=False)
     reference = visual_conditioning(vla, batch, tokens=prefixes, noisy=noisy)
     assert vc.shape == (2, vla.n_action_tokens) and (reference > 0).any()
     torch.testing.assert_close(vc, reference, rtol=1e-4, atol=1e-5)
     _, other = vla.act_and_measure(images, tasks, rows, [torch.Generator().manual_seed(s) for s in (7, 9)])
-    assert not torch.equal(other[1], vc[1]) and torch.equal(other[0], vc[0])   # each row's VC draws from its own generator
+    assert not torch.equal(other[1], vc[1]) and torch.equal(other[0], vc[0])  # each row's VC draws from its own generator
 
 
 def test_vc_refuses_an_oft_policy(tiny):

@@ -41,28 +41,33 @@ def phases(out: Path) -> list[tuple[str, list[str]]]:
     store, artifacts = out / "store", out / "artifacts"
     data = [f"data.tasks={TASKS}", "data=metaworld_mt10", "data.render_size=128", f"data.path={store}"]
     common = data + [
-        f"pipeline.artifacts={artifacts}", "profile=cpu", "logger=csv",
-        "data.batch_size=16",            # Stages 0 and 2 and Co-SFT (Stage 1 is 16 already): half of make demo's
-                                         # 32 on half its tasks, the same samples per task per step
+        f"pipeline.artifacts={artifacts}",
+        "profile=cpu",
+        "logger=csv",
+        "data.batch_size=16",  # Stages 0 and 2 and Co-SFT (Stage 1 is 16 already): half of make demo's
+        # 32 on half its tasks, the same samples per task per step
         # the cpu profile's steps x 0.8, every ratio kept (training is compute-bound, so the steps are the budget:
         # 1200 / 300 / 300 took 163-178 min, over the 150-minute goal); Co-SFT follows at 5/3 of Stage 0 (1600)
-        "trainer.max_steps=960",         # Stage 0
-        "stage1.max_steps=240",          # Stage 1 at a quarter of Stage 0's samples, twice the paper's share (60K
-                                         # steps of 16 against 60K of 128): its adapter moves little in fewer
-        "stage2.max_steps=240",          # Stage 2 sees a quarter of Stage 0's samples, as in the paper (20K steps of
-                                         # 96 against 60K of 128)
-        "eval.episodes_per_task=20", "eval.max_steps=200", "eval.record_vc=true",
-        "eval.video=false",              # no rollout videos: the study is read from its tables
+        "trainer.max_steps=960",  # Stage 0
+        "stage1.max_steps=240",  # Stage 1 at a quarter of Stage 0's samples, twice the paper's share (60K
+        # steps of 16 against 60K of 128): its adapter moves little in fewer
+        "stage2.max_steps=240",  # Stage 2 sees a quarter of Stage 0's samples, as in the paper (20K steps of
+        # 96 against 60K of 128)
+        "eval.episodes_per_task=20",
+        "eval.max_steps=200",
+        "eval.record_vc=true",
+        "eval.video=false",  # no rollout videos: the study is read from its tables
     ]
 
     def sweep(name: str, *overrides: str) -> tuple[str, list[str]]:
         return name, [str(BIN / "vista-run"), "-m", *overrides, *common, f"hydra.sweep.dir={out / 'runs' / name}"]
 
     return [
-        ("demonstrations", [str(BIN / "vista-demos"), *data, "demos.per_task=20",
-                            "demos.oracle=true"]),   # exact tracks for the sim_oracle runs need the simulator state
-        sweep("openvla_8step", f"seed={SEEDS}", "experiment=openvla_8step", "eval.execute_horizon=4,8",
-              "eval.blind_baseline=true"),
+        (
+            "demonstrations",
+            [str(BIN / "vista-demos"), *data, "demos.per_task=20", "demos.oracle=true"],
+        ),  # exact tracks for the sim_oracle runs need the simulator state
+        sweep("openvla_8step", f"seed={SEEDS}", "experiment=openvla_8step", "eval.execute_horizon=4,8", "eval.blind_baseline=true"),
         # VISTA and DPO-then-SFT (they share Stage 1) before Co-SFT, the most expensive single run (1600 steps):
         # a study cut short has the paper's headline comparison over every seed first
         sweep("methods", f"seed={SEEDS}", "experiment=vista,dpo_then_sft", "eval.execute_horizon=4,8"),
@@ -87,8 +92,7 @@ def section(markdown: str, heading: str) -> str | None:
     return body.strip() + "\n"
 
 
-def publish(out: Path, dest: Path = HERE / "results",
-            readmes: tuple[Path, ...] = (HERE / "README.md", ROOT / "README.md")) -> None:
+def publish(out: Path, dest: Path = HERE / "results", readmes: tuple[Path, ...] = (HERE / "README.md", ROOT / "README.md")) -> None:
     """Copy the generated report, figures and time split into `dest` and put the generated tables into each
     README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time; the
     main README carries the verdicts only): the committed numbers are the code's, never typed in."""
@@ -118,8 +122,12 @@ def publish(out: Path, dest: Path = HERE / "results",
     print(f"published: {dest} and the tables in {', '.join(map(str, readmes))}")
 
 
-STAGE_NAMES = {"stage0-sft": "Stage 0 (SFT)", "stage0-co_sft": "Co-SFT", "stage1-track_dpo": "Stage 1 (track DPO)",
-               "stage2-distill": "Stage 2 (distillation; gamma 0 = DPO-then-SFT)"}
+STAGE_NAMES = {
+    "stage0-sft": "Stage 0 (SFT)",
+    "stage0-co_sft": "Co-SFT",
+    "stage1-track_dpo": "Stage 1 (track DPO)",
+    "stage2-distill": "Stage 2 (distillation; gamma 0 = DPO-then-SFT)",
+}
 
 
 def time_split(out: Path) -> str:
@@ -146,26 +154,45 @@ def time_split(out: Path) -> str:
         demand += wall.get(r.get("evaluation", ""), 0.0)
     done = sum(train.values()) + sum(wall.values())
     total = sum(v["seconds"] for v in times.values())
-    rows = [("demonstrations", [times.get("demonstrations", {}).get("seconds", 0.0)])] + sorted(
-        (k, v) for k, v in parts.items() if k != "evaluation") + [("evaluation", parts.get("evaluation", []))]
+    rows = (
+        [("demonstrations", [times.get("demonstrations", {}).get("seconds", 0.0)])]
+        + sorted((k, v) for k, v in parts.items() if k != "evaluation")
+        + [("evaluation", parts.get("evaluation", []))]
+    )
     lines = ["| part | runs | minutes |", "|---|---:|---:|"]
     lines += [f"| {name} | {len(v)} | {sum(v) / 60:.1f} |" for name, v in rows if v]
     accounted = sum(sum(v) for _, v in rows)
     if total >= accounted:
-        lines += [f"| other (process starts, loading, validation, the report) | | {(total - accounted) / 60:.1f} |",
-                  f"| **total** | | **{total / 60:.1f}** |", ""]
+        lines += [
+            f"| other (process starts, loading, validation, the report) | | {(total - accounted) / 60:.1f} |",
+            f"| **total** | | **{total / 60:.1f}** |",
+            "",
+        ]
     else:  # a phase ran without its time reaching phases.json (its driver was killed outright): the parts bound it
-        lines += ["| other | | not known |", f"| **total** | | **at least {accounted / 60:.1f}** |", "",
-                  f"phases.json holds {total / 60:.1f} min, less than the parts the artifacts recorded: some phase time "
-                  "was never written there (a driver killed outright cannot record it).", ""]
+        lines += [
+            "| other | | not known |",
+            f"| **total** | | **at least {accounted / 60:.1f}** |",
+            "",
+            f"phases.json holds {total / 60:.1f} min, less than the parts the artifacts recorded: some phase time "
+            "was never written there (a driver killed outright cannot record it).",
+            "",
+        ]
     if times:
-        lines += ["By phase, summed over sittings (finished: the phase's last invocation ran to its end):", "",
-                  "| phase | invocations | minutes | finished |", "|---|---:|---:|---|"]
-        lines += [f"| {name} | {v['invocations']} | {v['seconds'] / 60:.1f} | {'yes' if v.get('finished') else 'no'} |"
-                  for name, v in times.items()] + [""]
+        lines += [
+            "By phase, summed over sittings (finished: the phase's last invocation ran to its end):",
+            "",
+            "| phase | invocations | minutes | finished |",
+            "|---|---:|---:|---|",
+        ]
+        lines += [
+            f"| {name} | {v['invocations']} | {v['seconds'] / 60:.1f} | {'yes' if v.get('finished') else 'no'} |"
+            for name, v in times.items()
+        ] + [""]
     if demand:
-        lines.append(f"Reuse: the jobs' stages and evaluations add up to {demand / 60:.1f} min of training and evaluation; "
-                     f"each artifact was made once, {done / 60:.1f} min, so reuse saved {100 * (1 - done / demand):.0f}%.")
+        lines.append(
+            f"Reuse: the jobs' stages and evaluations add up to {demand / 60:.1f} min of training and evaluation; "
+            f"each artifact was made once, {done / 60:.1f} min, so reuse saved {100 * (1 - done / demand):.0f}%."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -179,7 +206,7 @@ def run_phase(cmd: list[str], env: dict) -> int:
 
     def forward(signum, frame):
         if child.poll() is None:
-            child.send_signal(signal.SIGTERM)   # the stage saves at its next step (a Ctrl-C may have reached it too)
+            child.send_signal(signal.SIGTERM)  # the stage saves at its next step (a Ctrl-C may have reached it too)
 
     previous = {sig: signal.signal(sig, forward) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -197,8 +224,7 @@ def record_phase(log: Path, name: str, seconds: float, finished: bool) -> None:
     with FileLock(f"{log}.lock"):
         times = read_json(log) if log.exists() else {}
         entry = times.get(name, {"seconds": 0.0, "invocations": 0})
-        entry.update(seconds=round(entry["seconds"] + seconds, 1), invocations=entry["invocations"] + 1,
-                     finished=finished)
+        entry.update(seconds=round(entry["seconds"] + seconds, 1), invocations=entry["invocations"] + 1, finished=finished)
         times[name] = entry
         write_json(log, times)
 
@@ -208,9 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="outputs/study", help="the study's folder (store, artifacts, runs, phases.json)")
     parser.add_argument("--only", nargs="*", default=None, help="run only these phases (names as --list prints them)")
     parser.add_argument("--list", action="store_true", help="print the phases and their commands, run nothing")
-    parser.add_argument("--publish", action="store_true",
-                        help="copy the report, figures and time split into experiments/metaworld_study/results and "
-                             "its README's tables (what `make study` does)")
+    parser.add_argument(
+        "--publish",
+        action="store_true",
+        help="copy the report, figures and time split into experiments/metaworld_study/results and "
+        "its README's tables (what `make study` does)",
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
     plan = phases(out)
@@ -232,8 +261,10 @@ def main(argv: list[str] | None = None) -> int:
         rc = run_phase(cmd, env)
         record_phase(out / "phases.json", name, time.monotonic() - start, finished=rc == 0)
         if rc != 0:
-            print(f"study phase {name} {'was stopped' if rc in STOPPED else f'failed (exit {rc})'}; "
-                  "run the same command again to resume", file=sys.stderr)
+            print(
+                f"study phase {name} {'was stopped' if rc in STOPPED else f'failed (exit {rc})'}; run the same command again to resume",
+                file=sys.stderr,
+            )
             return rc
     split = time_split(out)
     with atomic_path(out / "time.md") as tmp:

@@ -56,19 +56,20 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     """A stage checkpoint loaded without running any pickled code (torch.load(weights_only=True), tensors
     memory-mapped from the file); a file that is not one StageCheckpoints wrote raises a VistaError naming it."""
     path = Path(path)
-    fix = (f"delete '{path}' (the stage then starts again from step 0), and check who can write to "
-           f"'{path.parent.parent}': only this project's runs write checkpoints there")
+    fix = (
+        f"delete '{path}' (the stage then starts again from step 0), and check who can write to "
+        f"'{path.parent.parent}': only this project's runs write checkpoints there"
+    )
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=zipfile.is_zipfile(path))
     except pickle.UnpicklingError as err:  # weights_only refused it: a callable (what a payload needs) or not a pickle
         found = re.search(r"unsupported GLOBAL (\S+)", str(err), re.IGNORECASE)
-        what = (f"its pickle would call {found.group(1)}" if found else
-                "it is not a pickle of tensors and plain containers")
-        raise VistaError(f"'{path}' is not a checkpoint this project wrote: {what}; it was not loaded, and nothing in it ran",
-                         fix) from None
+        what = f"its pickle would call {found.group(1)}" if found else "it is not a pickle of tensors and plain containers"
+        raise VistaError(
+            f"'{path}' is not a checkpoint this project wrote: {what}; it was not loaded, and nothing in it ran", fix
+        ) from None
     except (OSError, RuntimeError, EOFError, ValueError) as err:
-        raise VistaError(f"'{path}' is not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:200]})",
-                         fix) from None
+        raise VistaError(f"'{path}' is not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:200]})", fix) from None
     if not isinstance(checkpoint, dict) or any(k not in checkpoint for k in OWN_KEYS):
         raise VistaError(f"'{path}' is not a checkpoint this project wrote (it lacks {', '.join(OWN_KEYS)})", fix)
     return checkpoint
@@ -77,8 +78,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 def rng_states() -> dict:
     """The random states in types torch.load(weights_only=True) accepts (tensors, ints, tuples, lists)."""
     name, keys, pos, has_gauss, gauss = np.random.get_state()
-    states = {"python": random.getstate(), "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss),
-                                                     float(gauss)], "torch": torch.get_rng_state()}
+    states = {
+        "python": random.getstate(),
+        "numpy": [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(gauss)],
+        "torch": torch.get_rng_state(),
+    }
     if torch.cuda.is_available():
         states["cuda"] = torch.cuda.get_rng_state_all()
     return states

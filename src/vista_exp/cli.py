@@ -37,8 +37,11 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             from vista_exp.workers import SIGTERM_EXIT, Terminated
 
             stopped = isinstance(err, Terminated)
-            print(f"{'stopped by SIGTERM' if stopped else 'interrupted'}: run the same command again to resume "
-                  "(finished stages, shards and episodes are kept)", file=sys.stderr)
+            print(
+                f"{'stopped by SIGTERM' if stopped else 'interrupted'}: run the same command again to resume "
+                "(finished stages, shards and episodes are kept)",
+                file=sys.stderr,
+            )
             sys.exit(SIGTERM_EXIT if stopped else 130)
         except Exception as err:
             # Hydra's multirun keeps a failed job's error until the whole sweep has run: say so now
@@ -46,8 +49,12 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             from hydra.types import RunMode
 
             if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
-                print(f"error: this job failed ({type(err).__name__}: {err}); the sweep goes on with the next job "
-                      "and raises this error when all have run", file=sys.stderr, flush=True)
+                print(
+                    f"error: this job failed ({type(err).__name__}: {err}); the sweep goes on with the next job "
+                    "and raises this error when all have run",
+                    file=sys.stderr,
+                    flush=True,
+                )
             raise
 
     return main

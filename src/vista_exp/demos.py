@@ -73,12 +73,29 @@ def generate_block(job: Block) -> dict:
             keep = ~noop_mask(actions) if job.drop_noops else np.ones(len(actions), bool)
             dropped += int((~keep).sum())
             extra = {k: np.stack(v)[keep] for k, v in traj.extra.items()}
-            episodes.append(Episode(images={"image": frames[keep]}, actions=actions[keep], language=env.instruction,
-                                    task=job.task, success=True, source="scripted", seed=seed, extra=extra))
+            episodes.append(
+                Episode(
+                    images={"image": frames[keep]},
+                    actions=actions[keep],
+                    language=env.instruction,
+                    task=job.task,
+                    success=True,
+                    source="scripted",
+                    seed=seed,
+                    extra=extra,
+                )
+            )
         if episodes:
             write_shard(job.root, job.shard, episodes, compression=job.compression)
-        return {"task": job.task, "block": job.block, "wanted": job.n_episodes, "attempts": attempts, "kept": len(episodes),
-                "noops_dropped": dropped, "frames": int(sum(len(e) for e in episodes))}
+        return {
+            "task": job.task,
+            "block": job.block,
+            "wanted": job.n_episodes,
+            "attempts": attempts,
+            "kept": len(episodes),
+            "noops_dropped": dropped,
+            "frames": int(sum(len(e) for e in episodes)),
+        }
     finally:
         if recorder is not None:
             recorder.close()
@@ -97,10 +114,20 @@ def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
         k = all_tasks.index(task)
         for b in range(-(-int(d.per_task) // int(d.block))):
             n = min(int(d.block), int(d.per_task) - b * int(d.block))
-            job = Block(cfg.data.suite, task, k, b, n, int(cfg.data.render_size),
-                        int(d.seed_base) + SEEDS_PER_TASK * k + SEEDS_PER_BLOCK * b,
-                        min(SEEDS_PER_BLOCK, int(np.ceil(float(d.max_attempts) * n))), bool(d.drop_noops), str(root),
-                        None if d.compression in (None, "null") else str(d.compression), bool(d.get("oracle", False)))
+            job = Block(
+                cfg.data.suite,
+                task,
+                k,
+                b,
+                n,
+                int(cfg.data.render_size),
+                int(d.seed_base) + SEEDS_PER_TASK * k + SEEDS_PER_BLOCK * b,
+                min(SEEDS_PER_BLOCK, int(np.ceil(float(d.max_attempts) * n))),
+                bool(d.drop_noops),
+                str(root),
+                None if d.compression in (None, "null") else str(d.compression),
+                bool(d.get("oracle", False)),
+            )
             if job.shard in existing:
                 skipped.append(job.shard)
             else:
@@ -128,11 +155,20 @@ def run(cfg: DictConfig) -> Path:
 
     action_dim = env_class(cfg.data.suite).action_dim
     if action_dim != int(cfg.data.action_dim):
-        raise VistaError(f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",
-                         f"set data.action_dim={action_dim}")
+        raise VistaError(
+            f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",
+            f"set data.action_dim={action_dim}",
+        )
     before = Snapshot.take(cfg.data.path)
-    root = create_store(cfg.data.path, action_dim=action_dim, cameras=["image"], suite=cfg.data.suite,
-                        image_size=int(cfg.data.render_size), fast_render=True, gripper="env")
+    root = create_store(
+        cfg.data.path,
+        action_dim=action_dim,
+        cameras=["image"],
+        suite=cfg.data.suite,
+        image_size=int(cfg.data.render_size),
+        fast_render=True,
+        gripper="env",
+    )
     try:
         jobs, skipped = plan_blocks(cfg, root)
         total = sum(j.n_episodes for j in jobs)
@@ -149,8 +185,10 @@ def run(cfg: DictConfig) -> Path:
     stats = finalize_store(root)
     table = report_table(rows)
     if rows:
-        write_json(root / f"demos_report_{len(list(root.glob('demos_report_*.json')))}.json",
-                   {"config": OmegaConf.to_container(cfg.demos, resolve=True), "blocks": rows})
+        write_json(
+            root / f"demos_report_{len(list(root.glob('demos_report_*.json')))}.json",
+            {"config": OmegaConf.to_container(cfg.demos, resolve=True), "blocks": rows},
+        )
         print(table)
     short = [r for r in rows if r["kept"] < r["wanted"]]
     store = EpisodeStore(root)

@@ -56,8 +56,9 @@ def devices_per_node(trainer: DictConfig) -> int:
     try:
         return len(list(devices))
     except TypeError:
-        raise VistaError(f"trainer.devices={devices!r} is neither a count nor a list of device ids",
-                         "set trainer.devices=2 or trainer.devices=[0,1]") from None
+        raise VistaError(
+            f"trainer.devices={devices!r} is neither a count nor a list of device ids", "set trainer.devices=2 or trainer.devices=[0,1]"
+        ) from None
 
 
 def world_size(trainer: DictConfig) -> int:
@@ -67,8 +68,9 @@ def world_size(trainer: DictConfig) -> int:
     return devices_per_node(trainer) * nodes
 
 
-def plan_batch(global_batch: int, world: int, max_per_device: int | None = None, even: bool = False,
-               what: str = "data.batch_size") -> BatchPlan:
+def plan_batch(
+    global_batch: int, world: int, max_per_device: int | None = None, even: bool = False, what: str = "data.batch_size"
+) -> BatchPlan:
     """Split a global batch over `world` devices, accumulating as few passes as keep each pass within
     `max_per_device`. even: every per-device batch must be even (Stage 1's in-batch pairs (b, b^1) then
     never straddle two devices or two passes)."""
@@ -77,8 +79,10 @@ def plan_batch(global_batch: int, world: int, max_per_device: int | None = None,
         raise VistaError(f"{what}={global_batch} is not a batch size", f"set {what} to a positive global batch")
     if global_batch % world:
         fits = [b for b in (global_batch - global_batch % world, global_batch - global_batch % world + world) if b > 0]
-        raise VistaError(f"the global batch {what}={global_batch} does not divide over {world} devices",
-                         f"use a multiple of {world} (e.g. {' or '.join(map(str, fits))}) or change trainer.devices / trainer.num_nodes")
+        raise VistaError(
+            f"the global batch {what}={global_batch} does not divide over {world} devices",
+            f"use a multiple of {world} (e.g. {' or '.join(map(str, fits))}) or change trainer.devices / trainer.num_nodes",
+        )
     per_rank = global_batch // world
     cap = int(max_per_device) if max_per_device else per_rank
     if cap < 1:
@@ -89,10 +93,11 @@ def plan_batch(global_batch: int, world: int, max_per_device: int | None = None,
             continue
         return BatchPlan(global_batch, world, per_device, accumulation)
     need = "an even per-device batch" if even else "a per-device batch"
-    raise VistaError(f"the global batch {what}={global_batch} over {world} devices gives {per_rank} samples per device, "
-                     f"which cannot be split into passes of {need} of at most {cap}",
-                     f"use a global batch that is a multiple of {2 * world if even else world} x a batch that fits, "
-                     "or raise data.max_per_device_batch")
+    raise VistaError(
+        f"the global batch {what}={global_batch} over {world} devices gives {per_rank} samples per device, "
+        f"which cannot be split into passes of {need} of at most {cap}",
+        f"use a global batch that is a multiple of {2 * world if even else world} x a batch that fits, or raise data.max_per_device_batch",
+    )
 
 
 def rank_from_env(per_node: int = 1) -> int:
@@ -196,8 +201,10 @@ class RankChannel:
         while not (value := ready()):
             self._check_rank0()
             if time.monotonic() - start > self.timeout:
-                raise VistaError(f"rank {self.rank} waited {self.timeout:.0f} s for rank 0's {what}",
-                                 "check rank 0's log; raise pipeline.lock_timeout if its stage is that long")
+                raise VistaError(
+                    f"rank {self.rank} waited {self.timeout:.0f} s for rank 0's {what}",
+                    "check rank 0's log; raise pipeline.lock_timeout if its stage is that long",
+                )
             time.sleep(self.POLL)
         return value
 

@@ -15,12 +15,16 @@ from vista_exp.fileio import atomic_path, write_json
 
 def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
     if action_dim != env_action_dim or stats_dim != env_action_dim:
-        raise VistaError(f"the policy outputs {action_dim}-dimensional actions (statistics over {stats_dim}) but {suite} takes {env_action_dim}",
-                         f"evaluate a policy trained on {suite} data")
+        raise VistaError(
+            f"the policy outputs {action_dim}-dimensional actions (statistics over {stats_dim}) but {suite} takes {env_action_dim}",
+            f"evaluate a policy trained on {suite} data",
+        )
     trained = info.get("suite")
     if trained and trained != suite:
-        raise VistaError(f"the policy was trained on {trained} data; its normalization statistics do not fit {suite}",
-                         f"set eval.suite={trained}, or train on {suite} demonstrations")
+        raise VistaError(
+            f"the policy was trained on {trained} data; its normalization statistics do not fit {suite}",
+            f"set eval.suite={trained}, or train on {suite} demonstrations",
+        )
 
 
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
@@ -33,8 +37,9 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     info = meta.get("data", {})
     suite = e.suite or info.get("suite")
     if not suite:
-        raise VistaError("the policy was not trained on simulator data and eval.suite is not set",
-                         "set eval.suite=<suite> (e.g. metaworld_mt10)")
+        raise VistaError(
+            "the policy was not trained on simulator data and eval.suite is not set", "set eval.suite=<suite> (e.g. metaworld_mt10)"
+        )
     trained_tasks = info.get("tasks") if suite == info.get("suite") else None
     tasks = resolve_tasks(suite, e.tasks or trained_tasks)
     render = render_size(info, e.render_size)
@@ -42,26 +47,59 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     stats_dim = len(meta["normalizer"]["mask"])
     check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
     if len(e.wait_action) != env_dim:
-        raise VistaError(f"eval.wait_action has {len(e.wait_action)} entries but {suite} takes {env_dim}",
-                         f"set eval.wait_action to {env_dim} numbers")
+        raise VistaError(
+            f"eval.wait_action has {len(e.wait_action)} entries but {suite} takes {env_dim}", f"set eval.wait_action to {env_dim} numbers"
+        )
     gripper = e.gripper or ("openvla" if info.get("gripper") == "openvla" else "env")
     video_dir = str(Path(cfg.output_dir) / "videos") if e.video else None
     seeds = tuple(int(e.seed_base) + i for i in range(int(e.episodes_per_task)))
-    protocol = {"policy_steps": int(e.max_steps or env_class(suite).default_max_steps(suite)), "wait_steps": int(e.wait_steps),
-                "wait_action": [float(x) for x in e.wait_action], "init_states": bool(e.init_states),
-                "env_seed": None if e.get("env_seed") is None else int(e.env_seed), "render_size": render,
-                # frames as the training store's were rendered; stores from before this was recorded: our fast default
-                "fast_render": bool(info.get("fast_render", True)), "center_crop": bool(info.get("augment", False)),
-                "gripper": gripper}
-    jobs = [EvalJob(str(policy_dir), suite, t, seeds, protocol["init_states"], render, int(e.execute_horizon),
-                    protocol["policy_steps"], protocol["wait_steps"], tuple(protocol["wait_action"]), gripper, blind,
-                    video_dir, int(e.threads), bool(e.get("record_vc", False)), protocol["fast_render"],
-                    protocol["center_crop"], protocol["env_seed"], meta.get("unnorm_key"),
-                    bool(e.get("video_failures", False)) and bool(e.video))
-            for blind in ([False, True] if e.blind_baseline else [False]) for t in tasks]
+    protocol = {
+        "policy_steps": int(e.max_steps or env_class(suite).default_max_steps(suite)),
+        "wait_steps": int(e.wait_steps),
+        "wait_action": [float(x) for x in e.wait_action],
+        "init_states": bool(e.init_states),
+        "env_seed": None if e.get("env_seed") is None else int(e.env_seed),
+        "render_size": render,
+        # frames as the training store's were rendered; stores from before this was recorded: our fast default
+        "fast_render": bool(info.get("fast_render", True)),
+        "center_crop": bool(info.get("augment", False)),
+        "gripper": gripper,
+    }
+    jobs = [
+        EvalJob(
+            str(policy_dir),
+            suite,
+            t,
+            seeds,
+            protocol["init_states"],
+            render,
+            int(e.execute_horizon),
+            protocol["policy_steps"],
+            protocol["wait_steps"],
+            tuple(protocol["wait_action"]),
+            gripper,
+            blind,
+            video_dir,
+            int(e.threads),
+            bool(e.get("record_vc", False)),
+            protocol["fast_render"],
+            protocol["center_crop"],
+            protocol["env_seed"],
+            meta.get("unnorm_key"),
+            bool(e.get("video_failures", False)) and bool(e.video),
+        )
+        for blind in ([False, True] if e.blind_baseline else [False])
+        for t in tasks
+    ]
     jobs = take_shard(jobs, e.get("shard"), env_class(suite).episodes_independent)
-    return jobs, {"suite": suite, "tasks": tasks, "render_size": render, "gripper": gripper, "horizon": meta["horizon"],
-                  "protocol": protocol}
+    return jobs, {
+        "suite": suite,
+        "tasks": tasks,
+        "render_size": render,
+        "gripper": gripper,
+        "horizon": meta["horizon"],
+        "protocol": protocol,
+    }
 
 
 def parse_shard(spec) -> tuple[int, int] | None:
@@ -101,8 +139,10 @@ def render_size(info: dict, requested) -> int:
     confirm it; a policy saved without it falls back to eval.render_size or 128."""
     trained = info.get("render_size")
     if requested and trained and int(requested) != int(trained):
-        raise VistaError(f"eval.render_size={requested} but the policy was trained on {trained}-px frames",
-                         f"drop eval.render_size (the policy's {trained} px is used), or train on a {requested}-px store")
+        raise VistaError(
+            f"eval.render_size={requested} but the policy was trained on {trained}-px frames",
+            f"drop eval.render_size (the policy's {trained} px is used), or train on a {requested}-px store",
+        )
     return int(trained or requested or 128)
 
 
@@ -188,20 +228,33 @@ def run(cfg: DictConfig) -> dict:
         summaries["blind (blank image)"] = summarize([r for r in results if r.blind])
     main = summaries["policy"]
     e = cfg.eval
-    report = {"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
-              "suite": setup["suite"], "execute_horizon": int(e.execute_horizon), "horizon": setup["horizon"],
-              "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}", "episodes_per_task": int(e.episodes_per_task),
-              "protocol": setup["protocol"], "policy": str(cfg.policy), "shard": e.get("shard"),
-              "evaluation_key": settings_key(jobs_unsharded(cfg), setup), "policy_seconds": main["policy_seconds"], "sim_seconds": main["sim_seconds"],
-              # this invocation's wall time (a resumed evaluation's earlier episodes ran in another)
-              "wall_seconds": round(wall, 1),
-              "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
-              # every episode, the blind baseline's too (flagged): paired comparisons match them by task and seed
-              "episodes": [d for v in summaries.values() for d in v["episodes_detail"]]}
+    report = {
+        "success_rate": main["success_rate"],
+        "ci95": main["ci95"],
+        "per_task": main["per_task"],
+        "suite": setup["suite"],
+        "execute_horizon": int(e.execute_horizon),
+        "horizon": setup["horizon"],
+        "rhc": f"{setup['horizon']}-{int(e.execute_horizon)}",
+        "episodes_per_task": int(e.episodes_per_task),
+        "protocol": setup["protocol"],
+        "policy": str(cfg.policy),
+        "shard": e.get("shard"),
+        "evaluation_key": settings_key(jobs_unsharded(cfg), setup),
+        "policy_seconds": main["policy_seconds"],
+        "sim_seconds": main["sim_seconds"],
+        # this invocation's wall time (a resumed evaluation's earlier episodes ran in another)
+        "wall_seconds": round(wall, 1),
+        "variants": {k: {kk: v[kk] for kk in ("success_rate", "ci95", "per_task")} for k, v in summaries.items()},
+        # every episode, the blind baseline's too (flagged): paired comparisons match them by task and seed
+        "episodes": [d for v in summaries.values() for d in v["episodes_detail"]],
+    }
     write_json(out / "results.json", report)
-    table = (f"## {setup['suite']}, RHC {report['rhc']}, {e.episodes_per_task} episodes per task\n\n"
-             f"success rate [Wilson 95% interval] (successes/episodes)\n\n{markdown_table(summaries)}\n\n"
-             f"wall time: simulator {main['sim_seconds']:.0f} s, policy {main['policy_seconds']:.0f} s (summed over episodes)\n")
+    table = (
+        f"## {setup['suite']}, RHC {report['rhc']}, {e.episodes_per_task} episodes per task\n\n"
+        f"success rate [Wilson 95% interval] (successes/episodes)\n\n{markdown_table(summaries)}\n\n"
+        f"wall time: simulator {main['sim_seconds']:.0f} s, policy {main['policy_seconds']:.0f} s (summed over episodes)\n"
+    )
     with atomic_path(out / "results.md") as tmp:
         tmp.write_text(table)
     print(table)

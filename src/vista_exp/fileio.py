@@ -104,6 +104,7 @@ def read_json(path: str | os.PathLike, fix: str | None = None) -> Any:
 
 # JSON-lines result logs (episodes.jsonl, chains.jsonl): one finished unit per line, appended as it finishes
 
+
 def read_jsonl(path: str | os.PathLike) -> list[dict]:
     """The rows of a JSON-lines log; a cut last line (a kill mid-write) is dropped, its unit is played again.
     Any other bad line is a VistaError: the log was damaged, not cut."""

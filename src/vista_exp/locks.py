@@ -22,9 +22,9 @@ from pathlib import Path
 from vista_exp.errors import VistaError
 from vista_exp.fileio import write_json
 
-LEASE_SECONDS = 60.0       # a holder silent this long (killed, frozen, node lost) loses the lock
-HEARTBEAT_SECONDS = 10.0   # how often the holder refreshes its claim
-REPORT_EVERY = 300.0       # how often a waiting job repeats whom it waits for
+LEASE_SECONDS = 60.0  # a holder silent this long (killed, frozen, node lost) loses the lock
+HEARTBEAT_SECONDS = 10.0  # how often the holder refreshes its claim
+REPORT_EVERY = 300.0  # how often a waiting job repeats whom it waits for
 
 
 def job_label() -> str:
@@ -66,13 +66,18 @@ def shared_lock(path: str | os.PathLike, timeout: float, what: str) -> Iterator[
             break
         except Timeout:
             if waited >= timeout:
-                raise VistaError(f"waited {waited:.0f} s for {what}: the lock {path} is held by {holder(path)}",
-                                 "wait for that job to finish, or stop it; a killed holder's lock is taken over "
-                                 f"{LEASE_SECONDS:.0f} s after its last heartbeat") from None
+                raise VistaError(
+                    f"waited {waited:.0f} s for {what}: the lock {path} is held by {holder(path)}",
+                    "wait for that job to finish, or stop it; a killed holder's lock is taken over "
+                    f"{LEASE_SECONDS:.0f} s after its last heartbeat",
+                ) from None
             print(f"waiting for {what}: the lock is held by {holder(path)}", flush=True)
         except OSError as err:
-            fix = ("put the artifact store (pipeline.artifacts) on a filesystem that supports exclusive file creation"
-                   if err.errno in (errno.ENOSYS, errno.EOPNOTSUPP, errno.EROFS) else "check that the folder is writable")
+            fix = (
+                "put the artifact store (pipeline.artifacts) on a filesystem that supports exclusive file creation"
+                if err.errno in (errno.ENOSYS, errno.EOPNOTSUPP, errno.EROFS)
+                else "check that the folder is writable"
+            )
             raise VistaError(f"cannot lock {path}: {err.strerror or err}", fix) from None
         first = False
     owner = path.with_name(path.name + ".owner.json")

@@ -41,9 +41,9 @@ def _entries(root: Path, depth: int) -> frozenset[str]:
 
 @dataclass(frozen=True)
 class Snapshot:
-    root: Path                 # absolute
-    first_new: Path | None     # the highest ancestor of root (or root itself) that did not exist; None if root existed
-    entries: frozenset[str]    # relative paths under root, DEPTH levels deep, when root existed
+    root: Path  # absolute
+    first_new: Path | None  # the highest ancestor of root (or root itself) that did not exist; None if root existed
+    entries: frozenset[str]  # relative paths under root, DEPTH levels deep, when root existed
 
     @classmethod
     def take(cls, root: str | os.PathLike) -> Snapshot:

@@ -49,8 +49,11 @@ MARKER = "COMPLETE"
 # 4: each epoch in its own order with its own draws, where every epoch had repeated the first)
 ARTIFACT_VERSION = 4
 # keys that do not change the weights: where things are, how fast they load, the validation batch
-NOT_WEIGHTS = {"data": ("path", "num_workers", "val_batch_size", "batch_size", "max_per_device_batch"),
-               "tracks": ("path", "workers", "previews"), "model": ("gradient_checkpointing", "path")}
+NOT_WEIGHTS = {
+    "data": ("path", "num_workers", "val_batch_size", "batch_size", "max_per_device_batch"),
+    "tracks": ("path", "workers", "previews"),
+    "model": ("gradient_checkpointing", "path"),
+}
 TRAINER_KEYS = ("accelerator", "precision", "gradient_clip_val", "strategy")
 
 
@@ -73,7 +76,10 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
         "version": ARTIFACT_VERSION,
         # checkpoint_every decides how often the stage is saved on the way, not its weights
         "stage": {k: v for k, v in _plain(stage).items() if k not in ("parent", "head", "checkpoint_every")},
-        "model": model, "head": _plain(stage_head(cfg, stage)), "horizon": int(cfg.horizon), "seed": int(cfg.seed),
+        "model": model,
+        "head": _plain(stage_head(cfg, stage)),
+        "horizon": int(cfg.horizon),
+        "seed": int(cfg.seed),
         "prompt": _plain(cfg.prompt),
         "data": {k: v for k, v in _plain(cfg.data).items() if k not in NOT_WEIGHTS["data"]},
         "data_fingerprint": data_fingerprint,
@@ -111,8 +117,14 @@ def is_complete(folder: Path) -> bool:
     return (folder / MARKER).exists()
 
 
-def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: str | None,
-                 ranks: RankChannel | None = None, data_fingerprint: str | None = None) -> tuple[Path, str, bool]:
+def ensure_stage(
+    cfg: DictConfig,
+    key: str,
+    parent: Path | None,
+    parent_hash: str | None,
+    ranks: RankChannel | None = None,
+    data_fingerprint: str | None = None,
+) -> tuple[Path, str, bool]:
     """The artifact of stage `key`: reused if complete, else trained. Returns (folder, hash, trained).
     ranks: the channel of a multi-process job (None = one process); only rank 0 locks, decides and writes."""
     record = stage_record(cfg, key, parent_hash, data_fingerprint)
@@ -136,9 +148,11 @@ def ensure_stage(cfg: DictConfig, key: str, parent: Path | None, parent_hash: st
             decide(ranks, key, "reuse")
             return folder, digest, False
         if not cfg.pipeline.train:
-            raise VistaError(f"{key} ({cfg[key].name}) has no finished artifact {folder.name} in {root}, and pipeline.train=false",
-                             "run the same command with pipeline.train=true (on a training machine) first, "
-                             "or check that this job's settings match the ones that were trained")
+            raise VistaError(
+                f"{key} ({cfg[key].name}) has no finished artifact {folder.name} in {root}, and pipeline.train=false",
+                "run the same command with pipeline.train=true (on a training machine) first, "
+                "or check that this job's settings match the ones that were trained",
+            )
         for stale in root.glob(f".{folder.name}.*.tmp"):  # a killed training's leftovers (the lock is ours)
             shutil.rmtree(stale, ignore_errors=True)
         decide(ranks, key, "train")
@@ -239,11 +253,14 @@ def check_stages(cfg: DictConfig) -> list[str]:
             raise VistaError(f"pipeline.stages names {key!r}, which is not a stage in the config", "use stage0, stage1, stage2")
         needs = cfg[key].name in NEEDS_PARENT
         if needs and i == 0:
-            raise VistaError(f"{key} ({cfg[key].name}) starts from a previous stage's policy but comes first in pipeline.stages",
-                             "put Stage 0 first: pipeline.stages=[stage0,stage1,stage2]")
+            raise VistaError(
+                f"{key} ({cfg[key].name}) starts from a previous stage's policy but comes first in pipeline.stages",
+                "put Stage 0 first: pipeline.stages=[stage0,stage1,stage2]",
+            )
         if not needs and i > 0:
-            raise VistaError(f"{key} ({cfg[key].name}) trains from scratch, so it cannot follow another stage",
-                             "chain sft -> track_dpo -> distill")
+            raise VistaError(
+                f"{key} ({cfg[key].name}) trains from scratch, so it cannot follow another stage", "chain sft -> track_dpo -> distill"
+            )
     return keys
 
 
@@ -257,11 +274,13 @@ def rank_channel(cfg: DictConfig, job: Path) -> RankChannel | None:
     from hydra.types import RunMode
 
     if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN and not launched_externally():
-        raise VistaError(f"a multirun with {world} devices per job and trainer.strategy={cfg.trainer.get('strategy', 'auto')}: "
-                         "Lightning would re-run the whole command for every extra rank, and so relaunch the sweep in each",
-                         "in a multirun use trainer.strategy=ddp_spawn, or a launcher that starts one task per device "
-                         f"(hydra/launcher=slurm hydra.launcher.tasks_per_node={devices_per_node(cfg.trainer)}); "
-                         "without -m, trainer.strategy=ddp works")
+        raise VistaError(
+            f"a multirun with {world} devices per job and trainer.strategy={cfg.trainer.get('strategy', 'auto')}: "
+            "Lightning would re-run the whole command for every extra rank, and so relaunch the sweep in each",
+            "in a multirun use trainer.strategy=ddp_spawn, or a launcher that starts one task per device "
+            f"(hydra/launcher=slurm hydra.launcher.tasks_per_node={devices_per_node(cfg.trainer)}); "
+            "without -m, trainer.strategy=ddp works",
+        )
     rank = rank_from_env(devices_per_node(cfg.trainer))
     if rank == 0 and not launched_externally():
         os.environ.setdefault("VISTA_RUN_ID", uuid.uuid4().hex[:12])  # the ranks Lightning starts inherit it
@@ -298,16 +317,23 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
     if not zero:
         ranks.done()
         return {"stages": steps, "rank": ranks.rank}  # rank 0 writes the job's files and evaluates
-    info = {"stages": steps, "policy": str(parent / "policy"),
-            "settings": {"experiment": cfg.run_name, "horizon": int(cfg.horizon),
-                         "head": stage_head(cfg, cfg[keys[-1]]).name,
-                         "gamma": float(cfg.stage2.gamma) if "stage2" in keys else None,
-                         "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
-                         "execute_horizon": int(cfg.eval.execute_horizon), "data": cfg.data.name,
-                         # what a multi-seed study groups and pairs runs by (vista-report's study tables)
-                         "seed": int(cfg.seed),
-                         "tracker": cfg.tracker.name if any(cfg[k].name in NEEDS_TRACKS for k in keys) else None,
-                         "stage1_lora": lora_label(cfg.stage1.lora) if "stage1" in keys else None}}
+    info = {
+        "stages": steps,
+        "policy": str(parent / "policy"),
+        "settings": {
+            "experiment": cfg.run_name,
+            "horizon": int(cfg.horizon),
+            "head": stage_head(cfg, cfg[keys[-1]]).name,
+            "gamma": float(cfg.stage2.gamma) if "stage2" in keys else None,
+            "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
+            "execute_horizon": int(cfg.eval.execute_horizon),
+            "data": cfg.data.name,
+            # what a multi-seed study groups and pairs runs by (vista-report's study tables)
+            "seed": int(cfg.seed),
+            "tracker": cfg.tracker.name if any(cfg[k].name in NEEDS_TRACKS for k in keys) else None,
+            "stage1_lora": lora_label(cfg.stage1.lora) if "stage1" in keys else None,
+        },
+    }
     write_json(job / "pipeline.json", info)
     if cfg.pipeline.evaluate:
         report = ensure_evaluation(cfg, info["policy"], parent_hash)

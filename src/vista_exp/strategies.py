@@ -64,10 +64,14 @@ def build_strategy(trainer: DictConfig, model: nn.Module | None = None, checkpoi
         raise ValueError("the FSDP strategy needs the model to choose its wrap policy")
     options = trainer.get("fsdp") or {}
     checkpointing = block_classes(model) if checkpoint_blocks else None
-    return WeightsOnlyFSDPStrategy(auto_wrap_policy=fsdp_policy(model), activation_checkpointing_policy=checkpointing,
-                        sharding_strategy=str(options.get("sharding_strategy", "FULL_SHARD")),
-                        cpu_offload=bool(options.get("cpu_offload", False)), use_orig_params=True,
-                        state_dict_type="full")
+    return WeightsOnlyFSDPStrategy(
+        auto_wrap_policy=fsdp_policy(model),
+        activation_checkpointing_policy=checkpointing,
+        sharding_strategy=str(options.get("sharding_strategy", "FULL_SHARD")),
+        cpu_offload=bool(options.get("cpu_offload", False)),
+        use_orig_params=True,
+        state_dict_type="full",
+    )
 
 
 class WeightsOnlyFSDPStrategy(FSDPStrategy):

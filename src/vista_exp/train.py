@@ -26,43 +26,66 @@ from vista_exp.stages import SFTModule
 
 def prompts(cfg: DictConfig) -> tuple[PromptTemplate, PromptTemplate]:
     """(instruction, track) templates; both are in the vocabulary from Stage 0 on."""
-    return (PromptTemplate(str(cfg.prompt.instruction), str(cfg.prompt.wrapper)),
-            PromptTemplate(str(cfg.prompt.track), str(cfg.prompt.wrapper)))
+    return (
+        PromptTemplate(str(cfg.prompt.instruction), str(cfg.prompt.wrapper)),
+        PromptTemplate(str(cfg.prompt.track), str(cfg.prompt.wrapper)),
+    )
 
 
 def build_loggers(cfg: DictConfig, out: Path) -> list:
     loggers = []
     if cfg.logger.csv.enabled:
-        loggers.append(L.pytorch.loggers.CSVLogger(save_dir=str(out), name="csv", version="",
-                                                   flush_logs_every_n_steps=int(cfg.logger.csv.get("flush_every_n_steps") or 100)))
+        loggers.append(
+            L.pytorch.loggers.CSVLogger(
+                save_dir=str(out), name="csv", version="", flush_logs_every_n_steps=int(cfg.logger.csv.get("flush_every_n_steps") or 100)
+            )
+        )
     if cfg.logger.wandb.enabled:
         os.environ.setdefault("WANDB_SILENT", "true")
-        loggers.append(L.pytorch.loggers.WandbLogger(project=cfg.logger.wandb.project, save_dir=str(out),
-                                                     mode=cfg.logger.wandb.mode, name=out.name,
-                                                     config=OmegaConf.to_container(cfg, resolve=True)))
+        loggers.append(
+            L.pytorch.loggers.WandbLogger(
+                project=cfg.logger.wandb.project,
+                save_dir=str(out),
+                mode=cfg.logger.wandb.mode,
+                name=out.name,
+                config=OmegaConf.to_container(cfg, resolve=True),
+            )
+        )
     return loggers
 
 
-def build_trainer(cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None,
-                  plan: BatchPlan | None = None, model=None) -> L.Trainer:
+def build_trainer(
+    cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None, plan: BatchPlan | None = None, model=None
+) -> L.Trainer:
     """plan: the stage's batch plan (its accumulation is passed on); model: what FSDP wraps (trainer.strategy=fsdp)."""
     from vista_exp.strategies import build_strategy
 
     t = cfg.trainer
     callbacks = ([L.pytorch.callbacks.RichProgressBar()] if t.progress_bar == "rich" else []) + list(extra_callbacks or [])
-    return L.Trainer(accelerator=t.accelerator, devices=t.devices, num_nodes=int(t.get("num_nodes") or 1),
-                     strategy=build_strategy(t, model, bool(cfg.model.get("gradient_checkpointing"))), precision=t.precision,
-                     accumulate_grad_batches=plan.accumulation if plan else 1,
-                     # the global-batch sampler already gives each rank its share (data/batching.py)
-                     use_distributed_sampler=False,
-                     max_steps=int(max_steps or t.max_steps),
-                     # a stage shorter than the interval still validates once, at its end
-                     val_check_interval=min(int(t.val_check_interval), int(max_steps or t.max_steps)), check_val_every_n_epoch=None,
-                     limit_val_batches=t.limit_val_batches, log_every_n_steps=t.log_every_n_steps,
-                     gradient_clip_val=t.gradient_clip_val, enable_checkpointing=t.enable_checkpointing,
-                     enable_progress_bar=t.progress_bar != "none", callbacks=callbacks,
-                     logger=build_loggers(cfg, out) or False, default_root_dir=str(out),
-                     enable_model_summary=False, profiler=fit_profiler(t.get("profiler"), out))
+    return L.Trainer(
+        accelerator=t.accelerator,
+        devices=t.devices,
+        num_nodes=int(t.get("num_nodes") or 1),
+        strategy=build_strategy(t, model, bool(cfg.model.get("gradient_checkpointing"))),
+        precision=t.precision,
+        accumulate_grad_batches=plan.accumulation if plan else 1,
+        # the global-batch sampler already gives each rank its share (data/batching.py)
+        use_distributed_sampler=False,
+        max_steps=int(max_steps or t.max_steps),
+        # a stage shorter than the interval still validates once, at its end
+        val_check_interval=min(int(t.val_check_interval), int(max_steps or t.max_steps)),
+        check_val_every_n_epoch=None,
+        limit_val_batches=t.limit_val_batches,
+        log_every_n_steps=t.log_every_n_steps,
+        gradient_clip_val=t.gradient_clip_val,
+        enable_checkpointing=t.enable_checkpointing,
+        enable_progress_bar=t.progress_bar != "none",
+        callbacks=callbacks,
+        logger=build_loggers(cfg, out) or False,
+        default_root_dir=str(out),
+        enable_model_summary=False,
+        profiler=fit_profiler(t.get("profiler"), out),
+    )
 
 
 def fit_profiler(name: str | None, out: Path):
@@ -116,10 +139,17 @@ def stage_plan(cfg: DictConfig, stage: DictConfig) -> BatchPlan:
     batch = stage_batch_size(cfg, stage)
     pairs = stage.name == "track_dpo"
     if pairs and batch % 2:
-        raise VistaError(f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch",
-                         f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}")
-    return plan_batch(batch, world_size(cfg.trainer), cfg.data.get("max_per_device_batch"), even=pairs,
-                      what=f"the {stage.name} batch (stage.batch_size or data.batch_size)")
+        raise VistaError(
+            f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch",
+            f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}",
+        )
+    return plan_batch(
+        batch,
+        world_size(cfg.trainer),
+        cfg.data.get("max_per_device_batch"),
+        even=pairs,
+        what=f"the {stage.name} batch (stage.batch_size or data.batch_size)",
+    )
 
 
 def open_tracks(cfg: DictConfig, store):
@@ -140,9 +170,14 @@ def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
     builder = vla.sample_builder(bool(cfg.data.augment))
     d = cfg.data
     plan = stage_plan(cfg, stage)
-    common = {"num_workers": d.num_workers, "val_fraction": d.val_fraction, "seed": cfg.seed,
-              "val_batch_size": d.val_batch_size or plan.per_device, "plan": plan,
-              "rank": rank_from_env(devices_per_node(cfg.trainer))}
+    common = {
+        "num_workers": d.num_workers,
+        "val_fraction": d.val_fraction,
+        "seed": cfg.seed,
+        "val_batch_size": d.val_batch_size or plan.per_device,
+        "plan": plan,
+        "rank": rank_from_env(devices_per_node(cfg.trainer)),
+    }
     batch = plan.global_batch
     if stage.name == "sft":
         return InstructionDataModule(store, builder, instruction, d.camera, batch, **common)
@@ -176,17 +211,23 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     store_render(cfg.data, store)  # a render size that contradicts the store fails here, before any training
     head = stage_head(cfg, stage)
     if stage.name == "track_dpo" and head.name != "discrete":
-        raise VistaError(f"Stage 1 scores action-token likelihoods, so it needs the discrete head, not {head.name}",
-                         "set stage1.head=discrete (the OFT head is for Stage 0 baselines and the Stage 2 student)")
+        raise VistaError(
+            f"Stage 1 scores action-token likelihoods, so it needs the discrete head, not {head.name}",
+            "set stage1.head=discrete (the OFT head is for Stage 0 baselines and the Stage 2 student)",
+        )
     parent = parent or stage.get("parent")
     if stage.name in NEEDS_PARENT:
         if not parent:
-            raise VistaError(f"stage {stage.name} starts from the previous stage's policy, and none was given",
-                             "run the pipeline (`vista-run experiment=...`, which trains Stage 0 first), or train Stage 0 with "
-                             "`vista-train stage=sft` and pass its folder: stage.parent=<job folder>/policy")
+            raise VistaError(
+                f"stage {stage.name} starts from the previous stage's policy, and none was given",
+                "run the pipeline (`vista-run experiment=...`, which trains Stage 0 first), or train Stage 0 with "
+                "`vista-train stage=sft` and pass its folder: stage.parent=<job folder>/policy",
+            )
         if not (Path(str(parent)) / "policy.json").exists():
-            raise VistaError(f"stage {stage.name} needs the previous stage's policy at '{parent}', and there is none",
-                             "train the previous stage first (`vista-run` does it) or fix stage.parent")
+            raise VistaError(
+                f"stage {stage.name} needs the previous stage's policy at '{parent}', and there is none",
+                "train the previous stage first (`vista-run` does it) or fix stage.parent",
+            )
         vla = load_policy(parent)
         vla.new_adapter(stage.lora)
         if head.name != vla.head_name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
@@ -224,8 +265,11 @@ def vc_callbacks(cfg: DictConfig, stage: DictConfig, vla, dm) -> list:
     dm.setup()
     dataset = dm.val_set if dm.val_set is not None else dm.train_set
     view = "track" if stage.name == "track_dpo" else "plain"
-    return [VisualConditioningCallback(fixed_frames(dataset, int(cfg.vc.frames)), view, cfg.vc.every_n_val, cfg.vc.seed,
-                                       cfg.vc.greedy, str(cfg.vc.support))]
+    return [
+        VisualConditioningCallback(
+            fixed_frames(dataset, int(cfg.vc.frames)), view, cfg.vc.every_n_val, cfg.vc.seed, cfg.vc.greedy, str(cfg.vc.support)
+        )
+    ]
 
 
 def task_list(data: DictConfig) -> list[str] | None:
@@ -245,8 +289,10 @@ def store_render(data: DictConfig, store) -> dict:
     the same way, so data.render_size may only confirm the store's size."""
     size = int(store.meta.get("image_size") or store.frame(0).shape[0])
     if data.get("render_size") and int(data.render_size) != size:
-        raise VistaError(f"data.render_size={data.render_size} but the store at '{store.root}' holds {size}-px frames",
-                         f"set data.render_size={size} (or null), or point data.path at a {data.render_size}-px store")
+        raise VistaError(
+            f"data.render_size={data.render_size} but the store at '{store.root}' holds {size}-px frames",
+            f"set data.render_size={size} (or null), or point data.path at a {data.render_size}-px store",
+        )
     # stores written before this was recorded were rendered by vista-demos, whose default is fast rendering
     return {"render_size": size, "fast_render": bool(store.meta.get("fast_render", True))}
 
@@ -254,9 +300,15 @@ def store_render(data: DictConfig, store) -> dict:
 def data_info(cfg: DictConfig, store) -> dict:
     """What evaluation must know about the training data: the suite and tasks, how the frames were rendered,
     whether training augmented them (then evaluation centre-crops), the gripper convention."""
-    return {"name": cfg.data.name, "suite": cfg.data.get("suite"), "tasks": task_list(cfg.data),
-            **store_render(cfg.data, store), "augment": bool(cfg.data.augment),
-            "gripper": store.meta.get("gripper", "env"), "store": str(store.root)}
+    return {
+        "name": cfg.data.name,
+        "suite": cfg.data.get("suite"),
+        "tasks": task_list(cfg.data),
+        **store_render(cfg.data, store),
+        "augment": bool(cfg.data.augment),
+        "gripper": store.meta.get("gripper", "env"),
+        "store": str(store.root),
+    }
 
 
 def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
@@ -281,10 +333,12 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
         where, capacity = "this machine's RAM", psutil.virtual_memory().total
     print(f"{stage.name}: {e.summary()}; {where} has {capacity / GB:.1f} GiB")
     if e.total > capacity:
-        raise VistaError(f"{stage.name} needs about {e.total / GB:.1f} GiB per device ({e.activations / GB:.1f} GiB of it "
-                         f"activations at a per-device batch of {per_device}), more than the {capacity / GB:.1f} GiB of {where}",
-                         "cap the per-device batch (data.max_per_device_batch: the rest is accumulated), add devices, train LoRA instead of every weight "
-                         "(model/lora=all_linear), or use bf16 (trainer.precision=bf16-mixed, model.dtype=bfloat16)")
+        raise VistaError(
+            f"{stage.name} needs about {e.total / GB:.1f} GiB per device ({e.activations / GB:.1f} GiB of it "
+            f"activations at a per-device batch of {per_device}), more than the {capacity / GB:.1f} GiB of {where}",
+            "cap the per-device batch (data.max_per_device_batch: the rest is accumulated), add devices, train LoRA instead of every weight "
+            "(model/lora=all_linear), or use bf16 (trainer.precision=bf16-mixed, model.dtype=bfloat16)",
+        )
 
 
 def full_weights(trainer: L.Trainer, module: L.LightningModule):
@@ -298,20 +352,22 @@ def full_weights(trainer: L.Trainer, module: L.LightningModule):
         return contextlib.nullcontext()
     from torch.distributed.fsdp import FullyShardedDataParallel
 
-    return FullyShardedDataParallel.summon_full_params(trainer.strategy.model, writeback=False, rank0_only=True,
-                                                       offload_to_cpu=True)
+    return FullyShardedDataParallel.summon_full_params(trainer.strategy.model, writeback=False, rank0_only=True, offload_to_cpu=True)
 
 
 def check_finite(vla, stage: DictConfig) -> None:
     """A stage never saves weights that went NaN or inf (a diverged run must not become a reusable artifact)."""
     bad = [n for n, p in vla.named_parameters() if p.requires_grad and not torch.isfinite(p).all()]
     if bad:
-        raise VistaError(f"{stage.name} diverged: {len(bad)} trained tensors hold NaN or inf (e.g. {bad[0]})",
-                         "lower the learning rate or check the loss weights; nothing was saved")
+        raise VistaError(
+            f"{stage.name} diverged: {len(bad)} trained tensors hold NaN or inf (e.g. {bad[0]})",
+            "lower the learning rate or check the loss weights; nothing was saved",
+        )
 
 
-def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None,
-                checkpoints_in: Path | None = None) -> dict:
+def train_stage(
+    cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Path | None = None, checkpoints_in: Path | None = None
+) -> dict:
     """Train one stage into out/ (policy/, train_summary.json, logs) and return its summary. Every rank trains;
     only global rank 0 writes (the others return the same summary without the files). The stage checkpoints
     into out/checkpoints/ (checkpoints_in/ where given: the folder rank 0 trains in) and resumes from there."""
@@ -328,8 +384,9 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     check_memory(cfg, stage, vla, dm)
     plan = stage_plan(cfg, stage)
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation, str(stage.name))
-    trainer = build_trainer(cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan,
-                            model=vla)
+    trainer = build_trainer(
+        cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan, model=vla
+    )
     resume = checkpoints.resume_from()
     quiet_resume_warning()
     start = time.perf_counter()
@@ -339,27 +396,41 @@ def train_stage(cfg: DictConfig, stage: DictConfig, out: Path, parent: str | Pat
     except SIGTERMException:
         where = checkpoints.path
         requeued = trainer.is_global_zero and requeue_if_slurm()
-        print(f"{stage.name}: stopped by SIGTERM at step {trainer.global_step}; checkpoint {where} "
-              f"(step {checkpoints.saved_step}). {'Requeued: the job resumes from it.' if requeued else 'Run the same command again to resume.'}",
-              file=sys.stderr)
+        print(
+            f"{stage.name}: stopped by SIGTERM at step {trainer.global_step}; checkpoint {where} "
+            f"(step {checkpoints.saved_step}). {'Requeued: the job resumes from it.' if requeued else 'Run the same command again to resume.'}",
+            file=sys.stderr,
+        )
         raise SystemExit(SIGTERM_EXIT) from None
     seconds = time.perf_counter() - start
     lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
-    summary = {"stage": stage.name, "policy": str(out / "policy"), "steps": trainer.global_step,
-               "resumed_from_step": checkpoints.resumed_step,
-               # the whole stage's training time, the runs before a resume included; this run's alone below
-               "batch": plan.record(), "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
-               "train_seconds_this_run": round(seconds, 2),
-               "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch
-                                           / max(seconds, 1e-9), 2),
-               "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()}}
+    summary = {
+        "stage": stage.name,
+        "policy": str(out / "policy"),
+        "steps": trainer.global_step,
+        "resumed_from_step": checkpoints.resumed_step,
+        # the whole stage's training time, the runs before a resume included; this run's alone below
+        "batch": plan.record(),
+        "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
+        "train_seconds_this_run": round(seconds, 2),
+        "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
+        "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()},
+    }
     if hasattr(dm.train_set, "empty_frames"):
         summary["frames_without_tracks"] = int(dm.train_set.empty_frames)
     with full_weights(trainer, module):
         if trainer.is_global_zero:
             check_finite(vla, stage)
-            save_policy(vla, out / "policy", cfg.model, stage_head(cfg, stage), cfg, data=data_info(cfg, dm.store),
-                        parent=str(parent or stage.parent) if lora is not None else None, adapter=lora)
+            save_policy(
+                vla,
+                out / "policy",
+                cfg.model,
+                stage_head(cfg, stage),
+                cfg,
+                data=data_info(cfg, dm.store),
+                parent=str(parent or stage.parent) if lora is not None else None,
+                adapter=lora,
+            )
             write_json(out / "train_summary.json", summary)
             remove_path(checkpoints.path.parent)  # the stage is done: its resume point is not needed
     return summary

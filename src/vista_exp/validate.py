@@ -50,8 +50,9 @@ def integer(low: int | None = None, high: int | None = None, optional: bool = Fa
     return Rule(check, optional)
 
 
-def real(low: float | None = None, high: float | None = None, low_open: bool = False, high_open: bool = False,
-         optional: bool = False) -> Rule:
+def real(
+    low: float | None = None, high: float | None = None, low_open: bool = False, high_open: bool = False, optional: bool = False
+) -> Rule:
     def check(value):
         number = _number(value)
         bad = number is None
@@ -92,35 +93,98 @@ def _device(value) -> str | None:
 POSITIVE = real(0, low_open=True)
 COUNT = integer(1)
 
-DATA = {"batch_size": COUNT, "val_batch_size": integer(1, optional=True), "max_per_device_batch": integer(1, optional=True),
-        "num_workers": integer(0), "val_fraction": real(0, 1, high_open=True), "render_size": integer(8, optional=True),
-        "augment": flag()}
+DATA = {
+    "batch_size": COUNT,
+    "val_batch_size": integer(1, optional=True),
+    "max_per_device_batch": integer(1, optional=True),
+    "num_workers": integer(0),
+    "val_fraction": real(0, 1, high_open=True),
+    "render_size": integer(8, optional=True),
+    "augment": flag(),
+}
 MODEL = {"image_size": integer(8)}
-TRAINER = {"max_steps": COUNT, "val_check_interval": COUNT, "log_every_n_steps": COUNT, "num_nodes": COUNT,
-           "gradient_clip_val": real(0, optional=True), "progress_bar": choice("rich", "none"),
-           "strategy": choice("auto", "ddp", "ddp_spawn", "fsdp", optional=True),
-           "profiler": choice("simple", "advanced", optional=True)}
-STAGE = {"lr": POSITIVE, "weight_decay": real(0), "schedule": choice("constant", "cosine"), "warmup_steps": integer(0),
-         "min_lr_ratio": real(0, 1), "max_steps": integer(1, optional=True), "epochs": real(0, low_open=True, optional=True), "batch_size": integer(1, optional=True),
-         "steps_scale": real(0, low_open=True, optional=True), "head": choice("discrete", "oft", optional=True),
-         "checkpoint_every": integer(1, optional=True)}
-STAGE_KIND = {"track_dpo": {"beta": POSITIVE, "pairing": choice("neighbour", "other_episode")},
-              "distill": {"gamma": real(0)}}
+TRAINER = {
+    "max_steps": COUNT,
+    "val_check_interval": COUNT,
+    "log_every_n_steps": COUNT,
+    "num_nodes": COUNT,
+    "gradient_clip_val": real(0, optional=True),
+    "progress_bar": choice("rich", "none"),
+    "strategy": choice("auto", "ddp", "ddp_spawn", "fsdp", optional=True),
+    "profiler": choice("simple", "advanced", optional=True),
+}
+STAGE = {
+    "lr": POSITIVE,
+    "weight_decay": real(0),
+    "schedule": choice("constant", "cosine"),
+    "warmup_steps": integer(0),
+    "min_lr_ratio": real(0, 1),
+    "max_steps": integer(1, optional=True),
+    "epochs": real(0, low_open=True, optional=True),
+    "batch_size": integer(1, optional=True),
+    "steps_scale": real(0, low_open=True, optional=True),
+    "head": choice("discrete", "oft", optional=True),
+    "checkpoint_every": integer(1, optional=True),
+}
+STAGE_KIND = {"track_dpo": {"beta": POSITIVE, "pairing": choice("neighbour", "other_episode")}, "distill": {"gamma": real(0)}}
 VC = {"every_n_val": COUNT, "frames": COUNT, "support": choice("full", "action_bins"), "greedy": flag()}
-TRACKS = {"grid": COUNT, "n_tracks": COUNT, "length": integer(1, optional=True), "segment_length": integer(2, optional=True),
-          "segment_stride": COUNT, "max_whole_episode": integer(2), "line_width": COUNT, "arrow_tip": real(0, 1),
-          "on_empty": choice("keep", "skip"), "workers": COUNT, "previews": integer(0)}
-TRACK_FILTERS = {"reference_size": COUNT, "min_mean_disp": real(0), "min_moving_frac": real(0, 1), "max_jump": POSITIVE,
-                 "norm": choice("l1", "l2")}
-EVAL = {"episodes_per_task": COUNT, "execute_horizon": COUNT, "max_steps": integer(1, optional=True), "seed_base": integer(0),
-        "wait_steps": integer(0), "num_envs": integer(0), "batch_size": integer(1, optional=True), "workers": COUNT,
-        "threads": COUNT, "render_size": integer(8, optional=True), "env_seed": integer(0, optional=True),
-        "gripper": choice("env", "openvla", optional=True), "device": Rule(_device), "video": flag(), "video_failures": flag(),
-        "blind_baseline": flag(), "record_vc": flag(), "init_states": flag()}
-CHAINS = {"chains": COUNT, "chain_length": COUNT, "steps_per_subtask": COUNT, "chains_seed": integer(0),
-          "simulator": choice("libero", "calvin")}
-DEMOS = {"per_task": COUNT, "block": COUNT, "workers": COUNT, "seed_base": integer(0), "max_attempts": real(1),
-         "compression": choice("lzf", "gzip", optional=True), "drop_noops": flag(), "oracle": flag()}
+TRACKS = {
+    "grid": COUNT,
+    "n_tracks": COUNT,
+    "length": integer(1, optional=True),
+    "segment_length": integer(2, optional=True),
+    "segment_stride": COUNT,
+    "max_whole_episode": integer(2),
+    "line_width": COUNT,
+    "arrow_tip": real(0, 1),
+    "on_empty": choice("keep", "skip"),
+    "workers": COUNT,
+    "previews": integer(0),
+}
+TRACK_FILTERS = {
+    "reference_size": COUNT,
+    "min_mean_disp": real(0),
+    "min_moving_frac": real(0, 1),
+    "max_jump": POSITIVE,
+    "norm": choice("l1", "l2"),
+}
+EVAL = {
+    "episodes_per_task": COUNT,
+    "execute_horizon": COUNT,
+    "max_steps": integer(1, optional=True),
+    "seed_base": integer(0),
+    "wait_steps": integer(0),
+    "num_envs": integer(0),
+    "batch_size": integer(1, optional=True),
+    "workers": COUNT,
+    "threads": COUNT,
+    "render_size": integer(8, optional=True),
+    "env_seed": integer(0, optional=True),
+    "gripper": choice("env", "openvla", optional=True),
+    "device": Rule(_device),
+    "video": flag(),
+    "video_failures": flag(),
+    "blind_baseline": flag(),
+    "record_vc": flag(),
+    "init_states": flag(),
+}
+CHAINS = {
+    "chains": COUNT,
+    "chain_length": COUNT,
+    "steps_per_subtask": COUNT,
+    "chains_seed": integer(0),
+    "simulator": choice("libero", "calvin"),
+}
+DEMOS = {
+    "per_task": COUNT,
+    "block": COUNT,
+    "workers": COUNT,
+    "seed_base": integer(0),
+    "max_attempts": real(1),
+    "compression": choice("lzf", "gzip", optional=True),
+    "drop_noops": flag(),
+    "oracle": flag(),
+}
 TOP = {"seed": integer(0), "horizon": COUNT, "threads": integer(1, optional=True)}
 PIPELINE = {"lock_timeout": POSITIVE, "train": flag(), "evaluate": flag()}
 LIBERO_INIT_STATES = 50  # every LIBERO task ships 50 fixed evaluation states
@@ -151,8 +215,10 @@ class Problems:
         if not self.items:
             return
         listed = "; ".join(self.items)
-        raise VistaError(f"{command}: {len(self.items)} invalid config value{'s' if len(self.items) > 1 else ''}: {listed}",
-                         "correct these on the command line or in the config file; nothing was run")
+        raise VistaError(
+            f"{command}: {len(self.items)} invalid config value{'s' if len(self.items) > 1 else ''}: {listed}",
+            "correct these on the command line or in the config file; nothing was run",
+        )
 
 
 def _show(value) -> str:
@@ -205,8 +271,10 @@ def _check_not_vista_train_keys(problems: Problems) -> None:
     for override in HydraConfig.get().overrides.task:
         key = override.lstrip("+~").split("=", 1)[0]
         if key == "stage" or key.startswith("stage."):
-            problems.add(f"{override} sets vista-train's stage, which vista-run does not train "
-                         f"(use stage0.{key[6:] or '...'}, stage1.{key[6:] or '...'} or stage2.{key[6:] or '...'})")
+            problems.add(
+                f"{override} sets vista-train's stage, which vista-run does not train "
+                f"(use stage0.{key[6:] or '...'}, stage1.{key[6:] or '...'} or stage2.{key[6:] or '...'})"
+            )
 
 
 def _check_batches(cfg: DictConfig, stages: list[str], problems: Problems) -> None:
@@ -231,8 +299,10 @@ def _check_eval(cfg: DictConfig, problems: Problems) -> None:
     if horizon is not None and int(ev.execute_horizon) > int(horizon):
         problems.add(f"eval.execute_horizon={ev.execute_horizon} must be at most the chunk length horizon={horizon}")
     if ev.get("init_states") and int(ev.seed_base) + int(ev.episodes_per_task) > LIBERO_INIT_STATES:
-        problems.add(f"eval.seed_base + eval.episodes_per_task = {int(ev.seed_base) + int(ev.episodes_per_task)} must be at most "
-                     f"{LIBERO_INIT_STATES}: LIBERO ships {LIBERO_INIT_STATES} fixed initial states per task")
+        problems.add(
+            f"eval.seed_base + eval.episodes_per_task = {int(ev.seed_base) + int(ev.episodes_per_task)} must be at most "
+            f"{LIBERO_INIT_STATES}: LIBERO ships {LIBERO_INIT_STATES} fixed initial states per task"
+        )
     if ev.get("shard"):
         from vista_exp.evaluate import parse_shard
 

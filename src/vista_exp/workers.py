@@ -31,7 +31,7 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 TEMP_GLOB = ".*.tmp"  # what fileio.atomic_path names its temporaries
-POLL_SECONDS = 0.5    # how often the parent checks that no worker has died
+POLL_SECONDS = 0.5  # how often the parent checks that no worker has died
 ORPHAN_POLL_SECONDS = 1.0  # how often a worker checks that its parent is alive
 SIGTERM_EXIT = 143  # 128 + SIGTERM, what a shell reports for a job ended by SIGTERM
 
@@ -84,6 +84,7 @@ def sigterm_interrupts() -> Iterator[None]:
 def exit_when_orphaned(parent: int) -> None:
     """A worker's initializer: a daemon thread ends the worker once its parent process is gone. A worker's
     copy of the executor's call queue holds both ends of its pipe, so a dead parent never reads as EOF."""
+
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(ORPHAN_POLL_SECONDS)
@@ -154,13 +155,14 @@ def worker_died(processes: dict, what: str) -> VistaError:
     """The error for a pool whose worker died; the other workers are stopped first."""
     died = dead_workers(processes)
     stop_workers(processes)
-    return VistaError(f"a worker process died ({died}) while running a {what}",
-                      "the worker's own output above may say why (out of memory, a full disk, a file-size limit, a crash "
-                      "in a native library); fix that and re-run: finished work is kept")
+    return VistaError(
+        f"a worker process died ({died}) while running a {what}",
+        "the worker's own output above may say why (out of memory, a full disk, a file-size limit, a crash "
+        "in a native library); fix that and re-run: finished work is kept",
+    )
 
 
-def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
-                   temp_dirs: Iterable[str | Path] = ()) -> Iterator[R]:
+def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str, temp_dirs: Iterable[str | Path] = ()) -> Iterator[R]:
     """Yield fn(job) for every job, in completion order, from `workers` spawned processes.
 
     workers <= 1 runs the jobs in this process, one after the other. `what` names a job in messages
@@ -175,8 +177,9 @@ def map_in_workers(fn: Callable[[J], R], jobs: list[J], workers: int, what: str,
             yield fn(job)
         return
     before = temp_files(temp_dirs)
-    executor = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"),
-                                   initializer=exit_when_orphaned, initargs=(os.getpid(),))
+    executor = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"), initializer=exit_when_orphaned, initargs=(os.getpid(),)
+    )
     # the executor's own pid -> Process table, filled as workers start: their exit codes say how one died
     processes = executor._processes
     ok = False

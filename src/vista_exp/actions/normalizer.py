@@ -37,14 +37,19 @@ class ActionStats:
         """actions [N, D] (all transitions of the dataset)."""
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[0] == 0:
-            raise VistaError(f"cannot compute action statistics from an array of shape {a.shape}",
-                             "the dataset needs at least one transition with actions [T, D]")
+            raise VistaError(
+                f"cannot compute action statistics from an array of shape {a.shape}",
+                "the dataset needs at least one transition with actions [T, D]",
+            )
         return cls(
             q01=np.quantile(a, 0.01, axis=0).tolist(),
             q99=np.quantile(a, 0.99, axis=0).tolist(),
-            min=a.min(0).tolist(), max=a.max(0).tolist(),
-            mean=a.mean(0).tolist(), std=a.std(0).tolist(),
-            num_transitions=int(a.shape[0]), num_episodes=int(num_episodes),
+            min=a.min(0).tolist(),
+            max=a.max(0).tolist(),
+            mean=a.mean(0).tolist(),
+            std=a.std(0).tolist(),
+            num_transitions=int(a.shape[0]),
+            num_episodes=int(num_episodes),
         )
 
     def save(self, path: str | Path) -> None:
@@ -58,15 +63,19 @@ class ActionStats:
     def from_json(cls, d, source: str) -> ActionStats:
         """Statistics from their JSON form, checked: every field present, D finite values in each list."""
         names = ("q01", "q99", "min", "max", "mean", "std")
-        fix = ("delete it: a store recomputes stats.json from its shards (a policy's normalizer.json is written "
-               "when it is trained: train it again)")
+        fix = (
+            "delete it: a store recomputes stats.json from its shards (a policy's normalizer.json is written "
+            "when it is trained: train it again)"
+        )
         if not isinstance(d, dict) or any(k not in d for k in (*names, "num_transitions", "num_episodes")):
-            raise VistaError(f"'{source}' is not a set of action statistics (it needs {', '.join(names)}, num_transitions, "
-                             "num_episodes)", fix)
+            raise VistaError(
+                f"'{source}' is not a set of action statistics (it needs {', '.join(names)}, num_transitions, num_episodes)", fix
+            )
         values = [np.asarray(d[k], dtype=np.float64) if isinstance(d[k], list) else np.asarray([np.nan]) for k in names]
         if len({v.shape for v in values}) != 1 or values[0].ndim != 1 or not all(np.isfinite(v).all() for v in values):
-            raise VistaError(f"the action statistics in '{source}' are not {len(values[0])} finite numbers per field "
-                             "(NaN, inf or ragged lists)", fix)
+            raise VistaError(
+                f"the action statistics in '{source}' are not {len(values[0])} finite numbers per field (NaN, inf or ragged lists)", fix
+            )
         return cls(**{k: d[k] for k in (*names, "num_transitions", "num_episodes")}, shards=d.get("shards"))
 
 
@@ -82,8 +91,10 @@ class Normalizer:
         d = stats.action_dim
         mask = [True] * (d - 1) + [False] if mask is None else list(mask)
         if len(mask) != d:
-            raise VistaError(f"the normalization mask has {len(mask)} entries but actions have {d} dimensions",
-                             f"set data.action_norm_mask to a list of {d} booleans")
+            raise VistaError(
+                f"the normalization mask has {len(mask)} entries but actions have {d} dimensions",
+                f"set data.action_norm_mask to a list of {d} booleans",
+            )
         self.stats = stats
         self.mask = np.asarray(mask, dtype=bool)
         self.low = np.asarray(stats.q01, dtype=np.float64)
@@ -96,6 +107,7 @@ class Normalizer:
 
     def _arrays(self, like):
         if isinstance(like, torch.Tensor):
+
             def as_t(x):
                 return torch.as_tensor(x, device=like.device)
 
@@ -127,8 +139,7 @@ class Normalizer:
     @classmethod
     def from_dict(cls, d: dict) -> Normalizer:
         if not isinstance(d, dict) or "stats" not in d or "mask" not in d:
-            raise VistaError("a policy's normalizer.json needs 'stats' and 'mask'",
-                             "the policy folder is damaged: train it again")
+            raise VistaError("a policy's normalizer.json needs 'stats' and 'mask'", "the policy folder is damaged: train it again")
         return cls(ActionStats.from_json(d["stats"], "normalizer.json"), d["mask"])
 
     @classmethod
@@ -136,11 +147,20 @@ class Normalizer:
         """OpenVLA's dataset_statistics.json entry `unnorm_key` ({"action": {q01, q99, min, max, mean, std, mask},
         "num_transitions", "num_trajectories"}), e.g. libero_spatial_no_noops of a LIBERO fine-tuned release."""
         if unnorm_key not in statistics:
-            raise VistaError(f"unnorm_key {unnorm_key!r} is not in the checkpoint's dataset statistics",
-                             f"use one of: {', '.join(sorted(statistics)) or '(none: the checkpoint has no statistics)'}")
+            raise VistaError(
+                f"unnorm_key {unnorm_key!r} is not in the checkpoint's dataset statistics",
+                f"use one of: {', '.join(sorted(statistics)) or '(none: the checkpoint has no statistics)'}",
+            )
         entry = statistics[unnorm_key]
         a = entry["action"]
-        stats = ActionStats(q01=list(a["q01"]), q99=list(a["q99"]), min=list(a["min"]), max=list(a["max"]),
-                            mean=list(a["mean"]), std=list(a["std"]), num_transitions=int(entry.get("num_transitions", 0)),
-                            num_episodes=int(entry.get("num_trajectories", 0)))
+        stats = ActionStats(
+            q01=list(a["q01"]),
+            q99=list(a["q99"]),
+            min=list(a["min"]),
+            max=list(a["max"]),
+            mean=list(a["mean"]),
+            std=list(a["std"]),
+            num_transitions=int(entry.get("num_transitions", 0)),
+            num_episodes=int(entry.get("num_trajectories", 0)),
+        )
         return cls(stats, [bool(m) for m in a.get("mask", [True] * (len(a["q01"]) - 1) + [False])])

@@ -30,17 +30,23 @@ def center_crop(img: np.ndarray, area: float = 0.9) -> np.ndarray:
     h, w = img.shape[:2]
     ch, cw = round(h * math.sqrt(area)), round(w * math.sqrt(area))
     y, x = (h - ch) // 2, (w - cw) // 2
-    return cv2.resize(img[y:y + ch, x:x + cw], (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(img[y : y + ch, x : x + cw], (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def openvla_augment(img: np.ndarray, rng: np.random.Generator, crop_area: float = 0.9, brightness: float = 0.2,
-                    contrast: tuple[float, float] = (0.8, 1.2), saturation: tuple[float, float] = (0.8, 1.2),
-                    hue: float = 0.05) -> np.ndarray:
+def openvla_augment(
+    img: np.ndarray,
+    rng: np.random.Generator,
+    crop_area: float = 0.9,
+    brightness: float = 0.2,
+    contrast: tuple[float, float] = (0.8, 1.2),
+    saturation: tuple[float, float] = (0.8, 1.2),
+    hue: float = 0.05,
+) -> np.ndarray:
     """img [H, W, 3] uint8 -> augmented [H, W, 3] uint8 of the same size."""
     h, w = img.shape[:2]
     ch, cw = round(h * math.sqrt(crop_area)), round(w * math.sqrt(crop_area))
     y, x = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
-    out = cv2.resize(img[y:y + ch, x:x + cw], (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
+    out = cv2.resize(img[y : y + ch, x : x + cw], (w, h), interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
     out = out + rng.uniform(-brightness, brightness)
     mean = out.mean(axis=(0, 1), keepdims=True)
     out = (out - mean) * rng.uniform(*contrast) + mean

@@ -67,7 +67,7 @@ class GlobalBatchSampler(Sampler[list[int]]):
                 if passes <= skip:
                     continue
                 block = start + (self.rank * k + step) * b
-                yield [base + i for i in order[block:block + b]]
+                yield [base + i for i in order[block : block + b]]
 
 
 class SeededSamples(Dataset):
@@ -96,4 +96,4 @@ def rank_share(indices: list[int], rank: int, world: int) -> list[int]:
     ranks; contiguous, so Stage 1's validation pairs are those of one device except at the parts' edges)."""
     size, extra = divmod(len(indices), world)
     start = rank * size + min(rank, extra)
-    return indices[start:start + size + (rank < extra)]
+    return indices[start : start + size + (rank < extra)]

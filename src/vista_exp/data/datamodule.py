@@ -29,18 +29,23 @@ def open_store(data_cfg: DictConfig) -> EpisodeStore:
     """Open data.path and check it against the data config's declared action dimension."""
     path = Path(str(data_cfg.path))
     if not path.exists():
-        raise VistaError(f"dataset path '{path}' does not exist",
-                         f"set data.path to an episode store, or create one (e.g. `vista-synthetic {path}`)")
+        raise VistaError(
+            f"dataset path '{path}' does not exist", f"set data.path to an episode store, or create one (e.g. `vista-synthetic {path}`)"
+        )
     store = EpisodeStore(path)
     if len(store) == 0:
         raise VistaError(f"the store at '{path}' has no episodes", "write demonstrations into it first")
     if store.action_dim != int(data_cfg.action_dim):
-        raise VistaError(f"the store at '{path}' holds {store.action_dim}-dimensional actions but data.action_dim={data_cfg.action_dim}",
-                         f"set data.action_dim={store.action_dim} or point data.path at a {data_cfg.action_dim}-DoF dataset")
+        raise VistaError(
+            f"the store at '{path}' holds {store.action_dim}-dimensional actions but data.action_dim={data_cfg.action_dim}",
+            f"set data.action_dim={store.action_dim} or point data.path at a {data_cfg.action_dim}-DoF dataset",
+        )
     for e in range(len(store)):
         if not np.isfinite(store.actions(e)).all():
-            raise VistaError(f"episode {e} of '{path}' has NaN or inf actions",
-                             "regenerate or repair that episode; training on non-finite actions corrupts the statistics")
+            raise VistaError(
+                f"episode {e} of '{path}' has NaN or inf actions",
+                "regenerate or repair that episode; training on non-finite actions corrupts the statistics",
+            )
     return store
 
 
@@ -55,9 +60,20 @@ class InstructionDataModule(L.LightningDataModule):
     (distributed.plan_batch; None = one device, one pass) and which device this process is: each training
     batch this process loads holds plan.per_device samples (data/batching.py)."""
 
-    def __init__(self, store: EpisodeStore, builder: SampleBuilder, prompt: PromptTemplate, camera: str | None,
-                 batch_size: int, num_workers: int = 0, val_fraction: float = 0.1, seed: int = 0,
-                 val_batch_size: int | None = None, plan: BatchPlan | None = None, rank: int = 0):
+    def __init__(
+        self,
+        store: EpisodeStore,
+        builder: SampleBuilder,
+        prompt: PromptTemplate,
+        camera: str | None,
+        batch_size: int,
+        num_workers: int = 0,
+        val_fraction: float = 0.1,
+        seed: int = 0,
+        val_batch_size: int | None = None,
+        plan: BatchPlan | None = None,
+        rank: int = 0,
+    ):
         super().__init__()
         self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
         self.batch_size, self.num_workers = int(batch_size), int(num_workers)
@@ -80,20 +96,25 @@ class InstructionDataModule(L.LightningDataModule):
         self.val_set = self.make_dataset(self.val_episodes) if self.val_episodes else None
 
     def _loader(self, dataset: Dataset, **batching) -> DataLoader:
-        return DataLoader(dataset, num_workers=self.num_workers, collate_fn=self.collate,
-                          persistent_workers=self.num_workers > 0, **batching)
+        return DataLoader(
+            dataset, num_workers=self.num_workers, collate_fn=self.collate, persistent_workers=self.num_workers > 0, **batching
+        )
 
     def train_dataloader(self) -> DataLoader:
         if len(self.train_set) < self.batch_size:
-            raise VistaError(f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
-                             "lower data.batch_size or add episodes")
+            raise VistaError(
+                f"the training split has {len(self.train_set)} frames, fewer than one batch of {self.batch_size}",
+                "lower data.batch_size or add episodes",
+            )
         # each iteration starts where training is (a new epoch, a resumed stage part-way into one)
-        self.train_sampler = GlobalBatchSampler(len(self.train_set), self.plan, self.current_rank(), self.seed,
-                                                passes_done=self.passes_done)
+        self.train_sampler = GlobalBatchSampler(
+            len(self.train_set), self.plan, self.current_rank(), self.seed, passes_done=self.passes_done
+        )
         # the loader's own generator draws its worker seeds, so starting an iterator (a new epoch, a resume)
         # leaves the global random stream, which dropout draws from, untouched
-        return self._loader(SeededSamples(self.train_set, self.seed), batch_sampler=self.train_sampler,
-                            generator=torch.Generator().manual_seed(self.seed))
+        return self._loader(
+            SeededSamples(self.train_set, self.seed), batch_sampler=self.train_sampler, generator=torch.Generator().manual_seed(self.seed)
+        )
 
     def passes_done(self) -> int:
         """Per-device batches training has consumed: the trainer's global step (restored from a checkpoint before
@@ -107,8 +128,10 @@ class InstructionDataModule(L.LightningDataModule):
         if trainer is None:
             return self.rank
         if trainer.world_size != self.plan.world:
-            raise VistaError(f"the batch was planned for {self.plan.world} devices but the trainer runs {trainer.world_size}",
-                             "set trainer.devices and trainer.num_nodes to the devices the job really gets")
+            raise VistaError(
+                f"the batch was planned for {self.plan.world} devices but the trainer runs {trainer.world_size}",
+                "set trainer.devices and trainer.num_nodes to the devices the job really gets",
+            )
         return trainer.global_rank
 
     def val_order(self) -> list[int]:
@@ -126,14 +149,26 @@ class InstructionDataModule(L.LightningDataModule):
 class TrackDataModule(InstructionDataModule):
     """Track-following samples (overlaid frame + track prompt) over the same episode split."""
 
-    def __init__(self, store: EpisodeStore, builder: SampleBuilder, prompt: PromptTemplate, camera: str | None,
-                 batch_size: int, tracks, on_empty: str = "keep", line_width: int = 2, arrow_tip: float = 0.3, **kw):
+    def __init__(
+        self,
+        store: EpisodeStore,
+        builder: SampleBuilder,
+        prompt: PromptTemplate,
+        camera: str | None,
+        batch_size: int,
+        tracks,
+        on_empty: str = "keep",
+        line_width: int = 2,
+        arrow_tip: float = 0.3,
+        **kw,
+    ):
         super().__init__(store, builder, prompt, camera, batch_size, **kw)
         self.tracks, self.on_empty, self.line_width, self.arrow_tip = tracks, on_empty, line_width, arrow_tip
 
     def make_dataset(self, episodes: list[int]) -> Dataset:
-        return TrackFrameDataset(self.store, episodes, self.builder, self.prompt, self.tracks, self.camera,
-                                 self.on_empty, self.line_width, self.arrow_tip)
+        return TrackFrameDataset(
+            self.store, episodes, self.builder, self.prompt, self.tracks, self.camera, self.on_empty, self.line_width, self.arrow_tip
+        )
 
     def val_order(self) -> list[int]:
         """Validation in a shuffled order, fixed by the seed: in-batch pairs then join frames of different moments
@@ -145,8 +180,17 @@ class TrackDataModule(InstructionDataModule):
 class PairedDataModule(TrackDataModule):
     """Batches {"plain": instruction samples, "track": track samples} of the same frames (Stage 2)."""
 
-    def __init__(self, store: EpisodeStore, builder: SampleBuilder, instruction: PromptTemplate, track: PromptTemplate,
-                 camera: str | None, batch_size: int, tracks, **kw):
+    def __init__(
+        self,
+        store: EpisodeStore,
+        builder: SampleBuilder,
+        instruction: PromptTemplate,
+        track: PromptTemplate,
+        camera: str | None,
+        batch_size: int,
+        tracks,
+        **kw,
+    ):
         super().__init__(store, builder, track, camera, batch_size, tracks, **kw)
         self.instruction = instruction
 

@@ -27,14 +27,20 @@ class PromptTemplate:
     def __post_init__(self):
         fields = _fields(self.template)
         if "task" not in fields:
-            raise VistaError(f"the prompt template {self.template!r} has no {{task}} placeholder",
-                             "put {task} where the instruction goes, e.g. 'What {H} step actions should the robot take to {task}?'")
+            raise VistaError(
+                f"the prompt template {self.template!r} has no {{task}} placeholder",
+                "put {task} where the instruction goes, e.g. 'What {H} step actions should the robot take to {task}?'",
+            )
         if fields - {"task", "H"}:
-            raise VistaError(f"the prompt template {self.template!r} uses unknown placeholders {sorted(fields - {'task', 'H'})}",
-                             "use only {task} and {H}")
+            raise VistaError(
+                f"the prompt template {self.template!r} uses unknown placeholders {sorted(fields - {'task', 'H'})}",
+                "use only {task} and {H}",
+            )
         if _fields(self.wrapper) != {"prompt"}:
-            raise VistaError(f"the prompt wrapper {self.wrapper!r} must contain exactly one {{prompt}} placeholder",
-                             "use OpenVLA's wrapper 'In: {prompt}\\nOut: '")
+            raise VistaError(
+                f"the prompt wrapper {self.wrapper!r} must contain exactly one {{prompt}} placeholder",
+                "use OpenVLA's wrapper 'In: {prompt}\\nOut: '",
+            )
 
     def render(self, task: str, horizon: int) -> str:
         # OpenVLA lower-cases the instruction and the paper's prompt has no trailing period; NFC first, so an

@@ -44,10 +44,10 @@ class SampleBuilder:
     horizon: int
     image_size: int
     n_image_tokens: int
-    pixel_mean: tuple[float, ...]   # 3 per view; several views (Prismatic: 2) stack the same image, each normalized its own way
+    pixel_mean: tuple[float, ...]  # 3 per view; several views (Prismatic: 2) stack the same image, each normalized its own way
     pixel_std: tuple[float, ...]
     augment: bool = False
-    resize: str = "area"            # how frames reach image_size: area (OpenCV) or bicubic (PIL, antialiased, as OpenVLA)
+    resize: str = "area"  # how frames reach image_size: area (OpenCV) or bicubic (PIL, antialiased, as OpenVLA)
 
     def __post_init__(self):
         self._prefix_cache: dict[tuple[str, str, str], list[int]] = {}
@@ -79,11 +79,11 @@ class SampleBuilder:
 
     def prompt_only(self, image: np.ndarray, task: str, prompt: PromptTemplate) -> dict[str, torch.Tensor]:
         """Inputs for prediction: input_ids [L'] (no actions), pixel_values [3, S, S]."""
-        return {"input_ids": torch.tensor(self.prefix_ids(task, prompt), dtype=torch.long),
-                "pixel_values": self.pixels(image)}
+        return {"input_ids": torch.tensor(self.prefix_ids(task, prompt), dtype=torch.long), "pixel_values": self.pixels(image)}
 
-    def __call__(self, image: np.ndarray, task: str, chunk: np.ndarray, prompt: PromptTemplate,
-                 rng: np.random.Generator | None = None) -> dict[str, torch.Tensor]:
+    def __call__(
+        self, image: np.ndarray, task: str, chunk: np.ndarray, prompt: PromptTemplate, rng: np.random.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
         """chunk: raw actions [H, D]. Returns input_ids/labels [L], pixel_values [3,S,S], actions [H,D] (normalized)."""
         if chunk.shape != (self.horizon, self.action_dim):
             raise ValueError(f"chunk shape {chunk.shape} != ({self.horizon}, {self.action_dim})")
@@ -102,7 +102,7 @@ class SampleBuilder:
 def left_pad(seqs: list[torch.Tensor], value: int) -> torch.Tensor:
     out = torch.full((len(seqs), max(len(s) for s in seqs)), value, dtype=seqs[0].dtype)
     for i, s in enumerate(seqs):
-        out[i, out.shape[1] - len(s):] = s
+        out[i, out.shape[1] - len(s) :] = s
     return out
 
 
@@ -138,8 +138,7 @@ class FrameDataset(Dataset):
     `view` decides which image and template a frame is shown with; the track dataset overrides it.
     """
 
-    def __init__(self, store: EpisodeStore, episodes: list[int], builder: SampleBuilder,
-                 prompt: PromptTemplate, camera: str | None = None):
+    def __init__(self, store: EpisodeStore, episodes: list[int], builder: SampleBuilder, prompt: PromptTemplate, camera: str | None = None):
         self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
         self.episodes = list(episodes)
         lengths = store.lengths
@@ -178,8 +177,18 @@ class TrackFrameDataset(FrameDataset):
     prompt (`"keep"`); `skipped` counts them either way.
     """
 
-    def __init__(self, store: EpisodeStore, episodes: list[int], builder: SampleBuilder, prompt: PromptTemplate,
-                 tracks, camera: str | None = None, on_empty: str = "keep", line_width: int = 2, arrow_tip: float = 0.3):
+    def __init__(
+        self,
+        store: EpisodeStore,
+        episodes: list[int],
+        builder: SampleBuilder,
+        prompt: PromptTemplate,
+        tracks,
+        camera: str | None = None,
+        on_empty: str = "keep",
+        line_width: int = 2,
+        arrow_tip: float = 0.3,
+    ):
         super().__init__(store, episodes, builder, prompt, camera)
         if on_empty not in ("keep", "skip"):
             raise VistaError(f"tracks.on_empty={on_empty!r} is not an option", "use tracks.on_empty=keep or skip")
@@ -221,5 +230,3 @@ def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[list[int], l
     if val_fraction > 0 and n > 1:
         n_val = min(max(n_val, 1), n - 1)
     return sorted(order[n_val:]), sorted(order[:n_val])
-
-

@@ -52,22 +52,27 @@ def validate_episode(ep: Episode, action_dim: int, cameras: list[str]) -> None:
     """Reject episodes that would silently corrupt training."""
     a = np.asarray(ep.actions)
     if a.ndim != 2 or a.shape[1] != action_dim:
-        raise VistaError(f"episode '{ep.task}' has actions of shape {a.shape}, but the store declares action_dim={action_dim}",
-                         f"write actions as [T, {action_dim}] or create the store with action_dim={a.shape[-1] if a.ndim else '?'}")
+        raise VistaError(
+            f"episode '{ep.task}' has actions of shape {a.shape}, but the store declares action_dim={action_dim}",
+            f"write actions as [T, {action_dim}] or create the store with action_dim={a.shape[-1] if a.ndim else '?'}",
+        )
     if a.shape[0] == 0:
         raise VistaError(f"episode '{ep.task}' has no steps", "drop empty episodes before writing")
     if not np.isfinite(a).all():
         bad = int((~np.isfinite(a)).any(1).sum())
-        raise VistaError(f"episode '{ep.task}' has NaN or inf in the actions of {bad} step(s)",
-                         "drop or repair those steps before writing; the store only keeps finite actions")
+        raise VistaError(
+            f"episode '{ep.task}' has NaN or inf in the actions of {bad} step(s)",
+            "drop or repair those steps before writing; the store only keeps finite actions",
+        )
     for cam in cameras:
         img = ep.images.get(cam)
         if img is None:
-            raise VistaError(f"episode '{ep.task}' has no images for camera '{cam}'",
-                             f"pass images for every declared camera: {cameras}")
+            raise VistaError(f"episode '{ep.task}' has no images for camera '{cam}'", f"pass images for every declared camera: {cameras}")
         if img.dtype != np.uint8 or img.ndim != 4 or img.shape[-1] != 3 or img.shape[0] != a.shape[0]:
-            raise VistaError(f"camera '{cam}' of episode '{ep.task}' has images {img.dtype}{list(img.shape)}, expected uint8 [{a.shape[0]},H,W,3]",
-                             "give one RGB uint8 frame per action")
+            raise VistaError(
+                f"camera '{cam}' of episode '{ep.task}' has images {img.dtype}{list(img.shape)}, expected uint8 [{a.shape[0]},H,W,3]",
+                "give one RGB uint8 frame per action",
+            )
 
 
 class EpisodeStore:
@@ -77,14 +82,18 @@ class EpisodeStore:
         self.root = Path(root)
         meta_path = self.root / "meta.json"
         if not meta_path.exists():
-            raise VistaError(f"no episode store at '{self.root}' (missing {meta_path.name})",
-                             "set data.path to a folder written by vista-demos / vista-synthetic / an importer, or generate it first")
+            raise VistaError(
+                f"no episode store at '{self.root}' (missing {meta_path.name})",
+                "set data.path to a folder written by vista-demos / vista-synthetic / an importer, or generate it first",
+            )
         self.meta = read_json(meta_path)
         if not isinstance(self.meta, dict) or self.meta.get("format") != FORMAT:
             raise VistaError(f"'{meta_path}' is not a {FORMAT} store", "point data.path at an episode store folder")
         if not isinstance(self.meta.get("action_dim"), int) or not isinstance(self.meta.get("cameras"), list):
-            raise VistaError(f"'{meta_path}' lacks the store's action_dim and cameras",
-                             "the store's declaration is damaged: write the store again into a new folder")
+            raise VistaError(
+                f"'{meta_path}' lacks the store's action_dim and cameras",
+                "the store's declaration is damaged: write the store again into a new folder",
+            )
         self.action_dim: int = int(self.meta["action_dim"])
         self.cameras: list[str] = list(self.meta["cameras"])
         self._index: list[tuple[str, str]] = []  # episode -> (shard file name, demo key)
@@ -99,8 +108,10 @@ class EpisodeStore:
     def _read_index(self, shard: Path) -> None:
         """Index one shard's episodes (actions and attributes in memory); a truncated, foreign or damaged shard
         is a VistaError naming it."""
-        fix = ("delete that shard and write it again (vista-demos regenerates missing shards; an imported store is "
-               "re-imported into a new folder)")
+        fix = (
+            "delete that shard and write it again (vista-demos regenerates missing shards; an imported store is "
+            "re-imported into a new folder)"
+        )
         try:
             with h5py.File(shard, "r") as f:
                 if "data" not in f:
@@ -114,8 +125,11 @@ class EpisodeStore:
                         raise VistaError(f"episode {key} of '{shard}' has no actions or obs", fix)
                     actions = demo["actions"][()].astype(np.float32)
                     if actions.ndim != 2 or actions.shape[1] != self.action_dim:
-                        raise VistaError(f"episode {key} of '{shard}' has actions {list(actions.shape)}, but the store "
-                                         f"declares action_dim={self.action_dim}", fix)
+                        raise VistaError(
+                            f"episode {key} of '{shard}' has actions {list(actions.shape)}, but the store "
+                            f"declares action_dim={self.action_dim}",
+                            fix,
+                        )
                     self._index.append((shard.name, key))
                     self._lengths.append(actions.shape[0])
                     self._actions.append(actions)
@@ -159,8 +173,7 @@ class EpisodeStore:
         import hashlib
 
         h = hashlib.sha256()
-        h.update(json.dumps({k: v for k, v in self.meta.items() if k not in ("path", "created")}, sort_keys=True,
-                            default=str).encode())
+        h.update(json.dumps({k: v for k, v in self.meta.items() if k not in ("path", "created")}, sort_keys=True, default=str).encode())
         for e in range(len(self)):
             h.update(json.dumps([self._index[e], self._attrs[e]], sort_keys=True, default=str).encode())
             h.update(np.ascontiguousarray(self._actions[e]).tobytes())
@@ -182,8 +195,7 @@ class EpisodeStore:
         """One image [H, W, 3] uint8."""
         camera = camera or self.cameras[0]
         if camera not in self.cameras:
-            raise VistaError(f"camera '{camera}' is not in the store at '{self.root}'",
-                             f"set data.camera to one of {self.cameras}")
+            raise VistaError(f"camera '{camera}' is not in the store at '{self.root}'", f"set data.camera to one of {self.cameras}")
         return self._images(episode, camera, t)
 
     def frames(self, episode: int, camera: str | None = None) -> np.ndarray:
@@ -199,9 +211,11 @@ class EpisodeStore:
                 images = self._image_sets[episode, camera] = handle["data"][key]["obs"][camera]
             return images[index]
         except (KeyError, OSError) as err:  # h5py reports a missing or unreadable dataset as either
-            raise VistaError(f"episode {key} of '{self.root / shard}' has no readable '{camera}' images ({err})",
-                             "the shard is damaged: delete it and write it again (vista-demos regenerates missing "
-                             "shards; an imported store is re-imported)") from None
+            raise VistaError(
+                f"episode {key} of '{self.root / shard}' has no readable '{camera}' images ({err})",
+                "the shard is damaged: delete it and write it again (vista-demos regenerates missing "
+                "shards; an imported store is re-imported)",
+            ) from None
 
     def key(self, episode: int) -> str:
         """A name for the episode that survives adding shards: '<shard stem>/<demo key>'."""
@@ -222,9 +236,16 @@ class EpisodeStore:
         shard, key = self._index[episode]
         demo = self._file(shard)["data"][key]
         extra = self.extra(episode)
-        return Episode(images={c: demo["obs"][c][()] for c in self.cameras}, actions=self.actions(episode),
-                       language=a["language"], task=a["task"], success=bool(a["success"]),
-                       source=a["source"], seed=int(a["seed"]), extra=extra)
+        return Episode(
+            images={c: demo["obs"][c][()] for c in self.cameras},
+            actions=self.actions(episode),
+            language=a["language"],
+            task=a["task"],
+            success=bool(a["success"]),
+            source=a["source"],
+            seed=int(a["seed"]),
+            extra=extra,
+        )
 
     def instructions(self) -> list[str]:
         return sorted({a["language"] for a in self._attrs})
@@ -254,8 +275,10 @@ class EpisodeStore:
             saved = ActionStats.load(path)
             if saved.shards == self.coverage() or (saved.shards is None and saved.num_episodes == len(self)):
                 return saved
-            print(f"{path} describes {saved.num_episodes} episodes in {len(saved.shards or {}) or 'unrecorded'} shards, "
-                  f"the store holds {len(self)} in {len(self.coverage())}: recomputing it")
+            print(
+                f"{path} describes {saved.num_episodes} episodes in {len(saved.shards or {}) or 'unrecorded'} shards, "
+                f"the store holds {len(self)} in {len(self.coverage())}: recomputing it"
+            )
         stats = self.compute_stats()
         try:
             stats.save(path)
@@ -290,9 +313,11 @@ def create_store(root: str | os.PathLike, action_dim: int, cameras: list[str], *
     if meta_path.exists():
         have = read_json(meta_path)
         if have.get("action_dim") != want["action_dim"] or have.get("cameras") != want["cameras"]:
-            raise VistaError(f"the store at '{root}' declares action_dim={have.get('action_dim')} cameras={have.get('cameras')}, "
-                             f"not action_dim={action_dim} cameras={list(cameras)}",
-                             "write into a new folder, or match the existing declaration")
+            raise VistaError(
+                f"the store at '{root}' declares action_dim={have.get('action_dim')} cameras={have.get('cameras')}, "
+                f"not action_dim={action_dim} cameras={list(cameras)}",
+                "write into a new folder, or match the existing declaration",
+            )
         return root
     root.mkdir(parents=True, exist_ok=True)
     write_json(meta_path, want)
@@ -305,8 +330,7 @@ def update_meta(root: str | os.PathLike, **meta) -> None:
     write_json(path, {**read_json(path), **meta})
 
 
-def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode] | list[Episode],
-                compression: str | None = "lzf") -> Path:
+def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode] | list[Episode], compression: str | None = "lzf") -> Path:
     """Write episodes into <root>/<shard>.hdf5 atomically; return its path.
 
     Every episode is validated against the store's declaration before anything becomes visible.
@@ -335,8 +359,9 @@ def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode]
                         v = np.asarray(v)
                         chunks = (1, *v.shape[1:]) if v.ndim >= 3 else None  # per-frame maps: one frame per chunk
                         ex.create_dataset(k, data=v, chunks=chunks, compression=compression if chunks else None)
-                g.attrs.update(language=ep.language, task=ep.task, success=bool(ep.success),
-                               source=ep.source, seed=int(ep.seed), num_samples=len(ep))
+                g.attrs.update(
+                    language=ep.language, task=ep.task, success=bool(ep.success), source=ep.source, seed=int(ep.seed), num_samples=len(ep)
+                )
                 n += 1
             data.attrs["total"] = n
     return final

@@ -45,12 +45,20 @@ def synthetic_episode(rng: np.random.Generator, image_size: int, action_dim: int
             actions[t, 2:-1] = rng.normal(0, 0.05, size=action_dim - 3)
         actions[t, -1] = 1.0 if np.linalg.norm(delta) < 0.05 else 0.0
         pos = np.clip(pos + vel * 0.04, 0.0, 1.0)
-    return Episode(images={CAMERA: images}, actions=actions, language=f"move the dot to the {goal_name} square",
-                   task=f"reach_{goal_name}", success=True, source="synthetic", seed=-1)
+    return Episode(
+        images={CAMERA: images},
+        actions=actions,
+        language=f"move the dot to the {goal_name} square",
+        task=f"reach_{goal_name}",
+        success=True,
+        source="synthetic",
+        seed=-1,
+    )
 
 
-def write_synthetic_store(root: str | Path, n_episodes: int = 8, image_size: int = 64, action_dim: int = 7,
-                          min_len: int = 12, max_len: int = 24, seed: int = 0) -> Path:
+def write_synthetic_store(
+    root: str | Path, n_episodes: int = 8, image_size: int = 64, action_dim: int = 7, min_len: int = 12, max_len: int = 24, seed: int = 0
+) -> Path:
     """Write a complete store of `n_episodes` generated episodes into `root` (one shard)."""
     rng = np.random.default_rng(seed)
     root = create_store(root, action_dim=action_dim, cameras=[CAMERA], source="synthetic", image_size=image_size)

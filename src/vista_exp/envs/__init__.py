@@ -58,9 +58,10 @@ def resolve_tasks(suite: str, tasks) -> list[str]:
     chosen = [task_name(names, t) for t in given]
     unknown = [str(t) for t, name in zip(given, chosen) if name is None]
     if unknown:
-        raise VistaError(f"unknown task(s) {unknown} for {suite}",
-                         f"use task names or ids 0..{len(names) - 1} of the suite: "
-                         + ", ".join(f"{i} {n}" for i, n in enumerate(names)))
+        raise VistaError(
+            f"unknown task(s) {unknown} for {suite}",
+            f"use task names or ids 0..{len(names) - 1} of the suite: " + ", ".join(f"{i} {n}" for i, n in enumerate(names)),
+        )
     return chosen
 
 

@@ -26,17 +26,19 @@ def ensure_gl_backend() -> str:
     """Pick MuJoCo's offscreen backend before mujoco is imported (default: egl)."""
     backend = os.environ.setdefault("MUJOCO_GL", "egl")
     if backend not in GL_BACKENDS + ("glfw",):
-        raise VistaError(f"MUJOCO_GL={backend!r} is not an offscreen rendering backend",
-                         "set MUJOCO_GL=egl (Mesa's libEGL: apt-get install libegl1) or MUJOCO_GL=osmesa "
-                         "(apt-get install libosmesa6)")
+        raise VistaError(
+            f"MUJOCO_GL={backend!r} is not an offscreen rendering backend",
+            "set MUJOCO_GL=egl (Mesa's libEGL: apt-get install libegl1) or MUJOCO_GL=osmesa (apt-get install libosmesa6)",
+        )
     return backend
 
 
 def render_backend_error(err: Exception) -> VistaError:
     backend = os.environ.get("MUJOCO_GL", "egl")
-    return VistaError(f"MuJoCo could not open an offscreen context with MUJOCO_GL={backend} ({type(err).__name__}: {err})",
-                      "install a backend and select it: MUJOCO_GL=egl (apt-get install libegl1 libgl1) or "
-                      "MUJOCO_GL=osmesa (apt-get install libosmesa6)")
+    return VistaError(
+        f"MuJoCo could not open an offscreen context with MUJOCO_GL={backend} ({type(err).__name__}: {err})",
+        "install a backend and select it: MUJOCO_GL=egl (apt-get install libegl1 libgl1) or MUJOCO_GL=osmesa (apt-get install libosmesa6)",
+    )
 
 
 def fast_render_model(model) -> None:
@@ -101,8 +103,10 @@ class SimEnv:
     def check_action(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape[0] != self.action_dim:
-            raise VistaError(f"{self.suite} expects {self.action_dim}-dimensional actions, got {a.shape[0]}",
-                             f"use a policy trained on {self.action_dim}-DoF data for {self.suite}")
+            raise VistaError(
+                f"{self.suite} expects {self.action_dim}-dimensional actions, got {a.shape[0]}",
+                f"use a policy trained on {self.action_dim}-DoF data for {self.suite}",
+            )
         if not np.isfinite(a).all():
             raise VistaError(f"the action {a.tolist()} has NaN or inf", "check the policy's normalization statistics")
         return a

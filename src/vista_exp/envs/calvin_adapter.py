@@ -19,9 +19,11 @@ from vista_exp.errors import VistaError
 from vista_exp.eval.calvin_world import CALVIN_WORLD, INSTRUCTIONS
 from vista_exp.eval.chains import Chain
 
-INSTALL = ("install CALVIN from its source (it is not on PyPI): git clone --recurse-submodules https://github.com/mees/calvin.git; "
-           "cd calvin/calvin_env && pip install -e . && cd ../calvin_models && pip install -e . "
-           "(pybullet comes from PyPI); then set eval.dataset_path to the extracted dataset")
+INSTALL = (
+    "install CALVIN from its source (it is not on PyPI): git clone --recurse-submodules https://github.com/mees/calvin.git; "
+    "cd calvin/calvin_env && pip install -e . && cd ../calvin_models && pip install -e . "
+    "(pybullet comes from PyPI); then set eval.dataset_path to the extracted dataset"
+)
 
 
 def import_calvin() -> tuple:
@@ -34,8 +36,9 @@ def import_calvin() -> tuple:
         import calvin_agent
         from calvin_agent.evaluation.utils import get_env_state_for_initial_condition
     except ImportError as err:
-        raise VistaError(f"eval=calvin needs CALVIN's calvin_models (its task oracle and initial scenes), which is not installed ({err})",
-                         INSTALL) from None
+        raise VistaError(
+            f"eval=calvin needs CALVIN's calvin_models (its task oracle and initial scenes), which is not installed ({err})", INSTALL
+        ) from None
     conf = Path(calvin_agent.__file__).resolve().parents[1] / "conf"
     return get_env, get_env_state_for_initial_condition, conf
 
@@ -52,7 +55,9 @@ class CalvinChainEnv:
         from omegaconf import OmegaConf
 
         if dataset_path in (None, "???"):
-            raise VistaError("eval=calvin needs eval.dataset_path", "set eval.dataset_path to the extracted CALVIN dataset (e.g. task_ABC_D)")
+            raise VistaError(
+                "eval=calvin needs eval.dataset_path", "set eval.dataset_path to the extracted CALVIN dataset (e.g. task_ABC_D)"
+            )
         validation = Path(str(dataset_path)).expanduser() / "validation"
         if not validation.is_dir():
             raise VistaError(f"'{validation}' does not exist", "point eval.dataset_path at the extracted dataset, which holds validation/")

@@ -54,18 +54,19 @@ def parse_task(task: str) -> dict:
     names = [bench.get_task(i).name for i in range(bench.n_tasks)]
     info = bench.get_task(names.index(task))
     problem = robosuite_parse_problem(os.path.join(get_libero_path("bddl_files"), info.problem_folder, info.bddl_file))
-    return {"goal": [tuple(p) for p in problem["goal_state"]], "interest": tuple(problem["obj_of_interest"]),
-            "language": info.language}
+    return {"goal": [tuple(p) for p in problem["goal_state"]], "interest": tuple(problem["obj_of_interest"]), "language": info.language}
 
 
 def scene_world(scene: str, problems: dict[str, dict] | None = None) -> ChainWorld:
     """The scene's tasks as a symbolic world over their goal predicates (one initial state: none holds)."""
     problems = problems or {t: parse_task(t) for t in scene_tasks(scene)}
     predicates = sorted({" ".join(p) for prob in problems.values() for p in prob["goal"]})
-    tasks = {t: (Transition({" ".join(p): 0 for p in prob["goal"]}, {" ".join(p): 1 for p in prob["goal"]}),)
-             for t, prob in problems.items()}
-    return ChainWorld(tasks=tasks, categories={t: i for i, t in enumerate(tasks)},
-                      domain={p: (0,) for p in predicates}, keep=lambda values: True)
+    tasks = {
+        t: (Transition({" ".join(p): 0 for p in prob["goal"]}, {" ".join(p): 1 for p in prob["goal"]}),) for t, prob in problems.items()
+    }
+    return ChainWorld(
+        tasks=tasks, categories={t: i for i, t in enumerate(tasks)}, domain={p: (0,) for p in predicates}, keep=lambda values: True
+    )
 
 
 class LiberoChainEnv:
@@ -73,8 +74,15 @@ class LiberoChainEnv:
 
     action_dim = 7
 
-    def __init__(self, scene: str, image_size: int = 128, fast_render: bool = True, seed: int | None = 0,
-                 wait_steps: int = 10, wait_action: tuple[float, ...] = (0, 0, 0, 0, 0, 0, -1.0)):
+    def __init__(
+        self,
+        scene: str,
+        image_size: int = 128,
+        fast_render: bool = True,
+        seed: int | None = 0,
+        wait_steps: int = 10,
+        wait_action: tuple[float, ...] = (0, 0, 0, 0, 0, 0, -1.0),
+    ):
         from vista_exp.envs.libero_env import LiberoEnv
 
         self.scene, self.tasks = scene, scene_tasks(scene)

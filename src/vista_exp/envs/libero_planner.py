@@ -18,10 +18,10 @@ from vista_exp.envs.libero_env import LiberoEnv
 from vista_exp.errors import VistaError
 
 POS_SCALE = 0.05  # metres per unit action (robosuite OSC_POSE output_max)
-ROT_SCALE = 0.5   # radians per unit action
+ROT_SCALE = 0.5  # radians per unit action
 OPEN, CLOSE = -1.0, 1.0
 CLEARANCE = 0.06  # carry the object's bottom this far above the destination's top
-LIFT = 0.10       # the least lift after grasping
+LIFT = 0.10  # the least lift after grasping
 FINGER_DEPTH = 0.03  # grasp this far below the top of an object (the fingertips' reach below the hand site)
 
 
@@ -32,8 +32,8 @@ class RimGrasp:
     dx: float = 0.0
     dy: float = 0.045
     dz: float = 0.015
-    yaw: float = 0.0          # hand rotation about the vertical (radians) from the start pose
-    release: float = 0.02     # release with the bowl's bottom this far above the destination's top
+    yaw: float = 0.0  # hand rotation about the vertical (radians) from the start pose
+    release: float = 0.02  # release with the bowl's bottom this far above the destination's top
 
 
 RIM_GRASPS = {
@@ -45,18 +45,26 @@ RIM_GRASPS = {
 
 @dataclass
 class GraspPlan:
-    point: np.ndarray        # hand position at the grasp (world) [3]
-    yaw: float               # hand yaw from the start pose
+    point: np.ndarray  # hand position at the grasp (world) [3]
+    yaw: float  # hand yaw from the start pose
     bottom_below_hand: float  # object's bottom below the hand once grasped
-    release: float           # object's bottom above the destination's top at release
+    release: float  # object's bottom above the destination's top at release
 
 
 class LiberoPickPlaceExpert:
     """Callable obs -> 7-DoF action; `reset()` before each episode."""
 
-    def __init__(self, env: LiberoEnv, gain: float = 1.0, tol: float = 0.008, settle_steps: int = 5,
-                 interest: tuple[str, ...] | None = None, task: str | None = None, base_quat: np.ndarray | None = None,
-                 placed: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        env: LiberoEnv,
+        gain: float = 1.0,
+        tol: float = 0.008,
+        settle_steps: int = 5,
+        interest: tuple[str, ...] | None = None,
+        task: str | None = None,
+        base_quat: np.ndarray | None = None,
+        placed: tuple[str, ...] = (),
+    ):
         """interest: (object to move, destination); default: the env's task's objects of interest (a chain's
         subtask, `task`, names its own). base_quat: the hand orientation (x, y, z, w) the grasp yaw turns from;
         default: the hand's at the first step (an episode's start pose; a chain passes its start pose, since
@@ -67,8 +75,10 @@ class LiberoPickPlaceExpert:
         self.base_quat = None if base_quat is None else np.asarray(base_quat)
         interest = list(interest if interest is not None else getattr(env._env.env, "obj_of_interest", []))
         if len(interest) != 2:
-            raise VistaError(f"the scripted planner needs one object and one destination; {task or env.task} names {interest}",
-                             "use a pick-and-place suite (libero_spatial, libero_object) or import demonstrations")
+            raise VistaError(
+                f"the scripted planner needs one object and one destination; {task or env.task} names {interest}",
+                "use a pick-and-place suite (libero_spatial, libero_object) or import demonstrations",
+            )
         self.env, self.obj, self.dest = env, interest[0], interest[1]
         self.gain, self.tol, self.settle_steps = gain, tol, settle_steps
         self.reset()
@@ -77,7 +87,7 @@ class LiberoPickPlaceExpert:
         self.phase, self.phase_t = "settle", 0
         self.plan: GraspPlan | None = None
         self.target_rot = None
-        self.held = None      # hand - object origin once grasped
+        self.held = None  # hand - object origin once grasped
         self.carry_z = None
 
     def _plan(self) -> GraspPlan:
@@ -179,6 +189,8 @@ def make_libero_expert(env) -> LiberoPickPlaceExpert:
     if not isinstance(env, LiberoEnv):
         raise VistaError(f"no scripted expert for {type(env).__name__}", "use a Meta-World or LIBERO environment")
     if env.suite not in ("libero_spatial", "libero_object"):
-        raise VistaError(f"no scripted expert for {env.suite} (its tasks are not all pick-and-place)",
-                         "import the official demonstrations (vista-import) for this suite")
+        raise VistaError(
+            f"no scripted expert for {env.suite} (its tasks are not all pick-and-place)",
+            "import the official demonstrations (vista-import) for this suite",
+        )
     return LiberoPickPlaceExpert(env)

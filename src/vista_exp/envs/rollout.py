@@ -39,8 +39,7 @@ def noop_mask(actions: np.ndarray) -> np.ndarray:
     return noop
 
 
-def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None,
-                       recorder=None) -> Trajectory:
+def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None, recorder=None) -> Trajectory:
     """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from.
     A recorder (`OracleRecorder`) adds its arrays for every frame to `extra`."""
     obs = env.reset(seed=seed, init_state=init_state)

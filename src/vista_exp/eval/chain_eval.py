@@ -29,8 +29,14 @@ def make_chain_env(e: DictConfig, render_size: int):
     if e.simulator == "libero":
         from vista_exp.envs.libero_chains import LiberoChainEnv
 
-        return LiberoChainEnv(str(e.scene), image_size=render_size, fast_render=bool(e.fast_render), seed=e.env_seed,
-                              wait_steps=int(e.wait_steps), wait_action=tuple(float(x) for x in e.wait_action))
+        return LiberoChainEnv(
+            str(e.scene),
+            image_size=render_size,
+            fast_render=bool(e.fast_render),
+            seed=e.env_seed,
+            wait_steps=int(e.wait_steps),
+            wait_action=tuple(float(x) for x in e.wait_action),
+        )
     if e.simulator == "calvin":
         from vista_exp.envs.calvin_adapter import CalvinChainEnv
 
@@ -54,8 +60,10 @@ class ChainsFile:
         done = {}
         for row in read_jsonl(self.path):
             if row.get("settings") != self.settings:
-                raise VistaError(f"'{self.path}' holds chains of another evaluation (other policy or settings)",
-                                 "evaluate into another folder (hydra.run.dir=...), or remove that file")
+                raise VistaError(
+                    f"'{self.path}' holds chains of another evaluation (other policy or settings)",
+                    "evaluate into another folder (hydra.run.dir=...), or remove that file",
+                )
             done[int(row["number"])] = ChainResult(int(row["number"]), tuple(row["tasks"]), tuple(row["successes"]), tuple(row["steps"]))
         if self.path.exists():
             write_jsonl(self.path, (self._row(r) for r in done.values()))  # drop a cut last line
@@ -71,9 +79,11 @@ class ChainsFile:
 def controller_for(policy, env, execute_horizon: int):
     """controller(task, instruction) -> act(image) -> action, fresh for every subtask."""
     if policy == EXPERT:
+
         def expert(task: str, instruction: str):
             planner = env.expert(task, getattr(env, "earlier", ()))
             return lambda image: planner({})
+
         return expert
     from vista_exp.eval.runner import RecedingHorizonPolicy
 
@@ -82,6 +92,7 @@ def controller_for(policy, env, execute_horizon: int):
         act = lambda image: control({"image": image})  # noqa: E731
         act.looks_next = lambda: not control.queue  # the next step's frame is looked at only before a query
         return act
+
     return rhc
 
 
@@ -107,8 +118,9 @@ def run_chain_eval(cfg: DictConfig) -> dict:
         env.render = not expert  # the planner reads the simulator's state, not images
         chains = plan_chains(e, env.world)
         write_chains(chains, out / "chains.json")
-        settings = hashlib.sha256(json.dumps([str(cfg.policy), OmegaConf.to_container(e, resolve=True), render],
-                                             sort_keys=True, default=str).encode()).hexdigest()[:16]
+        settings = hashlib.sha256(
+            json.dumps([str(cfg.policy), OmegaConf.to_container(e, resolve=True), render], sort_keys=True, default=str).encode()
+        ).hexdigest()[:16]
         log = ChainsFile(out / "chains.jsonl", settings)
         done = log.resume()
         if done:
@@ -139,20 +151,35 @@ def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out:
             per_task.setdefault(task, [0, 0])
             per_task[task][0] += int(ok)
             per_task[task][1] += 1
-    report = {"protocol": "chains", "simulator": str(cfg.eval.simulator), "scene": cfg.eval.get("scene"), "policy": str(cfg.policy),
-              "horizon": horizon, "chains": scores.chains,
-              "chain_length": length, "success_at": list(scores.success_at), "average_length": scores.average_length,
-              "average_length_ci95": list(scores.interval), "steps_per_subtask": int(cfg.eval.steps_per_subtask),
-              "execute_horizon": int(cfg.eval.execute_horizon), "per_task": {t: {"successes": s, "played": n} for t, (s, n) in per_task.items()}}
+    report = {
+        "protocol": "chains",
+        "simulator": str(cfg.eval.simulator),
+        "scene": cfg.eval.get("scene"),
+        "policy": str(cfg.policy),
+        "horizon": horizon,
+        "chains": scores.chains,
+        "chain_length": length,
+        "success_at": list(scores.success_at),
+        "average_length": scores.average_length,
+        "average_length_ci95": list(scores.interval),
+        "steps_per_subtask": int(cfg.eval.steps_per_subtask),
+        "execute_horizon": int(cfg.eval.execute_horizon),
+        "per_task": {t: {"successes": s, "played": n} for t, (s, n) in per_task.items()},
+    }
     write_json(out / "results.json", report)
     header = "| policy | " + " | ".join(str(k) for k in range(1, length + 1)) + " | avg. len |"
     folder = Path(str(cfg.policy))
     label = folder.parent.name if folder.name == "policy" and folder.parent.name else folder.name  # …/<job>/policy -> <job>
-    row = f"| {label} | " + " | ".join(f"{100 * s:.1f}" for s in scores.success_at) + \
-        f" | {scores.average_length:.2f} [{scores.interval[0]:.2f}, {scores.interval[1]:.2f}] |"
-    table = (f"## Chains ({cfg.eval.simulator}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
-             f"of {length}, {cfg.eval.steps_per_subtask} steps per subtask\n\nsuccess (%) at 1..{length} subtasks in a row, and the "
-             f"average length [bootstrap 95% interval]\n\n{header}\n|---|" + "---:|" * (length + 1) + f"\n{row}\n")
+    row = (
+        f"| {label} | "
+        + " | ".join(f"{100 * s:.1f}" for s in scores.success_at)
+        + f" | {scores.average_length:.2f} [{scores.interval[0]:.2f}, {scores.interval[1]:.2f}] |"
+    )
+    table = (
+        f"## Chains ({cfg.eval.simulator}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
+        f"of {length}, {cfg.eval.steps_per_subtask} steps per subtask\n\nsuccess (%) at 1..{length} subtasks in a row, and the "
+        f"average length [bootstrap 95% interval]\n\n{header}\n|---|" + "---:|" * (length + 1) + f"\n{row}\n"
+    )
     with atomic_path(out / "results.md") as tmp:
         tmp.write_text(table)
     print(table)

@@ -118,23 +118,28 @@ def sample_chains(world: ChainWorld, n: int = 1000, length: int = 5, seed: int =
                 chains.append(Chain(dict(state), picked))
                 found += 1
             elif tries > 100_000 and not found:
-                raise VistaError(f"chains: no valid chain of {length} subtasks from the initial state {state}",
-                                 "shorten the chains or fix the world's preconditions")
+                raise VistaError(
+                    f"chains: no valid chain of {length} subtasks from the initial state {state}",
+                    "shorten the chains or fix the world's preconditions",
+                )
     np.random.RandomState(0 if seed == 0 else [seed]).shuffle(chains)
     return chains
 
 
 def write_chains(chains: Iterable[Chain], path: str | Path) -> None:
-    write_json(Path(path), {"format": "vista-chains", "chains": [{"initial_state": c.initial_state, "tasks": list(c.tasks)}
-                                                                  for c in chains]})
+    write_json(
+        Path(path), {"format": "vista-chains", "chains": [{"initial_state": c.initial_state, "tasks": list(c.tasks)} for c in chains]}
+    )
 
 
 def read_chains(path: str | Path, world: ChainWorld | None = None) -> list[Chain]:
     """Chains from a file written by write_chains (or by hand in its layout); checked against `world`."""
     data = read_json(Path(path))
     if not isinstance(data, dict) or not isinstance(data.get("chains"), list):
-        raise VistaError(f"{path} is not a chains file (no 'chains' list)",
-                         'write it with vista_exp.eval.chains.write_chains: {"chains": [{"initial_state": {...}, "tasks": [...]}]}')
+        raise VistaError(
+            f"{path} is not a chains file (no 'chains' list)",
+            'write it with vista_exp.eval.chains.write_chains: {"chains": [{"initial_state": {...}, "tasks": [...]}]}',
+        )
     chains = []
     for k, item in enumerate(data["chains"]):
         try:
@@ -150,6 +155,7 @@ def read_chains(path: str | Path, world: ChainWorld | None = None) -> list[Chain
 
 
 # ----- scores
+
 
 def chain_length(successes: Sequence[bool]) -> int:
     """Subtasks done in a row from the start of the chain."""
@@ -178,8 +184,10 @@ def chain_scores(lengths: Sequence[int], length: int = 5, resamples: int = 10_00
     if values.size == 0:
         raise VistaError("no chains were played: nothing to score", "play at least one chain")
     if values.min() < 0 or values.max() > length:
-        raise VistaError(f"chain lengths must lie in 0..{length}; got {values.min()}..{values.max()}",
-                         "score chains with the length they were played with")
+        raise VistaError(
+            f"chain lengths must lie in 0..{length}; got {values.min()}..{values.max()}",
+            "score chains with the length they were played with",
+        )
     success = tuple(float((values >= k).mean()) for k in range(1, length + 1))
     rng = np.random.default_rng(seed)
     means = values[rng.integers(0, values.size, size=(resamples, values.size))].mean(1)
@@ -188,6 +196,7 @@ def chain_scores(lengths: Sequence[int], length: int = 5, resamples: int = 10_00
 
 
 # ----- playing chains
+
 
 class ChainEnv(Protocol):
     """A simulator behind the chain protocol (LIBERO scenes: envs/libero_chains.py; CALVIN: envs/calvin_adapter.py).
@@ -225,8 +234,13 @@ class ChainResult:
         return chain_length(self.successes)
 
 
-def play_chain(env: ChainEnv, chain: Chain, number: int, controller: Callable[[str, str], Callable[[np.ndarray], np.ndarray]],
-               steps_per_subtask: int = 360) -> ChainResult:
+def play_chain(
+    env: ChainEnv,
+    chain: Chain,
+    number: int,
+    controller: Callable[[str, str], Callable[[np.ndarray], np.ndarray]],
+    steps_per_subtask: int = 360,
+) -> ChainResult:
     """Play one chain without a reset between subtasks. controller(task, instruction) -> act(image) -> action:
     a fresh controller per subtask (a policy's receding-horizon queue starts empty, as CALVIN resets its model).
     An `act` with a `looks_next()` method says whether it reads the next frame; the others are not rendered."""

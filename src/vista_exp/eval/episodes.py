@@ -32,8 +32,10 @@ class EpisodesFile:
         rows = read_jsonl(self.path)
         mine = [r for r in rows if r.get("settings") == self.settings]
         if rows and not mine:
-            raise VistaError(f"'{self.path}' holds episodes of another evaluation (other policy or settings)",
-                             "evaluate into another folder (hydra.run.dir=...), or remove that file")
+            raise VistaError(
+                f"'{self.path}' holds episodes of another evaluation (other policy or settings)",
+                "evaluate into another folder (hydra.run.dir=...), or remove that file",
+            )
         planned = {key_of(j.blind, j.task, s): j for j in jobs for s in j.seeds}
         fields = set(EpisodeResult.__dataclass_fields__)
         for r in mine:

@@ -26,8 +26,17 @@ class EvalSlotEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, slot: int, suite: str, render_size: int, env_options: dict, init_states: bool,
-                 env_seed: int | None, wait_steps: int, wait_action: tuple[float, ...]):
+    def __init__(
+        self,
+        slot: int,
+        suite: str,
+        render_size: int,
+        env_options: dict,
+        init_states: bool,
+        env_seed: int | None,
+        wait_steps: int,
+        wait_action: tuple[float, ...],
+    ):
         import multiprocessing
 
         from vista_exp.envs import env_class
@@ -78,8 +87,10 @@ class EvalSlotEnv(gym.Env):
             self.task = task
             self.init = self.env.init_states() if self.init_states else None
         # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
-        obs = self.env.reset(seed=None if self.init is not None and self.env_seed is not None else seed,
-                             init_state=None if self.init is None else self.init[seed])
+        obs = self.env.reset(
+            seed=None if self.init is not None and self.env_seed is not None else seed,
+            init_state=None if self.init is None else self.init[seed],
+        )
         for k in range(self.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
             obs, _, _, _ = self.env.step(self.wait_action, render=k == self.wait_steps - 1)
         self.obs, self.active, self.expert = {"image": obs["image"]}, True, None
@@ -105,8 +116,13 @@ class EvalSlotEnv(gym.Env):
 
     def step(self, action):
         if not self.active:
-            return self.obs if self.obs is not None else self._empty(), 0.0, True, False, {"idle": True, "success": False,
-                                                                                          "sim_seconds": 0.0, "observed": False}
+            return (
+                self.obs if self.obs is not None else self._empty(),
+                0.0,
+                True,
+                False,
+                {"idle": True, "success": False, "sim_seconds": 0.0, "observed": False},
+            )
         from vista_exp.errors import VistaError
 
         action, observe = np.asarray(action)[:-1], bool(action[-1])
@@ -115,13 +131,23 @@ class EvalSlotEnv(gym.Env):
             obs, success, done, _ = self.env.step(action, render=observe)
         except VistaError as err:  # e.g. a non-finite action: ends the episode; the runner raises it
             self.active = False
-            return self.obs, 0.0, True, False, {"idle": False, "success": False, "sim_seconds": 0.0, "observed": False,
-                                                "error": f"{err.problem}\x00{err.fix}"}
+            return (
+                self.obs,
+                0.0,
+                True,
+                False,
+                {"idle": False, "success": False, "sim_seconds": 0.0, "observed": False, "error": f"{err.problem}\x00{err.fix}"},
+            )
         if observe:
             self.obs = {"image": obs["image"]}
         self.active = not done
-        return self.obs, float(success), bool(done), False, {"idle": False, "success": bool(success), "observed": observe,
-                                                             "sim_seconds": time.perf_counter() - start}
+        return (
+            self.obs,
+            float(success),
+            bool(done),
+            False,
+            {"idle": False, "success": bool(success), "observed": observe, "sim_seconds": time.perf_counter() - start},
+        )
 
     def close(self):
         if self.env is not None:

@@ -22,23 +22,23 @@ class EvalJob:
     policy: str
     suite: str
     task: str
-    seeds: tuple[int, ...]          # one reset seed per episode (Meta-World); LIBERO uses init-state indices
-    init_states: bool               # reset from the suite's fixed initial states (index = seed)
+    seeds: tuple[int, ...]  # one reset seed per episode (Meta-World); LIBERO uses init-state indices
+    init_states: bool  # reset from the suite's fixed initial states (index = seed)
     render_size: int
     execute_horizon: int
-    max_steps: int                  # the policy's step budget, counted after the wait (OpenVLA: the suite's limit)
+    max_steps: int  # the policy's step budget, counted after the wait (OpenVLA: the suite's limit)
     wait_steps: int
     wait_action: tuple[float, ...]
-    gripper: str                    # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
-    blind: bool                     # replace the image by a fixed blank frame (how much success comes from vision)
+    gripper: str  # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
+    blind: bool  # replace the image by a fixed blank frame (how much success comes from vision)
     video_dir: str | None
     threads: int
-    record_vc: bool = False         # visual conditioning [M] at every policy query (Figure 3's success/failure split)
-    fast_render: bool = True        # no shadows / multisampling: as the training store's frames were rendered
-    center_crop: bool = False       # OpenVLA's evaluation crop, for a policy trained with image augmentation
-    env_seed: int | None = None     # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
-    unnorm_key: str | None = None   # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
-    video_failures: bool = False    # also write a video of every failed episode (every frame of every episode is rendered)
+    record_vc: bool = False  # visual conditioning [M] at every policy query (Figure 3's success/failure split)
+    fast_render: bool = True  # no shadows / multisampling: as the training store's frames were rendered
+    center_crop: bool = False  # OpenVLA's evaluation crop, for a policy trained with image augmentation
+    env_seed: int | None = None  # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
+    unnorm_key: str | None = None  # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
+    video_failures: bool = False  # also write a video of every failed episode (every frame of every episode is rendered)
 
 
 @dataclass
@@ -50,8 +50,8 @@ class EpisodeResult:
     policy_seconds: float
     sim_seconds: float
     blind: bool = False
-    vc: list[list[float]] | None = None   # per policy query: VC per action token [M]
-    actions: str | None = None            # action_digest of the executed actions
+    vc: list[list[float]] | None = None  # per policy query: VC per action token [M]
+    actions: str | None = None  # action_digest of the executed actions
 
 
 def openvla_gripper(action: np.ndarray) -> np.ndarray:
@@ -78,11 +78,21 @@ def action_digest(actions: list[np.ndarray]) -> str:
 class RecedingHorizonPolicy:
     """Queries the policy for a chunk and replays its first `execute_horizon` actions."""
 
-    def __init__(self, policy, instruction: str, execute_horizon: int, blank: np.ndarray | None = None,
-                 record_vc: bool = False, seed: int = 0, center_crop: bool = False):
+    def __init__(
+        self,
+        policy,
+        instruction: str,
+        execute_horizon: int,
+        blank: np.ndarray | None = None,
+        record_vc: bool = False,
+        seed: int = 0,
+        center_crop: bool = False,
+    ):
         if not 1 <= execute_horizon <= policy.horizon:
-            raise VistaError(f"eval.execute_horizon={execute_horizon} is outside 1..{policy.horizon} (the policy's chunk)",
-                             f"use a value from 1 to {policy.horizon} (the paper: {policy.horizon} or 4)")
+            raise VistaError(
+                f"eval.execute_horizon={execute_horizon} is outside 1..{policy.horizon} (the policy's chunk)",
+                f"use a value from 1 to {policy.horizon} (the paper: {policy.horizon} or 4)",
+            )
         self.policy, self.instruction, self.k, self.blank = policy, instruction, execute_horizon, blank
         self.record_vc, self.seed, self.center_crop = record_vc, seed, center_crop
         self.queue: list[np.ndarray] = []
@@ -122,16 +132,18 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
     from vista_exp.eval.video import records_video, write_episode_videos
 
     blank = np.zeros((job.render_size, job.render_size, 3), np.uint8) if job.blind else None
-    rhc = RecedingHorizonPolicy(policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind,
-                                center_crop=job.center_crop)
+    rhc = RecedingHorizonPolicy(
+        policy, env.instruction, job.execute_horizon, blank, record_vc=job.record_vc and not job.blind, center_crop=job.center_crop
+    )
     init = env.init_states() if job.init_states else None
     results = []
     for i, seed in enumerate(job.seeds):
         policy_s = sim_s = 0.0
         t0 = time.perf_counter()
         # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
-        obs = env.reset(seed=None if init is not None and job.env_seed is not None else seed,
-                        init_state=None if init is None else init[seed])
+        obs = env.reset(
+            seed=None if init is not None and job.env_seed is not None else seed, init_state=None if init is None else init[seed]
+        )
         for _ in range(job.wait_steps):  # let objects settle (OpenVLA's LIBERO protocol); not part of the budget
             obs, _, _, _ = env.step(np.asarray(job.wait_action))
         sim_s += time.perf_counter() - t0
@@ -153,8 +165,19 @@ def rollout_episodes(env, policy, job: EvalJob) -> list[EpisodeResult]:
             if done:
                 break
         write_episode_videos(job, seed, i == 0, bool(success), frames)
-        results.append(EpisodeResult(job.task, seed, bool(success), steps, policy_s, sim_s, job.blind,
-                                     vc=list(rhc.vc) if rhc.record_vc else None, actions=action_digest(executed)))
+        results.append(
+            EpisodeResult(
+                job.task,
+                seed,
+                bool(success),
+                steps,
+                policy_s,
+                sim_s,
+                job.blind,
+                vc=list(rhc.vc) if rhc.record_vc else None,
+                actions=action_digest(executed),
+            )
+        )
     return results
 
 
@@ -209,15 +232,26 @@ def summarize(results: list[EpisodeResult]) -> dict:
     for task in sorted({r.task for r in results}):
         rows = [r for r in results if r.task == task]
         s = sum(r.success for r in rows)
-        per_task[task] = {"success_rate": s / len(rows), "successes": s, "episodes": len(rows),
-                          "ci95": list(wilson_interval(s, len(rows))),
-                          "mean_steps": float(np.mean([r.steps for r in rows]))}
+        per_task[task] = {
+            "success_rate": s / len(rows),
+            "successes": s,
+            "episodes": len(rows),
+            "ci95": list(wilson_interval(s, len(rows))),
+            "mean_steps": float(np.mean([r.steps for r in rows])),
+        }
     s, n = sum(r.success for r in results), len(results)
     policy_s, sim_s = sum(r.policy_seconds for r in results), sum(r.sim_seconds for r in results)
-    return {"success_rate": s / max(n, 1), "successes": s, "episodes": n, "ci95": list(wilson_interval(s, n)),
-            "task_mean_success_rate": float(np.mean([t["success_rate"] for t in per_task.values()])) if per_task else 0.0,
-            "per_task": per_task, "policy_seconds": round(policy_s, 2), "sim_seconds": round(sim_s, 2),
-            "episodes_detail": [asdict(r) for r in results]}
+    return {
+        "success_rate": s / max(n, 1),
+        "successes": s,
+        "episodes": n,
+        "ci95": list(wilson_interval(s, n)),
+        "task_mean_success_rate": float(np.mean([t["success_rate"] for t in per_task.values()])) if per_task else 0.0,
+        "per_task": per_task,
+        "policy_seconds": round(policy_s, 2),
+        "sim_seconds": round(sim_s, 2),
+        "episodes_detail": [asdict(r) for r in results],
+    }
 
 
 def markdown_table(summaries: dict[str, dict]) -> str:

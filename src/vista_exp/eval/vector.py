@@ -45,7 +45,7 @@ class Slot:
 
     job: EvalJob
     seed: int
-    first: bool                              # the first episode of its (task, variant): its video is written
+    first: bool  # the first episode of its (task, variant): its video is written
     instruction: str = ""
     image: np.ndarray | None = None
     queue: list[np.ndarray] = field(default_factory=list)
@@ -64,16 +64,29 @@ def make_vector_env(job: EvalJob, num_envs: int, start_method: str | None = None
 
     from vista_exp.eval.gym_env import EvalSlotEnv
 
-    make = [functools.partial(EvalSlotEnv, i, job.suite, job.render_size, env_options(job), job.init_states, job.env_seed,
-                              job.wait_steps, tuple(job.wait_action)) for i in range(num_envs)]
+    make = [
+        functools.partial(
+            EvalSlotEnv,
+            i,
+            job.suite,
+            job.render_size,
+            env_options(job),
+            job.init_states,
+            job.env_seed,
+            job.wait_steps,
+            tuple(job.wait_action),
+        )
+        for i in range(num_envs)
+    ]
     from vista_exp.workers import main_module_hidden
 
     # forkserver: no GL context or h5py handle crosses a fork (the server only imports), and each slot forks from
     # a server that has imported the simulator once, instead of importing it again in a fresh interpreter as
     # spawn does (Meta-World: 1.35 CPU-s per slot spawned, 0.67 forked); without re-importing the command's __main__
     with main_module_hidden():
-        return gym.vector.AsyncVectorEnv(make, context=start_method or simulator_context(job.suite),
-                                         autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True)
+        return gym.vector.AsyncVectorEnv(
+            make, context=start_method or simulator_context(job.suite), autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True
+        )
 
 
 def simulator_context(suite: str) -> str:
@@ -98,15 +111,30 @@ def simulator_died(vec, suite: str) -> VistaError:
     deaths = abnormal_exits(list(vec.processes))
     how = ", ".join(f"slot {i}: {exit_description(code)}" for i, code in deaths) or "its exit status is unknown"
     oom = any(code == -9 for _, code in deaths)
-    return VistaError(f"a {suite} simulator process died during evaluation ({how})",
-                      ("killed with SIGKILL, most likely by the kernel's out-of-memory killer: " if oom else "") +
-                      "run fewer simulators at once (e.g. eval.num_envs=4; a LIBERO simulator takes about 2 GiB) and re-run: "
-                      "finished episodes are kept and the evaluation resumes after them")
+    return VistaError(
+        f"a {suite} simulator process died during evaluation ({how})",
+        ("killed with SIGKILL, most likely by the kernel's out-of-memory killer: " if oom else "")
+        + "run fewer simulators at once (e.g. eval.num_envs=4; a LIBERO simulator takes about 2 GiB) and re-run: "
+        "finished episodes are kept and the evaluation resumes after them",
+    )
 
 
 def check_jobs(jobs: list[EvalJob]) -> None:
-    keys = {(j.policy, j.suite, j.render_size, j.execute_horizon, j.max_steps, j.wait_steps, j.init_states, j.env_seed,
-             j.fast_render, j.gripper) for j in jobs}
+    keys = {
+        (
+            j.policy,
+            j.suite,
+            j.render_size,
+            j.execute_horizon,
+            j.max_steps,
+            j.wait_steps,
+            j.init_states,
+            j.env_seed,
+            j.fast_render,
+            j.gripper,
+        )
+        for j in jobs
+    }
     if len(keys) != 1:
         raise ValueError("one vectorised evaluation runs one policy under one protocol; these jobs differ")
 
@@ -116,8 +144,7 @@ class VectorRunner:
 
     policy: a VLA (anything with .horizon, .act(images, instructions) -> [B, H, D]) or EXPERT."""
 
-    def __init__(self, policy, jobs: list[EvalJob], num_envs: int, batch_size: int | None = None,
-                 render_every_step: bool = False):
+    def __init__(self, policy, jobs: list[EvalJob], num_envs: int, batch_size: int | None = None, render_every_step: bool = False):
         """render_every_step: render frames nobody looks at too (only to measure what skipping them saves)."""
         check_jobs(jobs)
         self.render_every_step = bool(render_every_step)
@@ -127,8 +154,9 @@ class VectorRunner:
         job = jobs[0]
         horizon = policy.horizon if policy != EXPERT else 8
         # the same checks and image preparation as the sequential runner
-        self.rhc = RecedingHorizonPolicy(policy if policy != EXPERT else _Horizon(horizon), "", job.execute_horizon,
-                                         center_crop=job.center_crop)
+        self.rhc = RecedingHorizonPolicy(
+            policy if policy != EXPERT else _Horizon(horizon), "", job.execute_horizon, center_crop=job.center_crop
+        )
         self.horizon = horizon
         from vista_exp.envs import env_class
 
@@ -165,8 +193,12 @@ class VectorRunner:
                     return entry
         return pending.popleft()
 
-    def run(self, on_result: Callable[[EpisodeResult], None], done: Iterable[tuple[bool, str, int]] = (),
-            progress: Callable[[EpisodeResult], None] | None = None) -> None:
+    def run(
+        self,
+        on_result: Callable[[EpisodeResult], None],
+        done: Iterable[tuple[bool, str, int]] = (),
+        progress: Callable[[EpisodeResult], None] | None = None,
+    ) -> None:
         pending = self.queues(set(done))
         if not pending:
             return
@@ -217,12 +249,13 @@ class VectorRunner:
         """Fill the queues of the slots in `need` with one batched policy call (and one batched VC measurement)."""
         start = time.perf_counter()
         if self.policy == EXPERT:
-            chunks = dict(zip(need, [c for c in vec.call("expert_chunk", [i in need for i in range(vec.num_envs)], self.horizon)
-                                     if c is not None]))
+            chunks = dict(
+                zip(need, [c for c in vec.call("expert_chunk", [i in need for i in range(vec.num_envs)], self.horizon) if c is not None])
+            )
         else:
             chunks = {}
             for at in range(0, len(need), self.batch_size):
-                part = need[at:at + self.batch_size]
+                part = need[at : at + self.batch_size]
                 images = [self.view(slots[i]) for i in part]
                 instructions = [slots[i].instruction for i in part]
                 measured = [k for k, i in enumerate(part) if slots[i].job.record_vc and not slots[i].job.blind]
@@ -299,9 +332,17 @@ class VectorRunner:
                     if "error" in info and info["_error"][i]:
                         raise VistaError(*str(info["error"][i]).split("\x00", 1))
                     job = slot.job
-                    result = EpisodeResult(job.task, slot.seed, bool(info["success"][i]), slot.steps, slot.policy_seconds,
-                                           slot.sim_seconds, job.blind, vc=list(slot.vc) if job.record_vc and not job.blind else None,
-                                           actions=action_digest(slot.executed))
+                    result = EpisodeResult(
+                        job.task,
+                        slot.seed,
+                        bool(info["success"][i]),
+                        slot.steps,
+                        slot.policy_seconds,
+                        slot.sim_seconds,
+                        job.blind,
+                        vc=list(slot.vc) if job.record_vc and not job.blind else None,
+                        actions=action_digest(slot.executed),
+                    )
                     write_episode_videos(job, slot.seed, slot.first, result.success, slot.frames)
                     on_result(result)
                     if progress is not None:

@@ -21,8 +21,16 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 20, scale
     size = (w * scale + (w * scale) % 2, h * scale + (h * scale) % 2)
     with atomic_path(path) as tmp:
         out = tmp.with_suffix(".mp4")
-        writer = imageio_ffmpeg.write_frames(str(out), size, fps=fps, codec="libx264", pix_fmt_in="rgb24",
-                                             pix_fmt_out="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
+        writer = imageio_ffmpeg.write_frames(
+            str(out),
+            size,
+            fps=fps,
+            codec="libx264",
+            pix_fmt_in="rgb24",
+            pix_fmt_out="yuv420p",
+            macro_block_size=2,
+            ffmpeg_log_level="error",
+        )
         writer.send(None)  # start ffmpeg
         try:
             for f in frames:

@@ -37,24 +37,27 @@ def alpha_bar(steps: int = 999, beta_start: float = 1e-5, beta_end: float = 5e-3
     return float(torch.prod(1 - betas))
 
 
-def diffusion_noise(pixels: torch.Tensor, steps: int = 999, beta_start: float = 1e-5, beta_end: float = 5e-3,
-                    generator: torch.Generator | None = None) -> torch.Tensor:
+def diffusion_noise(
+    pixels: torch.Tensor, steps: int = 999, beta_start: float = 1e-5, beta_end: float = 5e-3, generator: torch.Generator | None = None
+) -> torch.Tensor:
     """pixels [B, 3, S, S] (model-normalized) after `steps` of forward diffusion, in closed form."""
     abar = alpha_bar(steps, beta_start, beta_end)
     eps = per_row(torch.randn, pixels.shape, generator, pixels.device, pixels.dtype)  # a list: one generator per row
-    return abar ** 0.5 * pixels + (1 - abar) ** 0.5 * eps
+    return abar**0.5 * pixels + (1 - abar) ** 0.5 * eps
 
 
 def check_measurable(vla) -> None:
     if getattr(vla, "head_name", "discrete") != "discrete":
-        raise VistaError("visual conditioning compares action-token distributions, and an OFT policy has none",
-                         "measure the discrete policies (Stages 0-2 of VISTA, OpenVLA-8step)")
+        raise VistaError(
+            "visual conditioning compares action-token distributions, and an OFT policy has none",
+            "measure the discrete policies (Stages 0-2 of VISTA, OpenVLA-8step)",
+        )
 
 
 def _log_probs(vla, logits: torch.Tensor, support: str) -> torch.Tensor:
     if support == "action_bins":
         # the bins only: a padded embedding (OpenVLA's 32064 rows) has rows past the last bin (32000..32063)
-        logits = logits[..., vla.action_tokenizer.first_id:vla.action_tokenizer.vocab_size]
+        logits = logits[..., vla.action_tokenizer.first_id : vla.action_tokenizer.vocab_size]
     return torch.log_softmax(logits.float(), dim=-1)
 
 
@@ -67,11 +70,13 @@ def token_kl(vla, clean_logits: torch.Tensor, noisy_logits: torch.Tensor, suppor
 def teacher_forced_logits(vla, prompt: dict, tokens: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
     """One pass over [prompt, tokens [B, M]] -> logits [B, M, V] predicting each token from its prefix."""
     m = tokens.shape[1]
-    batch = {"input_ids": torch.cat([prompt["input_ids"], tokens], 1),
-             "attention_mask": torch.cat([prompt["attention_mask"], prompt["attention_mask"].new_ones(tokens.shape)], 1),
-             "pixel_values": pixels}
+    batch = {
+        "input_ids": torch.cat([prompt["input_ids"], tokens], 1),
+        "attention_mask": torch.cat([prompt["attention_mask"], prompt["attention_mask"].new_ones(tokens.shape)], 1),
+        "pixel_values": pixels,
+    }
     hidden = vla.hidden_states(batch)
-    return vla.llava.lm_head(hidden[:, -(m + 1):-1])
+    return vla.llava.lm_head(hidden[:, -(m + 1) : -1])
 
 
 def sample_prefix(vla, prompt: dict, generator: torch.Generator | None, greedy: bool) -> torch.Tensor:
@@ -88,9 +93,16 @@ def sample_prefix(vla, prompt: dict, generator: torch.Generator | None, greedy: 
 
 
 @torch.no_grad()
-def visual_conditioning(vla, prompt: dict, generator: torch.Generator | None = None, greedy: bool = False,
-                        support: str = "full", steps: int = 999, tokens: torch.Tensor | None = None,
-                        noisy: torch.Tensor | None = None) -> torch.Tensor:
+def visual_conditioning(
+    vla,
+    prompt: dict,
+    generator: torch.Generator | None = None,
+    greedy: bool = False,
+    support: str = "full",
+    steps: int = 999,
+    tokens: torch.Tensor | None = None,
+    noisy: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Per-token KL(p_clean || p_noisy) [B, M] for a prompt-only batch (input_ids, attention_mask, pixel_values).
     tokens [B, M] / noisy [B, 3, S, S]: a given prefix / noised image instead of drawing them (prefix first)."""
     check_measurable(vla)
@@ -109,8 +121,9 @@ def visual_conditioning(vla, prompt: dict, generator: torch.Generator | None = N
 
 
 @torch.no_grad()
-def chunks_and_vc(vla, batch: dict, rows: list[int], generators: list, support: str = "full",
-                  steps: int = 999) -> tuple[torch.Tensor, torch.Tensor]:
+def chunks_and_vc(
+    vla, batch: dict, rows: list[int], generators: list, support: str = "full", steps: int = 999
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The greedy action tokens [B, M] of a prompt-only batch and the VC [len(rows), M] of its rows `rows`, from one
     decoding loop over B + 2 len(rows) sequences (one seeded generator per measured row).
 
@@ -123,14 +136,17 @@ def chunks_and_vc(vla, batch: dict, rows: list[int], generators: list, support: 
     b, r = ids.shape[0], len(rows)
     picked = torch.as_tensor(rows, dtype=torch.long, device=ids.device)
     noisy = diffusion_noise(pixels[picked], steps=steps, generator=list(generators))
-    prefill = {"input_ids": torch.cat([ids, ids[picked]]), "attention_mask": torch.cat([mask, mask[picked]]),
-               "pixel_values": torch.cat([pixels, noisy])}
+    prefill = {
+        "input_ids": torch.cat([ids, ids[picked]]),
+        "attention_mask": torch.cat([mask, mask[picked]]),
+        "pixel_values": torch.cat([pixels, noisy]),
+    }
     # sequences: the B greedy chunks | the clean twins (prompt rows[i]) | the noised twins (prompt B + i)
     order = torch.cat([torch.arange(b, device=ids.device), picked, torch.arange(b, b + r, device=ids.device)])
     kls = []
 
     def pick(logits: torch.Tensor) -> torch.Tensor:
-        clean, noised = logits[b:b + r], logits[b + r:]
+        clean, noised = logits[b : b + r], logits[b + r :]
         kls.append(token_kl(vla, clean, noised, support))
         drawn = vla._next_token(clean, list(generators), temperature=1.0, support="action_bins")
         return torch.cat([vla._next_token(logits[:b], None), drawn, drawn])
@@ -140,15 +156,18 @@ def chunks_and_vc(vla, batch: dict, rows: list[int], generators: list, support: 
 
 
 @torch.no_grad()
-def visual_conditioning_stepwise(vla, prompt: dict, tokens: torch.Tensor, noisy_pixels: torch.Tensor,
-                                 support: str = "full") -> torch.Tensor:
+def visual_conditioning_stepwise(
+    vla, prompt: dict, tokens: torch.Tensor, noisy_pixels: torch.Tensor, support: str = "full"
+) -> torch.Tensor:
     """The naive reference: one clean and one noisy forward pass per position tau. [B, M]."""
     out = []
     for tau in range(tokens.shape[1]):
         ids = torch.cat([prompt["input_ids"], tokens[:, :tau]], 1)
         mask = torch.cat([prompt["attention_mask"], prompt["attention_mask"].new_ones(tokens[:, :tau].shape)], 1)
-        logits = [vla.llava.lm_head(vla.hidden_states({"input_ids": ids, "attention_mask": mask, "pixel_values": pixels})[:, -1])
-                  for pixels in (prompt["pixel_values"], noisy_pixels)]
+        logits = [
+            vla.llava.lm_head(vla.hidden_states({"input_ids": ids, "attention_mask": mask, "pixel_values": pixels})[:, -1])
+            for pixels in (prompt["pixel_values"], noisy_pixels)
+        ]
         out.append(token_kl(vla, *logits, support))
     return torch.stack(out, 1)
 
@@ -196,8 +215,7 @@ class VisualConditioningCallback(L.Callback):
     """Logs the VC curve on a fixed set of frames every `every_n_val` validations and writes every curve to
     <stage folder>/visual_conditioning.json at the end of training (the per-stage plot reads it)."""
 
-    def __init__(self, frames: dict, view: str, every_n_val: int = 1, seed: int = 0, greedy: bool = False,
-                 support: str = "full"):
+    def __init__(self, frames: dict, view: str, every_n_val: int = 1, seed: int = 0, greedy: bool = False, support: str = "full"):
         self.frames, self.view, self.every = frames, view, max(1, int(every_n_val))
         self.seed, self.greedy, self.support = int(seed), bool(greedy), support
         self.checks, self.curves = 0, []
@@ -230,14 +248,23 @@ class VisualConditioningCallback(L.Callback):
         curve = self.measure(pl_module)
         self.curves.append({"step": int(trainer.global_step), "vc": curve.tolist()})
         d = pl_module.vla.action_dim
-        pl_module.log_dict({"vc/mean": curve.mean().item(), "vc/first_action": curve[:d].mean().item(),
-                            "vc/last_action": curve[-d:].mean().item()})
+        pl_module.log_dict(
+            {"vc/mean": curve.mean().item(), "vc/first_action": curve[:d].mean().item(), "vc/last_action": curve[-d:].mean().item()}
+        )
 
     def on_fit_end(self, trainer, pl_module) -> None:
         if not self.curves or self.curves[-1]["step"] != trainer.global_step:
             self.curves.append({"step": int(trainer.global_step), "vc": self.measure(pl_module).tolist()})
         if not trainer.is_global_zero:  # every rank measures the same frames; one writes
             return
-        write_json(Path(trainer.default_root_dir) / "visual_conditioning.json",
-                   {"view": self.view, "frames": int(self.frames["input_ids"].shape[0]), "support": self.support,
-                    "greedy": self.greedy, "action_dim": pl_module.vla.action_dim, "curves": self.curves})
+        write_json(
+            Path(trainer.default_root_dir) / "visual_conditioning.json",
+            {
+                "view": self.view,
+                "frames": int(self.frames["input_ids"].shape[0]),
+                "support": self.support,
+                "greedy": self.greedy,
+                "action_dim": pl_module.vla.action_dim,
+                "curves": self.curves,
+            },
+        )

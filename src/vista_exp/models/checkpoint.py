@@ -32,8 +32,12 @@ from vista_exp.models.prismatic import build_llava
 from vista_exp.models.vit import TIMM_TOWERS, ViTSpec
 
 # released name prefix -> name prefix in the Llava assembly
-PREFIXES = (("vision_backbone.", "model.vision_tower."), ("projector.", "model.multi_modal_projector."),
-            ("language_model.model.", "model.language_model."), ("language_model.lm_head.", "lm_head."))
+PREFIXES = (
+    ("vision_backbone.", "model.vision_tower."),
+    ("projector.", "model.multi_modal_projector."),
+    ("language_model.model.", "model.language_model."),
+    ("language_model.lm_head.", "lm_head."),
+)
 INDEX = "model.safetensors.index.json"
 STATISTICS = "dataset_statistics.json"
 ARCH = "no-align+fused-gelu-mlp"
@@ -42,33 +46,38 @@ ARCH = "no-align+fused-gelu-mlp"
 def to_ours(name: str) -> str | None:
     for released, ours in PREFIXES:
         if name.startswith(released):
-            return ours + name[len(released):]
+            return ours + name[len(released) :]
     return None
 
 
 def to_released(name: str) -> str:
     for released, ours in PREFIXES:
         if name.startswith(ours):
-            return released + name[len(ours):]
+            return released + name[len(ours) :]
     raise KeyError(f"{name} has no place in the released layout")
 
 
 def read_config(path: Path) -> dict:
     """config.json of a snapshot, checked to be OpenVLA's fused-backbone Prismatic."""
     if not path.exists():
-        raise VistaError(f"model.path '{path}' does not exist",
-                         "download the snapshot (e.g. openvla/openvla-7b) on a machine with network access and set "
-                         "model.path to its local folder")
+        raise VistaError(
+            f"model.path '{path}' does not exist",
+            "download the snapshot (e.g. openvla/openvla-7b) on a machine with network access and set model.path to its local folder",
+        )
     cfg_path = path / "config.json"
     if not cfg_path.exists():
-        raise VistaError(f"'{path}' has no config.json", "point model.path at the snapshot folder itself (config.json, "
-                         "model-*.safetensors, the tokenizer files)")
+        raise VistaError(
+            f"'{path}' has no config.json",
+            "point model.path at the snapshot folder itself (config.json, model-*.safetensors, the tokenizer files)",
+        )
     config = read_json(cfg_path, fix="download the snapshot again")
     kind, arch = config.get("model_type"), config.get("arch_specifier")
     if kind not in ("openvla", "prismatic") or not config.get("use_fused_vision_backbone") or arch != ARCH:
-        raise VistaError(f"'{path}' holds a {kind!r} checkpoint (arch_specifier {arch!r}, fused vision backbone "
-                         f"{config.get('use_fused_vision_backbone')}), not OpenVLA's fused DINOv2 + SigLIP Prismatic",
-                         "use an OpenVLA snapshot (openvla/openvla-7b or its fine-tuned releases) with model=openvla_7b")
+        raise VistaError(
+            f"'{path}' holds a {kind!r} checkpoint (arch_specifier {arch!r}, fused vision backbone "
+            f"{config.get('use_fused_vision_backbone')}), not OpenVLA's fused DINOv2 + SigLIP Prismatic",
+            "use an OpenVLA snapshot (openvla/openvla-7b or its fine-tuned releases) with model=openvla_7b",
+        )
     return config
 
 
@@ -80,13 +89,19 @@ def tower_specs(config: dict, path: Path) -> tuple[ViTSpec, ViTSpec]:
     ids = list(config.get("timm_model_ids") or [])
     unknown = [i for i in ids if i not in TIMM_TOWERS]
     if len(ids) != 2 or unknown:
-        raise VistaError(f"'{path}' names vision towers {ids}; this loader knows {sorted(TIMM_TOWERS)}",
-                         "use an OpenVLA snapshot with the dinosiglip-vit-so-224px backbone")
+        raise VistaError(
+            f"'{path}' names vision towers {ids}; this loader knows {sorted(TIMM_TOWERS)}",
+            "use an OpenVLA snapshot with the dinosiglip-vit-so-224px backbone",
+        )
     return tuple(ViTSpec(**{**asdict(TIMM_TOWERS[i]), "image_size": size}) for i in ids)  # type: ignore[return-value]
 
 
 def text_config(config: dict) -> LlamaConfig:
-    text = {k: v for k, v in (config.get("text_config") or {}).items() if k not in ("model_type", "architectures", "torch_dtype", "tie_word_embeddings")}
+    text = {
+        k: v
+        for k, v in (config.get("text_config") or {}).items()
+        if k not in ("model_type", "architectures", "torch_dtype", "tie_word_embeddings")
+    }
     # the released config keeps Llama's defaults (Llama-2 7B: 4096 wide, 32 layers, rms_norm_eps 1e-6)
     return LlamaConfig(**text, tie_word_embeddings=False)
 
@@ -95,8 +110,10 @@ def shard_files(path: Path) -> dict[str, list[str]]:
     """shard file -> the tensor names it holds (from the index, or a single model.safetensors)."""
     if list(path.glob("*.bin")) or list(path.glob("*.pt")) or list(path.glob("*.pth")):
         if not list(path.glob("*.safetensors")):
-            raise VistaError(f"'{path}' holds PyTorch pickle weights (*.bin / *.pt), which can run code when loaded",
-                             "use the snapshot's safetensors files (OpenVLA's releases ship model-*.safetensors)")
+            raise VistaError(
+                f"'{path}' holds PyTorch pickle weights (*.bin / *.pt), which can run code when loaded",
+                "use the snapshot's safetensors files (OpenVLA's releases ship model-*.safetensors)",
+            )
     index = path / INDEX
     if index.exists():
         weight_map = read_json(index).get("weight_map", {})
@@ -111,8 +128,10 @@ def shard_files(path: Path) -> dict[str, list[str]]:
     if single.exists():
         with safe_open(str(single), "pt") as f:
             return {single.name: list(f.keys())}
-    raise VistaError(f"'{path}' has no safetensors weights (no {INDEX}, no model.safetensors)",
-                     "download the snapshot's model-*.safetensors files and their index")
+    raise VistaError(
+        f"'{path}' has no safetensors weights (no {INDEX}, no model.safetensors)",
+        "download the snapshot's model-*.safetensors files and their index",
+    )
 
 
 def build_from_config(config: dict, path: Path, image_token_id: int, attn: str = "sdpa") -> nn.Module:
@@ -121,8 +140,9 @@ def build_from_config(config: dict, path: Path, image_token_id: int, attn: str =
         return build_llava(featurizer, fused, text_config(config), image_token_id, attn)
 
 
-def load_released(path: str | os.PathLike, image_token_id: int, dtype: torch.dtype = torch.float32,
-                  device: str | torch.device = "cpu", attn: str = "sdpa") -> nn.Module:
+def load_released(
+    path: str | os.PathLike, image_token_id: int, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu", attn: str = "sdpa"
+) -> nn.Module:
     """The Prismatic model of a snapshot folder, every parameter from its safetensors, in `dtype` on `device`."""
     path = Path(path)
     config = read_config(path)
@@ -140,17 +160,21 @@ def load_released(path: str | os.PathLike, image_token_id: int, dtype: torch.dty
                     continue
                 tensor = f.get_tensor(name)
                 if tuple(tensor.shape) != tuple(params[ours].shape):
-                    raise VistaError(f"'{name}' in {file} has shape {list(tensor.shape)}, the model expects "
-                                     f"{list(params[ours].shape)}", "the checkpoint and its config.json disagree; download it again")
+                    raise VistaError(
+                        f"'{name}' in {file} has shape {list(tensor.shape)}, the model expects {list(params[ours].shape)}",
+                        "the checkpoint and its config.json disagree; download it again",
+                    )
                 with torch.no_grad():
                     params[ours].copy_(tensor)
                 filled.add(ours)
                 del tensor
     missing = sorted(to_released(n) for n in set(params) - filled)
     if unexpected or missing:
-        raise VistaError(f"the checkpoint at '{path}' does not match the Prismatic model: "
-                         f"{len(unexpected)} unexpected key(s) {unexpected[:10]}, {len(missing)} missing {missing[:10]}",
-                         "use an unmodified OpenVLA snapshot; a renamed or partial checkpoint cannot be loaded")
+        raise VistaError(
+            f"the checkpoint at '{path}' does not match the Prismatic model: "
+            f"{len(unexpected)} unexpected key(s) {unexpected[:10]}, {len(missing)} missing {missing[:10]}",
+            "use an unmodified OpenVLA snapshot; a renamed or partial checkpoint cannot be loaded",
+        )
     reset_buffers(model, device)
     return model
 
@@ -167,8 +191,9 @@ def released_state(model: nn.Module) -> dict[str, torch.Tensor]:
     return {to_released(n): p.detach() for n, p in model.named_parameters()}
 
 
-def save_released(model: nn.Module, folder: str | os.PathLike, config: dict, tokenizer=None,
-                  statistics: dict | None = None, shard_bytes: int = 4 * 2**30) -> Path:
+def save_released(
+    model: nn.Module, folder: str | os.PathLike, config: dict, tokenizer=None, statistics: dict | None = None, shard_bytes: int = 4 * 2**30
+) -> Path:
     """Write `model` as a snapshot: config.json (`config`, completed), sharded safetensors + index, the
     tokenizer (a transformers tokenizer: save_pretrained) and dataset_statistics.json. Atomic."""
     folder = Path(folder)

@@ -34,12 +34,25 @@ class OFTActionHead(nn.Module):
         self.action_dim = action_dim
         width = latent_dim * action_dim
         if kind == "residual":
-            self.net = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, hidden), nn.ReLU(),
-                                     ResidualBlock(hidden), ResidualBlock(hidden), nn.LayerNorm(hidden),
-                                     nn.Linear(hidden, action_dim))
+            self.net = nn.Sequential(
+                nn.LayerNorm(width),
+                nn.Linear(width, hidden),
+                nn.ReLU(),
+                ResidualBlock(hidden),
+                ResidualBlock(hidden),
+                nn.LayerNorm(hidden),
+                nn.Linear(hidden, action_dim),
+            )
         else:
-            self.net = nn.Sequential(nn.Linear(width, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                                     nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, action_dim))
+            self.net = nn.Sequential(
+                nn.Linear(width, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, action_dim),
+            )
 
     def forward(self, latents: torch.Tensor) -> torch.Tensor:
         """latents [B, H*D, d] -> normalized actions [B, H, D]."""

@@ -31,8 +31,10 @@ class HFTokenizer:
         self.unk_id = tokenizer.unk_token_id
         self.image_id = len(tokenizer)  # the first embedding row past every real token
         if embedding_rows is not None and self.image_id >= embedding_rows:
-            raise VistaError(f"the tokenizer has {len(tokenizer)} tokens but the model's embedding only {embedding_rows} rows",
-                             "use the tokenizer files of the same snapshot as the weights")
+            raise VistaError(
+                f"the tokenizer has {len(tokenizer)} tokens but the model's embedding only {embedding_rows} rows",
+                "use the tokenizer files of the same snapshot as the weights",
+            )
         self.space_id = tokenizer.convert_tokens_to_ids(SPACE)
         if self.space_id in (None, self.unk_id):
             raise VistaError(f"the tokenizer has no {SPACE!r} token", "use the snapshot's Llama tokenizer")
@@ -43,8 +45,10 @@ class HFTokenizer:
 
         path = Path(path)
         if not any((path / f).exists() for f in ("tokenizer.json", "tokenizer.model")):
-            raise VistaError(f"'{path}' has no tokenizer (tokenizer.json or tokenizer.model)",
-                             "download the snapshot's tokenizer files into the same folder")
+            raise VistaError(
+                f"'{path}' has no tokenizer (tokenizer.json or tokenizer.model)",
+                "download the snapshot's tokenizer files into the same folder",
+            )
         # config: the snapshot's config.json is OpenVLA's, which transformers does not know; its LM is Llama
         tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True, config=LlamaConfig())
         meta = read_json(path / META) if (path / META).exists() else {}

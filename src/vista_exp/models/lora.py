@@ -36,16 +36,27 @@ def target_modules(model: nn.Module, spec: str, unused: tuple[str, ...] = ()) ->
     unused: more module-name prefixes that do not run with the chosen head (the OFT head: "lm_head.")."""
     skip = never_run(model) + list(unused)
     if spec != ALL_LINEAR:
-        return [name for name, _ in model.named_modules() if re.fullmatch(spec, name)
-                and not any((name + ".").startswith(p) for p in skip)] if unused else spec
-    return [name for name, module in model.named_modules()
-            if isinstance(module, nn.Linear) and not any((name + ".").startswith(p) for p in skip)]
+        return (
+            [name for name, _ in model.named_modules() if re.fullmatch(spec, name) and not any((name + ".").startswith(p) for p in skip)]
+            if unused
+            else spec
+        )
+    return [
+        name
+        for name, module in model.named_modules()
+        if isinstance(module, nn.Linear) and not any((name + ".").startswith(p) for p in skip)
+    ]
 
 
 def lora_config(cfg: DictConfig, model: nn.Module, unused: tuple[str, ...] = ()) -> LoraConfig:
-    return LoraConfig(r=int(cfg.r), lora_alpha=int(cfg.alpha), lora_dropout=float(cfg.dropout),
-                      target_modules=target_modules(model, str(cfg.target_modules), unused), bias="none",
-                      init_lora_weights="gaussian")
+    return LoraConfig(
+        r=int(cfg.r),
+        lora_alpha=int(cfg.alpha),
+        lora_dropout=float(cfg.dropout),
+        target_modules=target_modules(model, str(cfg.target_modules), unused),
+        bias="none",
+        init_lora_weights="gaussian",
+    )
 
 
 def apply_lora(model: nn.Module, cfg: DictConfig | None, unused: tuple[str, ...] = ()) -> nn.Module:

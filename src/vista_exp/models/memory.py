@@ -77,8 +77,9 @@ def vit_block_activation_bytes(dim: int, mlp: int, lora_rank: int, dtype_bytes: 
     return (4 * dim + 3 * dim + dim + 2 * mlp + 4 * lora_rank) * dtype_bytes
 
 
-def activation_bytes(model: nn.Module, batch: int, seq_len: int, dtype_bytes: int, lora_rank: int,
-                     vision_trains: bool, passes: int = 1) -> int:
+def activation_bytes(
+    model: nn.Module, batch: int, seq_len: int, dtype_bytes: int, lora_rank: int, vision_trains: bool, passes: int = 1
+) -> int:
     """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`."""
     lm = model.model.language_model
     cfg = lm.config
@@ -97,8 +98,9 @@ def activation_bytes(model: nn.Module, batch: int, seq_len: int, dtype_bytes: in
 STAGE_PASSES = {"sft": 1, "co_sft": 1, "track_dpo": 2, "distill": 1}
 
 
-def estimate(model: nn.Module, stage: str, batch: int, seq_len: int, lora_cfg, weight_dtype: torch.dtype,
-             activation_dtype: torch.dtype | None = None) -> MemoryEstimate:
+def estimate(
+    model: nn.Module, stage: str, batch: int, seq_len: int, lora_cfg, weight_dtype: torch.dtype, activation_dtype: torch.dtype | None = None
+) -> MemoryEstimate:
     """The memory one device needs to train `stage` on `model` (a meta-device model is enough): batch sequences
     of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same)."""
     weight_bytes = torch.tensor([], dtype=weight_dtype).element_size()
@@ -107,10 +109,13 @@ def estimate(model: nn.Module, stage: str, batch: int, seq_len: int, lora_cfg, w
     lora = lora_cfg is not None
     vision = not lora or str(lora_cfg.target_modules) == "all_linear"
     base = sum(p.numel() for n, p in model.named_parameters() if "lora_" not in n)
-    return MemoryEstimate(parameters=base * weight_bytes,
-                          adapter=n_train * 4 if lora else 0, gradients=n_train * 4, optimizer=2 * n_train * 4,
-                          activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0,
-                                                       vision, STAGE_PASSES[stage]))
+    return MemoryEstimate(
+        parameters=base * weight_bytes,
+        adapter=n_train * 4 if lora else 0,
+        gradients=n_train * 4,
+        optimizer=2 * n_train * 4,
+        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, STAGE_PASSES[stage]),
+    )
 
 
 def saved_activation_bytes(fn) -> int:

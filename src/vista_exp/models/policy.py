@@ -28,8 +28,7 @@ from vista_exp.models.vla import VLA, unused_for_head
 FORMAT = "vista-policy"
 
 
-def build_tokenizer(model_cfg: DictConfig, instructions: list[str], prompts: list[PromptTemplate], horizon: int,
-                    n_bins: int):
+def build_tokenizer(model_cfg: DictConfig, instructions: list[str], prompts: list[PromptTemplate], horizon: int, n_bins: int):
     """A released checkpoint's own tokenizer (model.path), or a word vocabulary from every prompt the model will
     see (each template x each instruction) for a backbone trained from scratch."""
     if model_cfg.get("path"):
@@ -47,12 +46,22 @@ def load_tokenizer(folder: Path):
     return HFTokenizer.load(folder) if (folder / META).exists() else WordTokenizer.load(folder)
 
 
-def build_vla(model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokenizer, normalizer: Normalizer,
-              horizon: int, prompt: PromptTemplate) -> VLA:
+def build_vla(
+    model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokenizer, normalizer: Normalizer, horizon: int, prompt: PromptTemplate
+) -> VLA:
     backbone, spec = build_backbone(model_cfg, tokenizer)
     backbone = apply_lora(backbone, model_cfg.get("lora"), unused_for_head(str(head_cfg.name)))
-    vla = VLA(backbone, spec, tokenizer, normalizer, horizon, prompt, n_bins=int(head_cfg.n_bins),
-              decode_support=str(head_cfg.get("decode_support", "full")), temperature=float(head_cfg.get("temperature", 0.0)))
+    vla = VLA(
+        backbone,
+        spec,
+        tokenizer,
+        normalizer,
+        horizon,
+        prompt,
+        n_bins=int(head_cfg.n_bins),
+        decode_support=str(head_cfg.get("decode_support", "full")),
+        temperature=float(head_cfg.get("temperature", 0.0)),
+    )
     vla.set_head(head_cfg)
     return vla
 
@@ -72,9 +81,16 @@ def trained_state(vla: VLA) -> dict[str, torch.Tensor]:
     return {n: p.detach().cpu().contiguous() for n, p in vla.named_parameters() if p.requires_grad}
 
 
-def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: DictConfig,
-                run_cfg: DictConfig | None = None, data: dict | None = None, parent: str | None = None,
-                adapter: DictConfig | None = None) -> Path:
+def save_policy(
+    vla: VLA,
+    folder: str | Path,
+    model_cfg: DictConfig,
+    head_cfg: DictConfig,
+    run_cfg: DictConfig | None = None,
+    data: dict | None = None,
+    parent: str | None = None,
+    adapter: DictConfig | None = None,
+) -> Path:
     """data: what evaluation must know about the training data (suite, tasks, render size, gripper convention).
     parent/adapter: a later stage stores only its adapter; loading rebuilds the parent policy, merges its
     adapter and adds this one (so no stage stores a second copy of the weights)."""
@@ -83,16 +99,22 @@ def save_policy(vla: VLA, folder: str | Path, model_cfg: DictConfig, head_cfg: D
         save_file(trained_state(vla), str(tmp / "model.safetensors"))
         vla.tokenizer.save(tmp)
         write_json(tmp / "normalizer.json", vla.normalizer.to_dict())
-        write_json(tmp / "policy.json", {
-            "format": FORMAT, "version": 1, "horizon": vla.horizon, "action_dim": vla.action_dim,
-            "model": OmegaConf.to_container(model_cfg, resolve=True),
-            "head": OmegaConf.to_container(head_cfg, resolve=True),
-            "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
-            "data": data or {},
-            # relative to this policy folder: the store keeps working when mounted elsewhere or moved whole
-            "parent": os.path.relpath(Path(parent).resolve(), folder.resolve()) if parent else None,
-            "adapter": OmegaConf.to_container(adapter, resolve=True) if adapter is not None else None,
-        })
+        write_json(
+            tmp / "policy.json",
+            {
+                "format": FORMAT,
+                "version": 1,
+                "horizon": vla.horizon,
+                "action_dim": vla.action_dim,
+                "model": OmegaConf.to_container(model_cfg, resolve=True),
+                "head": OmegaConf.to_container(head_cfg, resolve=True),
+                "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
+                "data": data or {},
+                # relative to this policy folder: the store keeps working when mounted elsewhere or moved whole
+                "parent": os.path.relpath(Path(parent).resolve(), folder.resolve()) if parent else None,
+                "adapter": OmegaConf.to_container(adapter, resolve=True) if adapter is not None else None,
+            },
+        )
         if run_cfg is not None:
             (tmp / "config.yaml").write_text(OmegaConf.to_yaml(run_cfg, resolve=True))
     return folder
@@ -109,15 +131,17 @@ def is_snapshot(path: Path) -> bool:
 
 def default_unnorm_key(statistics: dict, suite: str | None) -> str:
     """OpenVLA's choice: the suite's name, or its `_no_noops` variant (the LIBERO releases' keys)."""
-    for key in ([suite, f"{suite}_no_noops"] if suite else []):
+    for key in [suite, f"{suite}_no_noops"] if suite else []:
         if key in statistics:
             return key
     if len(statistics) == 1:
         return next(iter(statistics))
     from vista_exp.errors import VistaError
 
-    raise VistaError(f"the checkpoint's dataset statistics hold {sorted(statistics)}; which one un-normalizes the actions "
-                     "is not clear", "set eval.unnorm_key to one of them")
+    raise VistaError(
+        f"the checkpoint's dataset statistics hold {sorted(statistics)}; which one un-normalizes the actions is not clear",
+        "set eval.unnorm_key to one of them",
+    )
 
 
 def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
@@ -131,14 +155,30 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
     key = unnorm_key or default_unnorm_key(statistics, suite)
     normalizer = Normalizer.from_openvla(statistics, key)
     data_suite = key.removesuffix("_no_noops")
-    return {"format": "openvla-snapshot", "horizon": 1, "action_dim": normalizer.action_dim, "unnorm_key": key,
-            "model": {"name": "prismatic", "path": str(path), "dtype": "auto",
-                      "image_size": int((config.get("image_sizes") or [224])[0]), "attn_implementation": "sdpa", "lora": None},
-            "head": {"name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
-            "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper},
-            "normalizer": normalizer.to_dict(),
-            "data": {"suite": data_suite if data_suite.startswith("libero") else None, "render_size": 256,
-                     "fast_render": False, "augment": True, "gripper": "openvla"}}
+    return {
+        "format": "openvla-snapshot",
+        "horizon": 1,
+        "action_dim": normalizer.action_dim,
+        "unnorm_key": key,
+        "model": {
+            "name": "prismatic",
+            "path": str(path),
+            "dtype": "auto",
+            "image_size": int((config.get("image_sizes") or [224])[0]),
+            "attn_implementation": "sdpa",
+            "lora": None,
+        },
+        "head": {"name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
+        "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper},
+        "normalizer": normalizer.to_dict(),
+        "data": {
+            "suite": data_suite if data_suite.startswith("libero") else None,
+            "render_size": 256,
+            "fast_render": False,
+            "augment": True,
+            "gripper": "openvla",
+        },
+    }
 
 
 def policy_info(path: str | Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
@@ -147,19 +187,25 @@ def policy_info(path: str | Path, unnorm_key: str | None = None, suite: str | No
     if is_snapshot(path):
         return snapshot_info(path, unnorm_key, suite)
     if not (path / "policy.json").exists():
-        raise VistaError(f"no policy at '{path}'", "set policy= to the policy/ folder of a training job, or to a released "
-                         "OpenVLA snapshot folder")
+        raise VistaError(
+            f"no policy at '{path}'", "set policy= to the policy/ folder of a training job, or to a released OpenVLA snapshot folder"
+        )
     return {**read_json(path / "policy.json"), "normalizer": read_json(path / "normalizer.json")}
 
 
-def load_snapshot_policy(path: Path, unnorm_key: str | None = None, suite: str | None = None,
-                         device: str | torch.device = "cpu") -> VLA:
+def load_snapshot_policy(path: Path, unnorm_key: str | None = None, suite: str | None = None, device: str | torch.device = "cpu") -> VLA:
     """A released OpenVLA snapshot as a policy (evaluation of OpenVLA's own checkpoints with our runner)."""
     from vista_exp.models.hf_tokenizer import HFTokenizer
 
     info = snapshot_info(path, unnorm_key, suite)
-    vla = build_vla(OmegaConf.create(info["model"]), OmegaConf.create(info["head"]), HFTokenizer.from_folder(path),
-                    Normalizer.from_dict(info["normalizer"]), info["horizon"], PromptTemplate(**info["prompt"]))
+    vla = build_vla(
+        OmegaConf.create(info["model"]),
+        OmegaConf.create(info["head"]),
+        HFTokenizer.from_folder(path),
+        Normalizer.from_dict(info["normalizer"]),
+        info["horizon"],
+        PromptTemplate(**info["prompt"]),
+    )
     vla.data_info = info["data"]
     return vla.to(device).eval()
 
@@ -183,8 +229,14 @@ def read_weights(file: Path) -> dict[str, torch.Tensor]:
         raise VistaError(f"'{file}' is not a readable safetensors file (truncated? {err})", fix) from None
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key: str | None = None,
-                suite: str | None = None, merged: bool = True, _chain: tuple[Path, ...] = ()) -> VLA:
+def load_policy(
+    path: str | Path,
+    device: str | torch.device = "cpu",
+    unnorm_key: str | None = None,
+    suite: str | None = None,
+    merged: bool = True,
+    _chain: tuple[Path, ...] = (),
+) -> VLA:
     """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode.
 
     merged: fold a LoRA policy's adapter into its weights (as the next stage's start does anyway). The function is
@@ -192,8 +244,10 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
     faster decoding of the cpu profile's Stage 2 policies (benchmarks/adapter_merge.py). False keeps the peft adapter (to inspect it)."""
     path = Path(path)
     if path.resolve() in _chain:
-        raise VistaError(f"the policy at '{path}' is its own ancestor (its policy.json parent chain loops)",
-                         "the policy folders were edited or moved into each other; retrain or restore them")
+        raise VistaError(
+            f"the policy at '{path}' is its own ancestor (its policy.json parent chain loops)",
+            "the policy folders were edited or moved into each other; retrain or restore them",
+        )
     if is_snapshot(path):
         return load_snapshot_policy(path, unnorm_key, suite, device)
     if not (path / "policy.json").exists():
@@ -201,29 +255,41 @@ def load_policy(path: str | Path, device: str | torch.device = "cpu", unnorm_key
     meta = read_json(path / "policy.json")
     needed = ("adapter", "head") if isinstance(meta, dict) and meta.get("parent") else ("model", "head", "horizon", "prompt")
     if not isinstance(meta, dict) or any(k not in meta for k in needed):
-        raise VistaError(f"'{path / 'policy.json'}' is not a vista-exp policy description (it needs {', '.join(needed)})",
-                         "pass a folder a training run saved its policy to; if it is one, it is damaged: train it again")
+        raise VistaError(
+            f"'{path / 'policy.json'}' is not a vista-exp policy description (it needs {', '.join(needed)})",
+            "pass a folder a training run saved its policy to; if it is one, it is damaged: train it again",
+        )
     parent = parent_folder(path, meta)
     if parent is not None:
         if not (parent / "policy.json").exists():
-            raise VistaError(f"the policy at '{path}' is an adapter on '{parent}', which is gone",
-                             "keep the artifact store the pipeline wrote (or retrain the earlier stages)")
+            raise VistaError(
+                f"the policy at '{path}' is an adapter on '{parent}', which is gone",
+                "keep the artifact store the pipeline wrote (or retrain the earlier stages)",
+            )
         vla = load_policy(parent, merged=False, _chain=(*_chain, path.resolve()))  # new_adapter merges it
         vla.new_adapter(OmegaConf.create(meta["adapter"]))
         if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
             vla.set_head(OmegaConf.create(meta["head"]))
     else:
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
-        vla = build_vla(model_cfg, head_cfg, load_tokenizer(path), Normalizer.from_dict(read_json(path / "normalizer.json")),
-                        meta["horizon"], PromptTemplate(**meta["prompt"]))
+        vla = build_vla(
+            model_cfg,
+            head_cfg,
+            load_tokenizer(path),
+            Normalizer.from_dict(read_json(path / "normalizer.json")),
+            meta["horizon"],
+            PromptTemplate(**meta["prompt"]),
+        )
     state = read_weights(path / "model.safetensors")
     expected = set(trained_state(vla))
     if vla.head_name != "discrete":  # OFT policies saved before the unused lm_head was frozen stored its untrained adapter
         state = {k: v for k, v in state.items() if k in expected or ".lm_head." not in k}
     if set(state) != expected:
-        raise VistaError(f"the weights in '{path}' do not match its model config "
-                         f"({len(set(state) - expected)} unexpected, {len(expected - set(state))} missing tensors)",
-                         "the policy folder was altered or written by another version; retrain or restore it")
+        raise VistaError(
+            f"the weights in '{path}' do not match its model config "
+            f"({len(set(state) - expected)} unexpected, {len(expected - set(state))} missing tensors)",
+            "the policy folder was altered or written by another version; retrain or restore it",
+        )
     vla.load_state_dict(state, strict=False)
     vla.data_info = meta.get("data", {})
     if merged:

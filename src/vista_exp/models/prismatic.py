@@ -58,7 +58,11 @@ class FusedGeluProjector(nn.Module):
 
     def __init__(self, vision_dim: int, llm_dim: int):
         super().__init__()
-        self.fc1, self.fc2, self.fc3 = nn.Linear(vision_dim, 4 * vision_dim), nn.Linear(4 * vision_dim, llm_dim), nn.Linear(llm_dim, llm_dim)
+        self.fc1, self.fc2, self.fc3 = (
+            nn.Linear(vision_dim, 4 * vision_dim),
+            nn.Linear(4 * vision_dim, llm_dim),
+            nn.Linear(llm_dim, llm_dim),
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc3(nn.functional.gelu(self.fc2(nn.functional.gelu(self.fc1(x)))))
@@ -67,20 +71,37 @@ class FusedGeluProjector(nn.Module):
 def vit_spec(node: DictConfig | dict, image_size: int) -> ViTSpec:
     """A tower spec from config keys (dim, depth, heads, mlp, patch, class_token, reg_tokens, layer_scale,
     no_embed_class, attn_pool)."""
-    fields = {k: node[k] for k in ("dim", "depth", "heads", "mlp", "patch", "class_token", "reg_tokens",
-                                   "layer_scale", "no_embed_class", "attn_pool") if k in node}
+    fields = {
+        k: node[k]
+        for k in ("dim", "depth", "heads", "mlp", "patch", "class_token", "reg_tokens", "layer_scale", "no_embed_class", "attn_pool")
+        if k in node
+    }
     return ViTSpec(**{k: (bool(v) if isinstance(v, bool) else int(v)) for k, v in fields.items()}, image_size=image_size)
 
 
-def build_llava(featurizer: ViTSpec, fused: ViTSpec, text: LlamaConfig, image_token_id: int,
-                attn_implementation: str = "sdpa") -> LlavaForConditionalGeneration:
+def build_llava(
+    featurizer: ViTSpec, fused: ViTSpec, text: LlamaConfig, image_token_id: int, attn_implementation: str = "sdpa"
+) -> LlavaForConditionalGeneration:
     """The assembled model (on the current default device: `torch.device("meta")` builds it without memory)."""
     # Llava builds a vision tower from vision_config before ours replaces it: make that one as small as possible
-    placeholder = SiglipVisionConfig(hidden_size=8, intermediate_size=8, num_hidden_layers=1, num_attention_heads=1,
-                                     image_size=featurizer.patch, patch_size=featurizer.patch)
-    config = LlavaConfig(vision_config=placeholder, text_config=text, image_token_index=image_token_id,
-                         image_seq_length=featurizer.patches, vision_feature_select_strategy="full",
-                         vision_feature_layer=-1, projector_hidden_act="gelu", tie_word_embeddings=False)
+    placeholder = SiglipVisionConfig(
+        hidden_size=8,
+        intermediate_size=8,
+        num_hidden_layers=1,
+        num_attention_heads=1,
+        image_size=featurizer.patch,
+        patch_size=featurizer.patch,
+    )
+    config = LlavaConfig(
+        vision_config=placeholder,
+        text_config=text,
+        image_token_index=image_token_id,
+        image_seq_length=featurizer.patches,
+        vision_feature_select_strategy="full",
+        vision_feature_layer=-1,
+        projector_hidden_act="gelu",
+        tie_word_embeddings=False,
+    )
     config._attn_implementation = attn_implementation
     model = LlavaForConditionalGeneration(config)
     tower = FusedVisionTower(featurizer, fused)
@@ -92,5 +113,4 @@ def build_llava(featurizer: ViTSpec, fused: ViTSpec, text: LlamaConfig, image_to
 def unused_prefixes(model: nn.Module) -> list[str]:
     """Module-name prefixes (in `model`) of the stored-but-never-run tower parts: they stay frozen and get no
     adapter, so no trainable parameter is left without a gradient (DDP refuses those)."""
-    return [f"{prefix}.{name}." for prefix, module in model.named_modules() if isinstance(module, ViT)
-            for name in module.unused_names()]
+    return [f"{prefix}.{name}." for prefix, module in model.named_modules() if isinstance(module, ViT) for name in module.unused_names()]

@@ -29,8 +29,10 @@ class WordTokenizer:
         ids = {s: tokenizer.token_to_id(s) for s in SPECIALS}
         self.pad_id, self.unk_id, self.bos_id, self.eos_id, self.image_id = (ids[s] for s in SPECIALS)
         if tokenizer.get_vocab_size() > self.vocab_size - self.n_action_bins:
-            raise VistaError(f"{tokenizer.get_vocab_size()} words do not fit below the {n_action_bins} action ids of a {vocab_size}-id vocabulary",
-                             "raise model.vocab_size")
+            raise VistaError(
+                f"{tokenizer.get_vocab_size()} words do not fit below the {n_action_bins} action ids of a {vocab_size}-id vocabulary",
+                "raise model.vocab_size",
+            )
 
     @staticmethod
     def _pipeline(tok: Tokenizer) -> Tokenizer:
@@ -39,8 +41,7 @@ class WordTokenizer:
         return tok
 
     @classmethod
-    def from_texts(cls, texts: list[str], n_action_bins: int = 256, vocab_size: int | None = None,
-                   multiple_of: int = 64) -> WordTokenizer:
+    def from_texts(cls, texts: list[str], n_action_bins: int = 256, vocab_size: int | None = None, multiple_of: int = 64) -> WordTokenizer:
         """Vocabulary = specials + every word in `texts`; vocab_size defaults to the smallest multiple of
         `multiple_of` that holds the words and the action bins."""
         probe = cls._pipeline(Tokenizer(models.WordLevel({"<unk>": 0}, unk_token="<unk>")))

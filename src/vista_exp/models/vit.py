@@ -52,8 +52,9 @@ class ViTSpec:
 
 # The towers of the released checkpoint, by timm model id (config.json's timm_model_ids).
 TIMM_TOWERS = {
-    "vit_large_patch14_reg4_dinov2.lvd142m": ViTSpec(1024, 24, 16, 4096, class_token=True, reg_tokens=4,
-                                                     layer_scale=True, no_embed_class=True),
+    "vit_large_patch14_reg4_dinov2.lvd142m": ViTSpec(
+        1024, 24, 16, 4096, class_token=True, reg_tokens=4, layer_scale=True, no_embed_class=True
+    ),
     "vit_so400m_patch14_siglip_224": ViTSpec(1152, 27, 16, 4304, attn_pool=True),
 }
 
@@ -152,8 +153,9 @@ class ViT(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = self.patch_embed(images)
-        prefix = [t.expand(x.shape[0], -1, -1) for t in (getattr(self, "cls_token", None), getattr(self, "reg_token", None))
-                  if t is not None]
+        prefix = [
+            t.expand(x.shape[0], -1, -1) for t in (getattr(self, "cls_token", None), getattr(self, "reg_token", None)) if t is not None
+        ]
         if self.spec.no_embed_class:
             x = torch.cat([*prefix, x + self.pos_embed], 1)
         else:
@@ -163,4 +165,4 @@ class ViT(nn.Module):
                 x = torch.utils.checkpoint.checkpoint(block, x, use_reentrant=False)  # recomputed in the backward
             else:
                 x = block(x)
-        return x[:, self.spec.prefix_tokens:]
+        return x[:, self.spec.prefix_tokens :]

@@ -69,8 +69,18 @@ def unused_for_head(head: str) -> tuple[str, ...]:
 
 
 class VLA(nn.Module):
-    def __init__(self, backbone: nn.Module, spec: BackboneSpec, tokenizer, normalizer: Normalizer, horizon: int,
-                 prompt: PromptTemplate, n_bins: int = 256, decode_support: str = "full", temperature: float = 0.0):
+    def __init__(
+        self,
+        backbone: nn.Module,
+        spec: BackboneSpec,
+        tokenizer,
+        normalizer: Normalizer,
+        horizon: int,
+        prompt: PromptTemplate,
+        n_bins: int = 256,
+        decode_support: str = "full",
+        temperature: float = 0.0,
+    ):
         super().__init__()
         if decode_support not in ("full", "action_bins"):
             raise ValueError(f"decode_support must be 'full' or 'action_bins', not {decode_support!r}")
@@ -149,8 +159,18 @@ class VLA(nn.Module):
 
     def sample_builder(self, augment: bool = False) -> SampleBuilder:
         s = self.spec
-        return SampleBuilder(self.tokenizer, self.action_tokenizer, self.normalizer, self.horizon,
-                             s.image_size, s.n_image_tokens, s.pixel_mean, s.pixel_std, augment, s.resize)
+        return SampleBuilder(
+            self.tokenizer,
+            self.action_tokenizer,
+            self.normalizer,
+            self.horizon,
+            s.image_size,
+            s.n_image_tokens,
+            s.pixel_mean,
+            s.pixel_std,
+            augment,
+            s.resize,
+        )
 
     # ----- forward passes
     def vision_trains(self) -> bool:
@@ -165,8 +185,9 @@ class VLA(nn.Module):
         with torch.set_grad_enabled(torch.is_grad_enabled() and self.vision_trains()):
             return core.get_image_features(pixel_values=pixel_values.to(core.vision_tower.dtype), return_dict=True)
 
-    def hidden_states(self, batch: dict, image=None, attention_mask: torch.Tensor | None = None,
-                      positions: torch.Tensor | None = None) -> torch.Tensor:
+    def hidden_states(
+        self, batch: dict, image=None, attention_mask: torch.Tensor | None = None, positions: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Last-layer hidden states [B, L, d] (after the final norm, i.e. what the LM head reads).
 
         image: precomputed `image_features` (else batch["pixel_values"] is encoded); attention_mask: a float
@@ -174,8 +195,11 @@ class VLA(nn.Module):
         """
         core = self.llava.model
         mask2d = batch["attention_mask"]
-        kwargs = {"input_ids": batch["input_ids"], "attention_mask": mask2d if attention_mask is None else attention_mask,
-                  "position_ids": position_ids(mask2d) if positions is None else positions}
+        kwargs = {
+            "input_ids": batch["input_ids"],
+            "attention_mask": mask2d if attention_mask is None else attention_mask,
+            "position_ids": position_ids(mask2d) if positions is None else positions,
+        }
         if image is None:
             kwargs["pixel_values"] = batch["pixel_values"].to(core.vision_tower.dtype)
         else:
@@ -241,10 +265,13 @@ class VLA(nn.Module):
         feats = torch.cat(list(image.pooler_output), 0).to(embeds.dtype)
         embeds = embeds.masked_scatter((input_ids == self.llava.config.image_token_id)[..., None], feats)
         m, end = self.n_action_tokens, embeds.shape[1] - self.oft_trailing
-        fill = torch.zeros_like(embeds[:, end - m:end]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, end - m:end])
-        embeds = torch.cat([embeds[:, :end - m], fill, embeds[:, end:]], 1)
-        out = core.language_model(inputs_embeds=embeds, attention_mask=self.oft_mask(attention_mask, embeds.dtype),
-                                  position_ids=position_ids(attention_mask))
+        fill = (
+            torch.zeros_like(embeds[:, end - m : end]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, end - m : end])
+        )
+        embeds = torch.cat([embeds[:, : end - m], fill, embeds[:, end:]], 1)
+        out = core.language_model(
+            inputs_embeds=embeds, attention_mask=self.oft_mask(attention_mask, embeds.dtype), position_ids=position_ids(attention_mask)
+        )
         return out.last_hidden_state
 
     def oft_read(self, hidden: torch.Tensor) -> torch.Tensor:
@@ -252,7 +279,7 @@ class VLA(nn.Module):
         (openvla_oft), or at the placeholders (causal_prefix)."""
         m, end = self.n_action_tokens, hidden.shape[1] - self.oft_trailing
         shift = 1 if self.oft_attention == "openvla_oft" else 0
-        return hidden[:, end - m - shift:end - shift]
+        return hidden[:, end - m - shift : end - shift]
 
     def oft_latents(self, batch: dict) -> torch.Tensor:
         """[B, M, d] from a training batch [prefix, M action tokens, stop]: the action tokens become placeholders
@@ -286,11 +313,10 @@ class VLA(nn.Module):
         """[B]: sum of the log-probabilities of the M action tokens (the stop token excluded)."""
         m = self.n_action_tokens
         hidden = self.hidden_states(batch, image=image)
-        return self.token_logprob_sum(hidden[:, -(m + 2):-2], batch["input_ids"][:, -(m + 1):-1])
+        return self.token_logprob_sum(hidden[:, -(m + 2) : -2], batch["input_ids"][:, -(m + 1) : -1])
 
     # ----- decoding
-    def _next_token(self, logits: torch.Tensor, generator, temperature: float | None = None,
-                    support: str | None = None) -> torch.Tensor:
+    def _next_token(self, logits: torch.Tensor, generator, temperature: float | None = None, support: str | None = None) -> torch.Tensor:
         """logits [B, V] -> ids [B]; greedy unless temperature > 0 (default: the policy's temperature and support)."""
         temperature = self.temperature if temperature is None else temperature
         support = self.decode_support if support is None else support
@@ -314,8 +340,13 @@ class VLA(nn.Module):
         embed, lm = core.get_input_embeddings(), core.language_model
         mask = batch["attention_mask"]
         pos = position_ids(mask)
-        out = core(input_ids=batch["input_ids"], pixel_values=batch["pixel_values"].to(core.vision_tower.dtype),
-                   attention_mask=mask, position_ids=pos, use_cache=True)
+        out = core(
+            input_ids=batch["input_ids"],
+            pixel_values=batch["pixel_values"].to(core.vision_tower.dtype),
+            attention_mask=mask,
+            position_ids=pos,
+            use_cache=True,
+        )
         cache, last_pos, last = out.cache, pos[:, -1:], out.last_hidden_state[:, -1]
         if rows is not None:
             cache.reorder_cache(rows)
@@ -326,8 +357,13 @@ class VLA(nn.Module):
         for _ in range(self.n_action_tokens - 1):
             mask, last_pos = torch.cat([mask, ones], 1), last_pos + 1
             # action tokens carry no image: the language model alone, skipping the multimodal wrapper's checks
-            out = lm(inputs_embeds=embed(tokens[-1][:, None]), attention_mask=None if unpadded else mask,
-                     position_ids=last_pos, cache=cache, use_cache=True)
+            out = lm(
+                inputs_embeds=embed(tokens[-1][:, None]),
+                attention_mask=None if unpadded else mask,
+                position_ids=last_pos,
+                cache=cache,
+                use_cache=True,
+            )
             cache = out.cache
             tokens.append(pick(head(out.last_hidden_state[:, -1])))
         return torch.stack(tokens, 1)
@@ -368,8 +404,7 @@ class VLA(nn.Module):
         (left-padded), pixel_values [B, 3, S, S]."""
         builder = self.sample_builder(augment=False)
         device = next(self.parameters()).device
-        batch = collate([builder.prompt_only(img, task, self.prompt) for img, task in zip(images, instructions)],
-                        self.tokenizer.pad_id)
+        batch = collate([builder.prompt_only(img, task, self.prompt) for img, task in zip(images, instructions)], self.tokenizer.pad_id)
         return {k: v.to(device) for k, v in batch.items()}
 
     @torch.no_grad()
@@ -378,8 +413,9 @@ class VLA(nn.Module):
         return self.predict(self.prompt_batch(images, instructions)).cpu().numpy().astype(np.float32)
 
     @torch.no_grad()
-    def act_and_measure(self, images: list[np.ndarray], instructions: list[str], rows: list[int],
-                        generators: list) -> tuple[np.ndarray, torch.Tensor]:
+    def act_and_measure(
+        self, images: list[np.ndarray], instructions: list[str], rows: list[int], generators: list
+    ) -> tuple[np.ndarray, torch.Tensor]:
         """act(), plus the visual conditioning [len(rows), M] of the observations `rows` (one seeded generator
         each), measured in the chunks' own decoding loop (eval/visual_conditioning.chunks_and_vc)."""
         from vista_exp.eval.visual_conditioning import chunks_and_vc

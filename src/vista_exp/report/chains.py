@@ -17,7 +17,7 @@ CHAIN_CAPTION = "success (%) at 1..L subtasks in a row; average length [bootstra
 class ChainRow:
     folder: str
     method: str
-    benchmark: str                  # "calvin" or "libero LIVING_ROOM_SCENE2"
+    benchmark: str  # "calvin" or "libero LIVING_ROOM_SCENE2"
     rhc: str
     chains: int
     success_at: tuple[float, ...]
@@ -35,11 +35,22 @@ def collect_chains(root: str | os.PathLike) -> list[ChainRow]:
         if r.get("protocol") != "chains":
             continue
         p = r.get("pipeline")
-        method = (p["settings"].get("experiment") if p else None) or Path(str(r.get("policy", "policy"))).parent.name or str(r.get("policy"))
+        method = (
+            (p["settings"].get("experiment") if p else None) or Path(str(r.get("policy", "policy"))).parent.name or str(r.get("policy"))
+        )
         scene = r.get("scene")
-        rows.append(ChainRow(str(path.parent), method, f"{r['simulator']}{' ' + scene if scene else ''}",
-                             f"{r.get('horizon', 8)}-{r['execute_horizon']}", int(r["chains"]), tuple(r["success_at"]),
-                             float(r["average_length"]), tuple(r["average_length_ci95"])))
+        rows.append(
+            ChainRow(
+                str(path.parent),
+                method,
+                f"{r['simulator']}{' ' + scene if scene else ''}",
+                f"{r.get('horizon', 8)}-{r['execute_horizon']}",
+                int(r["chains"]),
+                tuple(r["success_at"]),
+                float(r["average_length"]),
+                tuple(r["average_length_ci95"]),
+            )
+        )
     return rows
 
 
@@ -51,9 +62,21 @@ def chain_sections(rows: list[ChainRow]) -> list[tuple]:
         mine = [r for r in rows if r.benchmark == benchmark]
         length = max(len(r.success_at) for r in mine)
         header = ["method", *[str(k) for k in range(1, length + 1)], "avg. len"]
-        body = [(f"{r.method} ({r.rhc})", [f"{100 * s:.1f}" for s in r.success_at] + [""] * (length - len(r.success_at))
-                 + [f"{r.average_length:.2f} [{r.interval[0]:.2f}, {r.interval[1]:.2f}]"]) for r in mine]
+        body = [
+            (
+                f"{r.method} ({r.rhc})",
+                [f"{100 * s:.1f}" for s in r.success_at]
+                + [""] * (length - len(r.success_at))
+                + [f"{r.average_length:.2f} [{r.interval[0]:.2f}, {r.interval[1]:.2f}]"],
+            )
+            for r in mine
+        ]
         chains = sorted({r.chains for r in mine})
-        out.append((f"Chains: {benchmark} ({'/'.join(map(str, chains))} chains)", CHAIN_CAPTION,
-                    lambda latex, header=header, body=body: render_table(header, body, latex)))
+        out.append(
+            (
+                f"Chains: {benchmark} ({'/'.join(map(str, chains))} chains)",
+                CHAIN_CAPTION,
+                lambda latex, header=header, body=body: render_table(header, body, latex),
+            )
+        )
     return out

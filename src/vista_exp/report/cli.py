@@ -32,30 +32,55 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     md = [f"# Results: {', '.join(suites)}", ""]
     tex = []
     if results:
-        md += [f"{len(results)} evaluated jobs under `{root}`. Success rate in %, (difference to OpenVLA-8step).", "",
-               "## Methods by receding horizon control", "",
-               "[Wilson 95% interval] (successes/episodes)", "", method_table_markdown(results), ""]
+        md += [
+            f"{len(results)} evaluated jobs under `{root}`. Success rate in %, (difference to OpenVLA-8step).",
+            "",
+            "## Methods by receding horizon control",
+            "",
+            "[Wilson 95% interval] (successes/episodes)",
+            "",
+            method_table_markdown(results),
+            "",
+        ]
         tex += ["% Methods by receding horizon control", method_table_latex(results), ""]
-    paper_md, paper_tex = render_sections([
-        ("LIBERO (RHC 8-4)", None, lambda latex: libero_table(results, "8-4", latex)),
-        ("LIBERO (RHC 8-8)", None, lambda latex: libero_table(results, "8-8", latex)),
-        ("Plan-execute horizon", None, lambda latex: rhc_table(results, latex)),
-        ("Distillation weight gamma", None, lambda latex: gamma_table(results, latex))])
+    paper_md, paper_tex = render_sections(
+        [
+            ("LIBERO (RHC 8-4)", None, lambda latex: libero_table(results, "8-4", latex)),
+            ("LIBERO (RHC 8-8)", None, lambda latex: libero_table(results, "8-8", latex)),
+            ("Plan-execute horizon", None, lambda latex: rhc_table(results, latex)),
+            ("Distillation weight gamma", None, lambda latex: gamma_table(results, latex)),
+        ]
+    )
     study_md, study_tex, forest = study_sections(results, out) if results else ([], [], None)
     chain_md, chain_tex = render_sections(chain_sections(chains))
     md += paper_md + study_md + chain_md
     tex += paper_tex + study_tex + chain_tex
     if not any(c.benchmark == "calvin" for c in chains):
-        md += ["## CALVIN ABC->D", "", "No CALVIN results here (eval=calvin needs calvin_env and the dataset: see experiments/calvin_table).", ""]
-    figures = [plots.success_rates(results, out / "success_rates.png"), plots.vc_per_token(results, out / "vc_per_token.png"),
-               plots.vc_success_failure(results, out / "vc_success_failure.png"),
-               plots.vc_per_stage(results, out / "vc_per_stage.png")] if results else []
+        md += [
+            "## CALVIN ABC->D",
+            "",
+            "No CALVIN results here (eval=calvin needs calvin_env and the dataset: see experiments/calvin_table).",
+            "",
+        ]
+    figures = (
+        [
+            plots.success_rates(results, out / "success_rates.png"),
+            plots.vc_per_token(results, out / "vc_per_token.png"),
+            plots.vc_success_failure(results, out / "vc_success_failure.png"),
+            plots.vc_per_stage(results, out / "vc_per_stage.png"),
+        ]
+        if results
+        else []
+    )
     if figures:
         md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures + [forest] if f is not None]
     missing = [name for name, f in zip(("success rates", "VC per token", "VC success vs failure", "VC per stage"), figures) if f is None]
     if missing:
-        md += ["", f"Not drawn for lack of data: {', '.join(missing)} (VC in rollouts needs eval.record_vc=true; "
-               "per-stage VC needs vc.enabled=true in training)."]
+        md += [
+            "",
+            f"Not drawn for lack of data: {', '.join(missing)} (VC in rollouts needs eval.record_vc=true; "
+            "per-stage VC needs vc.enabled=true in training).",
+        ]
     text = "\n".join(md) + "\n"
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text(text)

@@ -37,7 +37,7 @@ class Interval:
     lo: float
     hi: float
     seeds: int
-    n: int                          # paired episodes (success) or seeds (VC)
+    n: int  # paired episodes (success) or seeds (VC)
     per_seed: tuple[float, ...]
 
     def text(self, digits: int = 1, unit: str = "") -> str:
@@ -60,8 +60,9 @@ def outcomes(results: list[Result], method: str, rhc: str) -> dict[tuple[int, st
     return out
 
 
-def paired_difference(results: list[Result], a: str, b: str, rhc: str, resamples: int = BOOTSTRAP,
-                      rng_seed: int = BOOTSTRAP_SEED) -> Interval | None:
+def paired_difference(
+    results: list[Result], a: str, b: str, rhc: str, resamples: int = BOOTSTRAP, rng_seed: int = BOOTSTRAP_SEED
+) -> Interval | None:
     """Success of `a` minus `b` in percentage points on their common episodes; None when they share none."""
     x, y = outcomes(results, a, rhc), outcomes(results, b, rhc)
     keys = sorted(set(x) & set(y))
@@ -72,7 +73,7 @@ def paired_difference(results: list[Result], a: str, b: str, rhc: str, resamples
     rng = np.random.default_rng(rng_seed)
     picks = rng.integers(0, len(seeds), size=(resamples, len(seeds)))
     means = np.zeros(resamples)
-    for j in range(len(seeds)):                 # each drawn seed gets its own resample of its episodes
+    for j in range(len(seeds)):  # each drawn seed gets its own resample of its episodes
         for i, d in enumerate(diffs):
             rows = np.flatnonzero(picks[:, j] == i)
             if len(rows):
@@ -149,8 +150,8 @@ class Claim:
     """One of the paper's claims, oriented so that a positive measurement agrees with it."""
 
     text: str
-    paper: str                      # the paper's number or statement
-    paper_effect: float | None      # the paper's effect size in the measured unit, when it gives one
+    paper: str  # the paper's number or statement
+    paper_effect: float | None  # the paper's effect size in the measured unit, when it gives one
     measured: Interval | None
     unit: str = " pts"
     digits: int = 1
@@ -183,34 +184,67 @@ def variant_label(results: list[Result], base: str, word: str) -> str | None:
 def claims(results: list[Result]) -> list[Claim]:
     """The paper's claims that the runs present can test (those without the runs they need are left out)."""
     out = []
-    for rhc, paper, effect in (("8-4", "+3.1 (LIBERO mean 76.3 -> 79.4; Spatial +5.2)", 3.1),
-                               ("8-8", "+3.0 (LIBERO mean 70.5 -> 73.5)", 3.0)):
+    for rhc, paper, effect in (
+        ("8-4", "+3.1 (LIBERO mean 76.3 -> 79.4; Spatial +5.2)", 3.1),
+        ("8-8", "+3.0 (LIBERO mean 70.5 -> 73.5)", 3.0),
+    ):
         out.append(Claim(f"VISTA beats OpenVLA-8step, RHC {rhc}", paper, effect, paired_difference(results, "vista", BASELINE, rhc)))
     for a, b in (("vista", "dpo_then_sft"), ("dpo_then_sft", "co_sft")):
         for rhc in ("8-4", "8-8"):
-            out.append(Claim(f"{a} beats {b} in success, RHC {rhc}", "ordering VISTA > DPO-then-SFT > Co-SFT (Figure 4B, no numbers)",
-                             None, paired_difference(results, a, b, rhc)))
+            out.append(
+                Claim(
+                    f"{a} beats {b} in success, RHC {rhc}",
+                    "ordering VISTA > DPO-then-SFT > Co-SFT (Figure 4B, no numbers)",
+                    None,
+                    paired_difference(results, a, b, rhc),
+                )
+            )
     for word, paper, effect in (("gamma=0.01", "+4.5 (Spatial: 86 vs 81.5)", 4.5), ("gamma=1", "+1.0 (Spatial: 86 vs 85)", 1.0)):
         label = variant_label(results, "vista", word)
         if label:
-            out.append(Claim(f"gamma 0.1 beats {word.replace('=', ' ')}, RHC 8-4", paper, effect,
-                             paired_difference(results, "vista", label, "8-4")))
+            out.append(
+                Claim(
+                    f"gamma 0.1 beats {word.replace('=', ' ')}, RHC 8-4", paper, effect, paired_difference(results, "vista", label, "8-4")
+                )
+            )
     label = variant_label(results, "vista", "l2")
     if label:
-        out.append(Claim("cosine distillation beats L2, RHC 8-4", "+0.3 (LIBERO mean 79.4 vs 79.1)", 0.3,
-                         paired_difference(results, "vista", label, "8-4")))
+        out.append(
+            Claim(
+                "cosine distillation beats L2, RHC 8-4",
+                "+0.3 (LIBERO mean 79.4 vs 79.1)",
+                0.3,
+                paired_difference(results, "vista", label, "8-4"),
+            )
+        )
     vc = dict(unit="", digits=3)
     for method in (BASELINE, "vista"):
-        out.append(Claim(f"VC: successful rollouts above failed ones ({method})", "higher for successes (Figure 3)", None,
-                         vc_success_minus_failure(results, method), **vc))
+        out.append(
+            Claim(
+                f"VC: successful rollouts above failed ones ({method})",
+                "higher for successes (Figure 3)",
+                None,
+                vc_success_minus_failure(results, method),
+                **vc,
+            )
+        )
     stages = stage_vc(results)
-    for a, b, text in (("stage1", "stage0", "VC: Stage 1 on tracks above Stage 0"),
-                       ("stage2", "stage0", "VC: Stage 2 above Stage 0"),
-                       ("stage1", "stage2", "VC: Stage 2 below Stage 1 (slightly)")):
+    for a, b, text in (
+        ("stage1", "stage0", "VC: Stage 1 on tracks above Stage 0"),
+        ("stage2", "stage0", "VC: Stage 2 above Stage 0"),
+        ("stage1", "stage2", "VC: Stage 2 below Stage 1 (slightly)"),
+    ):
         out.append(Claim(text, "Figure 4A (no numbers)", None, stage_difference(stages, a, b), **vc))
     for a, b in (("vista", "dpo_then_sft"), ("dpo_then_sft", "co_sft")):
-        out.append(Claim(f"VC in rollouts: {a} above {b}", "ordering VISTA > DPO-then-SFT > Co-SFT (Figure 4B)", None,
-                         vc_method_difference(results, a, b), **vc))
+        out.append(
+            Claim(
+                f"VC in rollouts: {a} above {b}",
+                "ordering VISTA > DPO-then-SFT > Co-SFT (Figure 4B)",
+                None,
+                vc_method_difference(results, a, b),
+                **vc,
+            )
+        )
     return [c for c in out if c.measured is not None]
 
 
@@ -221,12 +255,17 @@ def questions(results: list[Result]) -> list[tuple[str, Interval]]:
         d = paired_difference(results, BASELINE, f"{BASELINE} (blind)", rhc)
         if d:
             out.append((f"OpenVLA-8step minus its blind baseline, RHC {rhc}", d))
-    for word, text in (("lm_only", "Stage 1 LoRA on all linear layers minus on the LM only"),
-                       ("sim_oracle", "exact (sim_oracle) tracks minus LK tracks")):
+    for word, text in (
+        ("lm_only", "Stage 1 LoRA on all linear layers minus on the LM only"),
+        ("sim_oracle", "exact (sim_oracle) tracks minus LK tracks"),
+    ):
         label = variant_label(results, "vista", word)
         if label:
-            d = paired_difference(results, label, "vista", "8-4") if word == "sim_oracle" else \
-                paired_difference(results, "vista", label, "8-4")
+            d = (
+                paired_difference(results, label, "vista", "8-4")
+                if word == "sim_oracle"
+                else paired_difference(results, "vista", label, "8-4")
+            )
             if d:
                 out.append((f"{text}, RHC 8-4", d))
     return out
@@ -248,7 +287,7 @@ def success_by_seed(results: list[Result], latex: bool = False) -> str | None:
         a, b = k.get(r.seed, (0, 0))
         k[r.seed] = (a + r.successes, b + r.episodes)
     rows = []
-    for (method, rhc) in sorted(cells, key=lambda c: (c[0] != BASELINE, c[0], c[1])):
+    for method, rhc in sorted(cells, key=lambda c: (c[0] != BASELINE, c[0], c[1])):
         row = cells[(method, rhc)]
         texts = [f"{100 * row[s][0] / row[s][1]:.0f}" if s in row and row[s][1] else "" for s in seeds]
         k, n = sum(v[0] for v in row.values()), sum(v[1] for v in row.values())
@@ -257,14 +296,14 @@ def success_by_seed(results: list[Result], latex: bool = False) -> str | None:
 
 
 def claims_table(found: list[Claim], latex: bool = False) -> str:
-    rows = [(c.text, _cells([c.paper, c.measured.text(c.digits, c.unit), str(c.measured.seeds), verdict(c)], latex))
-            for c in found]
+    rows = [(c.text, _cells([c.paper, c.measured.text(c.digits, c.unit), str(c.measured.seeds), verdict(c)], latex)) for c in found]
     return render_table(["claim", "the paper", "measured here [95% interval]", "seeds", "verdict at this scale"], rows, latex)
 
 
 def intervals_table(rows: list[tuple[str, Interval]], unit: str = " pts", latex: bool = False) -> str:
-    body = [(text, _cells([str(d.seeds), str(d.n), d.text(1, unit), ", ".join(f"{v:+.1f}" for v in d.per_seed)], latex))
-            for text, d in rows]
+    body = [
+        (text, _cells([str(d.seeds), str(d.n), d.text(1, unit), ", ".join(f"{v:+.1f}" for v in d.per_seed)], latex)) for text, d in rows
+    ]
     return render_table(["comparison", "seeds", "paired episodes", "difference [95% interval]", "per seed"], body, latex)
 
 
@@ -296,13 +335,23 @@ def study_sections(results: list[Result], out: Path) -> tuple[list[str], list[st
     found, extra = claims(results), questions(results)
     if not found and not extra:
         return [], [], None
-    md, tex = render_sections([("Success per training seed", "success (%) of each seed's runs; pooled over seeds (successes/episodes)",
-               lambda latex: success_by_seed(results, latex)),
-              ("The paper's claims", "Success differences in percentage points, paired by seed, task and episode seed "
-               "(two-level bootstrap over seeds, then episodes); VC differences per seed with Student's t over seeds. "
-               "Reproduced: the interval excludes 0 on the paper's side; not reproduced: it excludes 0 on the other side, "
-               "or excludes the paper's effect while covering 0; inconclusive otherwise.",
-               lambda latex: claims_table(found, latex) if found else None),
-              ("The study's own comparisons", None, lambda latex: intervals_table(extra, latex=latex) if extra else None)])
+    md, tex = render_sections(
+        [
+            (
+                "Success per training seed",
+                "success (%) of each seed's runs; pooled over seeds (successes/episodes)",
+                lambda latex: success_by_seed(results, latex),
+            ),
+            (
+                "The paper's claims",
+                "Success differences in percentage points, paired by seed, task and episode seed "
+                "(two-level bootstrap over seeds, then episodes); VC differences per seed with Student's t over seeds. "
+                "Reproduced: the interval excludes 0 on the paper's side; not reproduced: it excludes 0 on the other side, "
+                "or excludes the paper's effect while covering 0; inconclusive otherwise.",
+                lambda latex: claims_table(found, latex) if found else None,
+            ),
+            ("The study's own comparisons", None, lambda latex: intervals_table(extra, latex=latex) if extra else None),
+        ]
+    )
     plot = forest_plot(found, extra, out / "forest_plot.png")
     return md, tex, plot

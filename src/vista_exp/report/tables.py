@@ -24,7 +24,7 @@ class Result:
     folder: str
     method: str
     suite: str
-    rhc: str                 # "8-4": plan H, execute 4
+    rhc: str  # "8-4": plan H, execute 4
     gamma: float | None
     distill_loss: str | None
     head: str
@@ -34,12 +34,12 @@ class Result:
     ci95: tuple[float, float]
     per_task: dict
     horizon: int = 8
-    episodes_detail: tuple = ()     # per episode: task, seed, success, steps, vc (per query, [M] each) or None
-    stages: tuple = ()              # the pipeline's artifacts: ({"stage", "name", "artifact", ...}, ...)
-    seed: int | None = None         # the training seed (initialisation and data order); None for a plain vista-eval
-    tracker: str | None = None      # the tracks a track stage read (lk, sim_oracle, ...); None without one
+    episodes_detail: tuple = ()  # per episode: task, seed, success, steps, vc (per query, [M] each) or None
+    stages: tuple = ()  # the pipeline's artifacts: ({"stage", "name", "artifact", ...}, ...)
+    seed: int | None = None  # the training seed (initialisation and data order); None for a plain vista-eval
+    tracker: str | None = None  # the tracks a track stage read (lk, sim_oracle, ...); None without one
     stage1_lora: str | None = None  # Stage 1's adapter targets (all_linear, lm_only); None without Stage 1
-    blind: bool = False             # the blind baseline's episodes (image replaced by a blank frame)
+    blind: bool = False  # the blind baseline's episodes (image replaced by a blank frame)
 
 
 def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
@@ -62,8 +62,15 @@ def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
         episodes = {(e["blind"], e["task"], e["seed"]): e for _, r in parts for e in r.get("episodes", [])}
         main = summarize([EpisodeResult(**{k: v for k, v in e.items() if k in fields}) for e in episodes.values() if not e["blind"]])
         merged = dict(parts[0][1])
-        merged.update({"success_rate": main["success_rate"], "ci95": main["ci95"], "per_task": main["per_task"],
-                       "episodes": list(episodes.values()), "shard": f"{len(shards)} of {n} merged"})
+        merged.update(
+            {
+                "success_rate": main["success_rate"],
+                "ci95": main["ci95"],
+                "per_task": main["per_task"],
+                "episodes": list(episodes.values()),
+                "shard": f"{len(shards)} of {n} merged",
+            }
+        )
         merged.pop("variants", None)
         whole.append((parts[0][0], merged))
     return whole
@@ -90,19 +97,41 @@ def collect(root: str | os.PathLike, required: bool = True) -> list[Result]:
             n = sum(t["episodes"] for t in per_task.values())
             k = sum(t["successes"] for t in per_task.values())
             method = s.get("experiment") or "run"
-            results.append(Result(str(path.parent), f"{method} (blind)" if blind else method, r["suite"], r["rhc"],
-                                  s.get("gamma"), s.get("distill_loss"), s.get("head", "discrete"), k, n,
-                                  float(variant["success_rate"]), tuple(variant["ci95"]), per_task, int(r.get("horizon", 8)),
-                                  tuple(e for e in r.get("episodes", []) if bool(e.get("blind")) == blind),
-                                  tuple((p or {}).get("stages", [])), s.get("seed"), s.get("tracker"), s.get("stage1_lora"),
-                                  blind))
+            results.append(
+                Result(
+                    str(path.parent),
+                    f"{method} (blind)" if blind else method,
+                    r["suite"],
+                    r["rhc"],
+                    s.get("gamma"),
+                    s.get("distill_loss"),
+                    s.get("head", "discrete"),
+                    k,
+                    n,
+                    float(variant["success_rate"]),
+                    tuple(variant["ci95"]),
+                    per_task,
+                    int(r.get("horizon", 8)),
+                    tuple(e for e in r.get("episodes", []) if bool(e.get("blind")) == blind),
+                    tuple((p or {}).get("stages", [])),
+                    s.get("seed"),
+                    s.get("tracker"),
+                    s.get("stage1_lora"),
+                    blind,
+                )
+            )
     if not results and required:
         raise VistaError(f"no results.json below '{root}'", "run `vista-run ...` or `vista-eval ...` (each writes results.json)")
     return label_variants(results)
 
 
-LABELLED = (("gamma", lambda v: f"gamma={v:g}"), ("distill_loss", str), ("head", str), ("tracker", str),
-            ("stage1_lora", lambda v: f"stage1 {v}"))
+LABELLED = (
+    ("gamma", lambda v: f"gamma={v:g}"),
+    ("distill_loss", str),
+    ("head", str),
+    ("tracker", str),
+    ("stage1_lora", lambda v: f"stage1 {v}"),
+)
 
 
 def label_variants(results: list[Result]) -> list[Result]:
@@ -172,8 +201,18 @@ def method_table_markdown(results: list[Result]) -> str:
     return "\n".join(lines)
 
 
-LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
-                 "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
 
 
 def latex_escape(text: str) -> str:
@@ -184,8 +223,12 @@ def latex_escape(text: str) -> str:
 
 def method_table_latex(results: list[Result]) -> str:
     methods, rhcs, cells = method_by_rhc(results)
-    lines = [r"\begin{tabular}{l" + "c" * len(rhcs) + "}", r"\toprule",
-             "Method & " + " & ".join(f"RHC {h}" for h in rhcs) + r" \\", r"\midrule"]
+    lines = [
+        r"\begin{tabular}{l" + "c" * len(rhcs) + "}",
+        r"\toprule",
+        "Method & " + " & ".join(f"RHC {h}" for h in rhcs) + r" \\",
+        r"\midrule",
+    ]
     for m in methods:
         row = []
         for h in rhcs:
@@ -204,7 +247,7 @@ def _cell(rows: list[Result]) -> tuple[int, int] | None:
 
 
 def _fmt(rate: float | None, base: float | None) -> str:
-    """"84.8 (+5.2)": success % and, when a baseline is given, the difference to it."""
+    """ "84.8 (+5.2)": success % and, when a baseline is given, the difference to it."""
     if rate is None:
         return ""
     return f"{rate:.1f}" + (f" ({rate - base:+.1f})" if base is not None else "")
@@ -286,8 +329,12 @@ def gamma_table(results: list[Result], latex: bool = False) -> str | None:
 
 def render_table(header: list[str], rows: list[tuple[str, list[str]]], latex: bool) -> str:
     if latex:
-        out = [r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule", " & ".join(map(latex_escape, header)) + r" \\",
-               r"\midrule"]
+        out = [
+            r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}",
+            r"\toprule",
+            " & ".join(map(latex_escape, header)) + r" \\",
+            r"\midrule",
+        ]
         out += [latex_escape(name) + " & " + " & ".join(cells) + r" \\" for name, cells in rows]
         return "\n".join(out + [r"\bottomrule", r"\end{tabular}"])
     out = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]

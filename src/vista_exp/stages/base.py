@@ -28,8 +28,9 @@ def previous_stage(vla: VLA):
 
 
 class StageModule(L.LightningModule):
-    def __init__(self, vla: VLA, lr: float, weight_decay: float = 0.0, schedule: str = "constant",
-                 warmup_steps: int = 0, min_lr_ratio: float = 0.1):
+    def __init__(
+        self, vla: VLA, lr: float, weight_decay: float = 0.0, schedule: str = "constant", warmup_steps: int = 0, min_lr_ratio: float = 0.1
+    ):
         super().__init__()
         if schedule not in ("constant", "cosine"):
             raise ValueError(f"stage.schedule must be constant or cosine, not {schedule!r}")

@@ -20,8 +20,7 @@ from vista_exp.stages.losses import check_distill_loss, distill_loss
 
 
 class DistillModule(StageModule):
-    def __init__(self, vla: VLA, lr: float, gamma: float = 0.1, distill: str = "cosine", weight_decay: float = 0.0,
-                 **schedule):
+    def __init__(self, vla: VLA, lr: float, gamma: float = 0.1, distill: str = "cosine", weight_decay: float = 0.0, **schedule):
         super().__init__(vla, lr, weight_decay, **schedule)
         if gamma < 0:
             raise VistaError(f"stage2.gamma={gamma} is negative", "use gamma >= 0 (the paper: 0.1; 0 gives DPO-then-SFT)")
@@ -57,5 +56,6 @@ class DistillModule(StageModule):
         parts = self.losses(batch)
         b = len(batch["plain"]["input_ids"])
         for name, value in parts.items():
-            self.log(f"val/{'loss' if name == 'loss' else name + '_loss'}", value, batch_size=b, prog_bar=name == "loss",
-                     sync_dist=True)  # the mean over every rank's share of the validation frames
+            self.log(
+                f"val/{'loss' if name == 'loss' else name + '_loss'}", value, batch_size=b, prog_bar=name == "loss", sync_dist=True
+            )  # the mean over every rank's share of the validation frames

@@ -19,8 +19,10 @@ DISTILL_LOSSES = ("cosine", "l2")
 def in_batch_rejected_index(batch_size: int) -> torch.Tensor:
     """[B]: index of the sample whose chosen chunk is b's rejected chunk, [1, 0, 3, 2, ...]."""
     if batch_size < 2 or batch_size % 2:
-        raise VistaError(f"in-batch pairing needs an even batch of at least 2, got {batch_size}",
-                         "set an even per-device batch size for Stage 1 (the train loader drops the last odd batch)")
+        raise VistaError(
+            f"in-batch pairing needs an even batch of at least 2, got {batch_size}",
+            "set an even per-device batch size for Stage 1 (the train loader drops the last odd batch)",
+        )
     return torch.arange(batch_size) ^ 1
 
 
@@ -39,13 +41,16 @@ def other_episode_rejected_index(episodes: torch.Tensor) -> torch.Tensor:
                 index[i] = j
                 break
         else:
-            raise VistaError("stage1.pairing=other_episode found a batch whose samples all come from one episode",
-                             "use more episodes, a larger batch, or stage1.pairing=neighbour")
+            raise VistaError(
+                "stage1.pairing=other_episode found a batch whose samples all come from one episode",
+                "use more episodes, a larger batch, or stage1.pairing=neighbour",
+            )
     return index
 
 
-def dpo_loss(pi_chosen: torch.Tensor, pi_rejected: torch.Tensor, ref_chosen: torch.Tensor, ref_rejected: torch.Tensor,
-             beta: float = 0.1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def dpo_loss(
+    pi_chosen: torch.Tensor, pi_rejected: torch.Tensor, ref_chosen: torch.Tensor, ref_rejected: torch.Tensor, beta: float = 0.1
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sigmoid DPO on chunk log-likelihoods [B]: (mean loss, chosen rewards [B], rejected rewards [B]).
 
     reward = beta * (log pi - log pi_ref); loss = -log sigmoid(reward_chosen - reward_rejected).

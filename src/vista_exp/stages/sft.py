@@ -12,8 +12,11 @@ from vista_exp.stages.base import StageModule
 
 def prompt_part(batch: dict, n_targets: int) -> dict:
     """Drop the trailing targets of a left-padded training batch, leaving what `predict` takes."""
-    return {"input_ids": batch["input_ids"][:, :-n_targets], "attention_mask": batch["attention_mask"][:, :-n_targets],
-            "pixel_values": batch["pixel_values"]}
+    return {
+        "input_ids": batch["input_ids"][:, :-n_targets],
+        "attention_mask": batch["attention_mask"][:, :-n_targets],
+        "pixel_values": batch["pixel_values"],
+    }
 
 
 class SFTModule(StageModule):

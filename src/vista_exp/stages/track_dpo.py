@@ -29,8 +29,9 @@ from vista_exp.stages.losses import (
 PAIRINGS = ("neighbour", "other_episode")
 
 
-def shared_prefix_inputs(input_ids: torch.Tensor, attention_mask: torch.Tensor, rejected: torch.Tensor,
-                         dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def shared_prefix_inputs(
+    input_ids: torch.Tensor, attention_mask: torch.Tensor, rejected: torch.Tensor, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Pack [prefix (P), chosen (M) + stop, rejected[:-1] (M-1)] for a left-padded batch.
 
     input_ids/attention_mask [B, L] with L = P + M + 1 (chosen actions then the stop token); rejected [B, M].
@@ -52,19 +53,32 @@ def shared_prefix_inputs(input_ids: torch.Tensor, attention_mask: torch.Tensor, 
     mask = torch.zeros(b, 1, total, total, dtype=dtype, device=ids.device)
     mask.masked_fill_(~allowed[:, None], torch.finfo(dtype).min)
     pos = position_ids(attention_mask)
-    positions = torch.cat([pos, pos[:, prefix:prefix + m - 1]], 1)  # rejected token i sits where chosen token i does
+    positions = torch.cat([pos, pos[:, prefix : prefix + m - 1]], 1)  # rejected token i sits where chosen token i does
     return ids, mask, positions
 
 
 class TrackDPOModule(StageModule):
-    def __init__(self, vla: VLA, lr: float, beta: float = 0.1, pairing: str = "neighbour", prefix_sharing: bool = True,
-                 weight_decay: float = 0.0, **schedule):
+    def __init__(
+        self,
+        vla: VLA,
+        lr: float,
+        beta: float = 0.1,
+        pairing: str = "neighbour",
+        prefix_sharing: bool = True,
+        weight_decay: float = 0.0,
+        **schedule,
+    ):
         super().__init__(vla, lr, weight_decay, **schedule)
         if pairing not in PAIRINGS:
             raise ValueError(f"stage1.pairing must be one of {PAIRINGS}, not {pairing!r}")
         self.beta, self.pairing, self.prefix_sharing = float(beta), pairing, bool(prefix_sharing)
-        self.metrics = torch.nn.ModuleDict({f"{split}_{name}": MeanMetric() for split in ("train", "val")
-                                            for name in ("reward_accuracy", "reward_margin", "logp_chosen", "logp_rejected")})
+        self.metrics = torch.nn.ModuleDict(
+            {
+                f"{split}_{name}": MeanMetric()
+                for split in ("train", "val")
+                for name in ("reward_accuracy", "reward_margin", "logp_chosen", "logp_rejected")
+            }
+        )
 
     def rejected_index(self, batch: dict) -> torch.Tensor:
         b = batch["input_ids"].shape[0]
@@ -77,28 +91,35 @@ class TrackDPOModule(StageModule):
         """(log pi(chosen), log pi(rejected)) [B] under whatever adapter state is active."""
         vla, m = self.vla, self.vla.n_action_tokens
         ids, mask = batch["input_ids"], batch["attention_mask"]
-        chosen = ids[:, -(m + 1):-1]
+        chosen = ids[:, -(m + 1) : -1]
         if self.prefix_sharing:
             dtype = next(vla.llava.parameters()).dtype
             packed, mask4d, positions = shared_prefix_inputs(ids, mask, rejected, dtype)
-            h = vla.hidden_states({"input_ids": packed, "attention_mask": mask, "pixel_values": batch["pixel_values"]},
-                                  image=image, attention_mask=mask4d, positions=positions)
+            h = vla.hidden_states(
+                {"input_ids": packed, "attention_mask": mask, "pixel_values": batch["pixel_values"]},
+                image=image,
+                attention_mask=mask4d,
+                positions=positions,
+            )
             length = ids.shape[1]
-            h_chosen = h[:, length - m - 2:length - 2]
-            h_rejected = torch.cat([h[:, length - m - 2:length - m - 1], h[:, length:]], 1)
+            h_chosen = h[:, length - m - 2 : length - 2]
+            h_rejected = torch.cat([h[:, length - m - 2 : length - m - 1], h[:, length:]], 1)
             return vla.token_logprob_sum(h_chosen, chosen), vla.token_logprob_sum(h_rejected, rejected)
         # two completions as a batch of 2B sequences, [chosen; rejected]
-        both = {"input_ids": torch.cat([ids, torch.cat([ids[:, :-(m + 1)], rejected, ids[:, -1:]], 1)]),
-                "attention_mask": torch.cat([mask, mask]), "pixel_values": torch.cat([batch["pixel_values"]] * 2)}
+        both = {
+            "input_ids": torch.cat([ids, torch.cat([ids[:, : -(m + 1)], rejected, ids[:, -1:]], 1)]),
+            "attention_mask": torch.cat([mask, mask]),
+            "pixel_values": torch.cat([batch["pixel_values"]] * 2),
+        }
         if image is not None:
             image = type(image)(pooler_output=list(image.pooler_output) * 2)
         logp = vla.chunk_logprob(both, image=image)
-        return logp[: len(ids)], logp[len(ids):]
+        return logp[: len(ids)], logp[len(ids) :]
 
     def logprobs(self, batch: dict) -> dict[str, torch.Tensor]:
         """Policy and reference log-likelihoods [B] of the chosen and the in-batch rejected chunks."""
         m = self.vla.n_action_tokens
-        rejected = batch["input_ids"][:, -(m + 1):-1][self.rejected_index(batch)]
+        rejected = batch["input_ids"][:, -(m + 1) : -1][self.rejected_index(batch)]
         image = None if self.vla.vision_trains() else self.vla.image_features(batch["pixel_values"])
         pi_c, pi_r = self._scores(batch, image, rejected)
         with previous_stage(self.vla):
@@ -110,8 +131,12 @@ class TrackDPOModule(StageModule):
         loss, chosen, rejected = dpo_loss(lp["pi_chosen"], lp["pi_rejected"], lp["ref_chosen"], lp["ref_rejected"], self.beta)
         b = len(batch["input_ids"])
         self.log(f"{split}/loss", loss, prog_bar=True, batch_size=b, sync_dist=split == "val")
-        values = {"reward_accuracy": (chosen > rejected).float().mean(), "reward_margin": (chosen - rejected).mean(),
-                  "logp_chosen": lp["pi_chosen"].detach().mean(), "logp_rejected": lp["pi_rejected"].detach().mean()}
+        values = {
+            "reward_accuracy": (chosen > rejected).float().mean(),
+            "reward_margin": (chosen - rejected).mean(),
+            "logp_chosen": lp["pi_chosen"].detach().mean(),
+            "logp_rejected": lp["pi_rejected"].detach().mean(),
+        }
         for name, value in values.items():
             metric = self.metrics[f"{split}_{name}"]
             metric(value)

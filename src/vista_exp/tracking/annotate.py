@@ -50,7 +50,7 @@ class TrackSettings:
     max_jump: float
     norm: str
     seed: int
-    reference_size: int = 256   # px: the frame side min_mean_disp and max_jump are stated for
+    reference_size: int = 256  # px: the frame side min_mean_disp and max_jump are stated for
 
     def pixel_thresholds(self, width: int) -> tuple[float, float]:
         """(min_mean_disp, max_jump) in pixels of a frame `width` px wide: the paper's 2 px and 10 px hold at
@@ -61,39 +61,61 @@ class TrackSettings:
     @classmethod
     def from_cfg(cls, tracks: DictConfig, horizon: int) -> TrackSettings:
         f = tracks.filters
-        s = cls(None if tracks.segment_length is None else int(tracks.segment_length), int(tracks.segment_stride),
-                int(tracks.max_whole_episode), int(tracks.grid), int(tracks.length or horizon), int(tracks.n_tracks),
-                float(f.min_mean_disp), float(f.min_moving_frac), float(f.max_jump), str(f.norm), int(tracks.seed),
-                int(f.reference_size))
-        if s.n_tracks > s.grid ** 2:
-            raise VistaError(f"tracks.n_tracks={s.n_tracks} is larger than the {s.grid}x{s.grid} grid's N={s.grid ** 2} points",
-                             f"set tracks.n_tracks <= {s.grid ** 2} or a larger tracks.grid")
+        s = cls(
+            None if tracks.segment_length is None else int(tracks.segment_length),
+            int(tracks.segment_stride),
+            int(tracks.max_whole_episode),
+            int(tracks.grid),
+            int(tracks.length or horizon),
+            int(tracks.n_tracks),
+            float(f.min_mean_disp),
+            float(f.min_moving_frac),
+            float(f.max_jump),
+            str(f.norm),
+            int(tracks.seed),
+            int(f.reference_size),
+        )
+        if s.n_tracks > s.grid**2:
+            raise VistaError(
+                f"tracks.n_tracks={s.n_tracks} is larger than the {s.grid}x{s.grid} grid's N={s.grid**2} points",
+                f"set tracks.n_tracks <= {s.grid**2} or a larger tracks.grid",
+            )
         if s.segment_length is not None and not 0 < s.segment_stride <= s.segment_length:
-            raise VistaError(f"tracks.segment_stride={s.segment_stride} must be in (0, segment_length={s.segment_length}]",
-                             "the paper's LIBERO setting is segment_length=32 segment_stride=16")
+            raise VistaError(
+                f"tracks.segment_stride={s.segment_stride} must be in (0, segment_length={s.segment_length}]",
+                "the paper's LIBERO setting is segment_length=32 segment_stride=16",
+            )
         if s.reference_size < 1:
-            raise VistaError(f"tracks.filters.reference_size={s.reference_size} must be a frame side in pixels",
-                             "use the paper's 256")
+            raise VistaError(f"tracks.filters.reference_size={s.reference_size} must be a frame side in pixels", "use the paper's 256")
         if s.length < 1 or s.n_tracks < 1:
             raise VistaError(f"tracks.length={s.length} and tracks.n_tracks={s.n_tracks} must be >= 1", "use the paper's L=H and n=16")
         return s
 
     def check_episode(self, key: str, num_frames: int) -> None:
         if self.segment_length is not None and self.segment_length > num_frames:
-            raise VistaError(f"tracks.segment_length={self.segment_length} is longer than episode {key} ({num_frames} frames)",
-                             f"use tracks.segment_length<={num_frames}, or tracks.segment_length=null to track whole episodes (CALVIN style)")
+            raise VistaError(
+                f"tracks.segment_length={self.segment_length} is longer than episode {key} ({num_frames} frames)",
+                f"use tracks.segment_length<={num_frames}, or tracks.segment_length=null to track whole episodes (CALVIN style)",
+            )
         if self.segment_length is None and num_frames > self.max_whole_episode:
-            raise VistaError(f"episode {key} has {num_frames} frames; whole-episode tracking is for at most tracks.max_whole_episode={self.max_whole_episode}",
-                             "use overlapping segments (tracks.segment_length=32 tracks.segment_stride=16) for long episodes")
+            raise VistaError(
+                f"episode {key} has {num_frames} frames; whole-episode tracking is for at most tracks.max_whole_episode={self.max_whole_episode}",
+                "use overlapping segments (tracks.segment_length=32 tracks.segment_stride=16) for long episodes",
+            )
 
 
-def annotate_frames(frames: np.ndarray, tracker, s: TrackSettings, rng: np.random.Generator,
-                    oracle: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+def annotate_frames(
+    frames: np.ndarray, tracker, s: TrackSettings, rng: np.random.Generator, oracle: dict[str, np.ndarray] | None = None
+) -> dict[str, np.ndarray]:
     """frames [T, H, W, 3] uint8 of one episode -> the per-frame track arrays of the track store."""
     T, H, W = frames.shape[:3]
     stride = s.segment_stride if s.segment_length is not None else T
-    out = {"points": np.zeros((T, s.n_tracks, s.length, 2), np.float32), "visible": np.zeros((T, s.n_tracks, s.length), bool),
-           "count": np.zeros(T, np.int16), "active": np.zeros(T, np.int16)}
+    out = {
+        "points": np.zeros((T, s.n_tracks, s.length, 2), np.float32),
+        "visible": np.zeros((T, s.n_tracks, s.length), bool),
+        "count": np.zeros(T, np.int16),
+        "active": np.zeros(T, np.int16),
+    }
     grid = grid_points(H, W, s.grid)
     min_disp, max_jump = s.pixel_thresholds(W)
     queries = np.concatenate([np.zeros((len(grid), 1), np.float32), grid], 1)
@@ -139,8 +161,13 @@ def annotate_episode(job: EpisodeJob) -> dict:
 
 
 def settings_record(cfg: DictConfig, settings: TrackSettings, store: EpisodeStore) -> dict:
-    return {"format": FORMAT, "tracker": OmegaConf.to_container(cfg.tracker, resolve=True), "settings": asdict(settings),
-            "camera": cfg.tracks.camera, "episode_store": str(store.root)}
+    return {
+        "format": FORMAT,
+        "tracker": OmegaConf.to_container(cfg.tracker, resolve=True),
+        "settings": asdict(settings),
+        "camera": cfg.tracks.camera,
+        "episode_store": str(store.root),
+    }
 
 
 def open_output(root: Path, record: dict) -> None:
@@ -150,8 +177,10 @@ def open_output(root: Path, record: dict) -> None:
         have = read_json(meta)
         changed = [k for k in ("tracker", "settings", "camera") if have.get(k) != record[k]]
         if changed:
-            raise VistaError(f"the track store at '{root}' was made with different {', '.join(changed)}; resuming would mix them",
-                             "choose another tracks.path, or delete that folder to annotate from scratch")
+            raise VistaError(
+                f"the track store at '{root}' was made with different {', '.join(changed)}; resuming would mix them",
+                "choose another tracks.path, or delete that folder to annotate from scratch",
+            )
         return
     write_json(meta, record)
 
@@ -173,8 +202,7 @@ def write_histogram(path: Path, counts: np.ndarray, n: int) -> None:
     plt.close(fig)
 
 
-def write_previews(root: Path, store: EpisodeStore, camera: str | None, n_previews: int, width: int, tip: float,
-                   seed: int) -> list[str]:
+def write_previews(root: Path, store: EpisodeStore, camera: str | None, n_previews: int, width: int, tip: float, seed: int) -> list[str]:
     """A few overlays of frames that have tracks, side by side with the plain frame."""
     from vista_exp.tracking.store import TrackStore
 
@@ -204,7 +232,9 @@ def run(cfg: DictConfig) -> dict:
     for e in range(len(store)):
         settings.check_episode(store.key(e), store.lengths[e])
     if cfg.tracks.camera is not None and cfg.tracks.camera not in store.cameras:
-        raise VistaError(f"camera '{cfg.tracks.camera}' is not in the store at '{store.root}'", f"set tracks.camera to one of {store.cameras}")
+        raise VistaError(
+            f"camera '{cfg.tracks.camera}' is not in the store at '{store.root}'", f"set tracks.camera to one of {store.cameras}"
+        )
     tracker_cfg = OmegaConf.to_container(cfg.tracker, resolve=True)
     probe = make_tracker(cfg.tracker)  # fails here, once, if a backend's package or weights are missing
     if probe.needs_oracle:  # once here rather than in every worker
@@ -212,13 +242,17 @@ def run(cfg: DictConfig) -> dict:
     root = Path(str(cfg.tracks.path))
     before = Snapshot.take(root)
     open_output(root, settings_record(cfg, settings, store))
-    jobs = [EpisodeJob(str(store.root), e, store.key(e), str(root), cfg.tracks.camera, tracker_cfg, settings)
-            for e in range(len(store)) if not episode_file(root, store.key(e)).exists()]
+    jobs = [
+        EpisodeJob(str(store.root), e, store.key(e), str(root), cfg.tracks.camera, tracker_cfg, settings)
+        for e in range(len(store))
+        if not episode_file(root, store.key(e)).exists()
+    ]
     print(f"{len(store) - len(jobs)} episode(s) already annotated, {len(jobs)} to track into {root}")
     start = time.monotonic()
     try:
-        with tqdm(total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame",
-                  disable=not jobs) as bar:
+        with tqdm(
+            total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame", disable=not jobs
+        ) as bar:
             for row in map_in_workers(annotate_episode, jobs, int(cfg.tracks.workers), "tracking job", [root]):
                 bar.update(len(row["count"]))
     except BaseException:
@@ -229,19 +263,28 @@ def run(cfg: DictConfig) -> dict:
 
     tracks = TrackStore(root, store)
     counts = np.concatenate([tracks.count(e) for e in range(len(store))]).astype(int)
-    summary = {"tracker": cfg.tracker.name, "episodes": len(store), "frames": int(len(counts)),
-               "frames_without_tracks": int((counts == 0).sum()), "share_without_tracks": float(np.mean(counts == 0)),
-               "mean_tracks_per_frame": float(counts.mean()),
-               "histogram": np.bincount(counts, minlength=settings.n_tracks + 1).tolist(), "on_empty": cfg.tracks.on_empty,
-               # tracking time of the run that finished the store (a resumed one's earlier episodes are not in it)
-               "seconds": round(time.monotonic() - start, 1)}
+    summary = {
+        "tracker": cfg.tracker.name,
+        "episodes": len(store),
+        "frames": int(len(counts)),
+        "frames_without_tracks": int((counts == 0).sum()),
+        "share_without_tracks": float(np.mean(counts == 0)),
+        "mean_tracks_per_frame": float(counts.mean()),
+        "histogram": np.bincount(counts, minlength=settings.n_tracks + 1).tolist(),
+        "on_empty": cfg.tracks.on_empty,
+        # tracking time of the run that finished the store (a resumed one's earlier episodes are not in it)
+        "seconds": round(time.monotonic() - start, 1),
+    }
     write_json(root / "summary.json", summary)
     write_histogram(root / "histogram.png", counts, settings.n_tracks)
-    summary["previews"] = write_previews(root, store, cfg.tracks.camera, int(cfg.tracks.previews), int(cfg.tracks.line_width),
-                                         float(cfg.tracks.arrow_tip), settings.seed)
-    print(f"{summary['frames']} frames: {summary['mean_tracks_per_frame']:.1f} tracks per frame on average, "
-          f"{summary['frames_without_tracks']} ({100 * summary['share_without_tracks']:.1f}%) without any active track "
-          f"(tracks.on_empty={cfg.tracks.on_empty}); summary, histogram and previews in {root}")
+    summary["previews"] = write_previews(
+        root, store, cfg.tracks.camera, int(cfg.tracks.previews), int(cfg.tracks.line_width), float(cfg.tracks.arrow_tip), settings.seed
+    )
+    print(
+        f"{summary['frames']} frames: {summary['mean_tracks_per_frame']:.1f} tracks per frame on average, "
+        f"{summary['frames_without_tracks']} ({100 * summary['share_without_tracks']:.1f}%) without any active track "
+        f"(tracks.on_empty={cfg.tracks.on_empty}); summary, histogram and previews in {root}"
+    )
     return summary
 
 

@@ -22,8 +22,10 @@ from vista_exp.tracking.sim_oracle import SimOracleTracker
 
 def _weights(path, name: str, where: str) -> Path:
     if not path or not Path(str(path)).exists():
-        raise VistaError(f"tracker={name} needs its weights at tracker.weights={path!r}, and no file is there",
-                         f"download them ({where}) and pass tracker.weights=/path/to/file")
+        raise VistaError(
+            f"tracker={name} needs its weights at tracker.weights={path!r}, and no file is there",
+            f"download them ({where}) and pass tracker.weights=/path/to/file",
+        )
     return Path(str(path))
 
 
@@ -33,8 +35,10 @@ def _import(module: str, name: str, install: str):
     try:
         return importlib.import_module(module)
     except ImportError as err:
-        raise VistaError(f"tracker={name} needs the '{module.split('.')[0]}' package, which is not installed ({err})",
-                         f"install it: {install}; or use tracker=lk") from err
+        raise VistaError(
+            f"tracker={name} needs the '{module.split('.')[0]}' package, which is not installed ({err})",
+            f"install it: {install}; or use tracker=lk",
+        ) from err
 
 
 class CoTrackerTracker:
@@ -83,8 +87,10 @@ class TAPNextTracker:
 
         frames, queries = check_inputs(frames, queries)
         if np.any(queries[:, 0] != 0):
-            raise VistaError("tracker=tapnext tracks online from the first frame; got queries on later frames",
-                             "query every point on frame 0 of the clip")
+            raise VistaError(
+                "tracker=tapnext tracks online from the first frame; got queries on later frames",
+                "query every point on frame 0 of the clip",
+            )
         T, H, W = frames.shape[:3]
         r = self.resolution
         video = np.stack([cv2.resize(f, (r, r), interpolation=cv2.INTER_AREA) for f in frames]).astype(np.float32) / 127.5 - 1
@@ -96,7 +102,7 @@ class TAPNextTracker:
             state = None
             for t in range(T):
                 kwargs = {"query_points": torch.from_numpy(q)[None].to(self.device)} if state is None else {"state": state}
-                tracks, track_logits, visible_logits, state = self.model(video=v[:, t:t + 1], **kwargs)
+                tracks, track_logits, visible_logits, state = self.model(video=v[:, t : t + 1], **kwargs)
                 vis = (visible_logits > 0).squeeze(-1)
                 out_tracks.append(tracks[0, 0].cpu().numpy())  # [N, 2] as (y, x)
                 out_vis.append(vis[0, 0].cpu().numpy())

@@ -23,8 +23,14 @@ def step_displacements(tracks: np.ndarray, norm: str = "l1") -> np.ndarray:
     raise ValueError(f"norm must be 'l1' or 'l2', not {norm!r}")
 
 
-def active_track_mask(tracks: np.ndarray, visible: np.ndarray | None = None, min_mean_disp: float = 2.0,
-                      min_moving_frac: float = 0.25, max_jump: float = 10.0, norm: str = "l1") -> np.ndarray:
+def active_track_mask(
+    tracks: np.ndarray,
+    visible: np.ndarray | None = None,
+    min_mean_disp: float = 2.0,
+    min_moving_frac: float = 0.25,
+    max_jump: float = 10.0,
+    norm: str = "l1",
+) -> np.ndarray:
     """bool [N]: which of the tracks [N, T, 2] (visibility [N, T]) pass all three filters."""
     tracks = np.asarray(tracks)
     if tracks.ndim != 3 or tracks.shape[-1] != 2:

@@ -16,8 +16,9 @@ from vista_exp.tracking.inputs import check_inputs
 
 class LKTracker:
     def __init__(self, win_size: int = 15, max_level: int = 3, fb_threshold: float = 1.0):
-        self.params = dict(winSize=(win_size, win_size), maxLevel=max_level,
-                           criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        self.params = dict(
+            winSize=(win_size, win_size), maxLevel=max_level, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        )
         self.fb_threshold = float(fb_threshold)
 
     def _step(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,8 +12,9 @@ def track_colours(n: int) -> np.ndarray:
     return cv2.cvtColor(hsv[None], cv2.COLOR_HSV2RGB)[0]
 
 
-def draw_tracks(image: np.ndarray, tracks: np.ndarray, visible: np.ndarray | None = None, width: int = 2,
-                arrow_tip: float = 0.3) -> np.ndarray:
+def draw_tracks(
+    image: np.ndarray, tracks: np.ndarray, visible: np.ndarray | None = None, width: int = 2, arrow_tip: float = 0.3
+) -> np.ndarray:
     """image [H, W, 3] uint8 with tracks [n, L, 2] (pixel x, y) drawn on a copy; invisible points are skipped."""
     out = np.ascontiguousarray(image.copy())
     if len(tracks) == 0:  # a frame without active tracks (tracks.on_empty=keep) shows the plain image

@@ -7,8 +7,16 @@ from __future__ import annotations
 import numpy as np
 
 
-def frame_tracks(seg_tracks: np.ndarray, seg_visible: np.ndarray, active: np.ndarray, seg_start: int, t: int,
-                 length: int, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def frame_tracks(
+    seg_tracks: np.ndarray,
+    seg_visible: np.ndarray,
+    active: np.ndarray,
+    seg_start: int,
+    t: int,
+    length: int,
+    n: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
     """seg_tracks [N, S, 2] and seg_visible [N, S] over a segment starting at frame seg_start; active [N] from
     `active_track_mask` over the whole segment. Returns points [k, L', 2] and visibility [k, L'] with
     k = min(n, number of active tracks) (0 flags a frame with none) and L' = min(length, frames left in the segment).

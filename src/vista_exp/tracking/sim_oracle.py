@@ -51,8 +51,10 @@ def unproject(xy: np.ndarray, depth: np.ndarray, cam: np.ndarray, flip, height: 
 def require_oracle(oracle: dict[str, np.ndarray] | None, where: str = "this store") -> None:
     """Refuse, with the command that records it, an episode without the oracle arrays."""
     if oracle is None or any(k not in oracle for k in KEYS):
-        raise VistaError(f"tracker=sim_oracle needs simulator state recorded with the demonstrations, and {where} has none",
-                         "regenerate the demonstrations with `vista-demos demos.oracle=true` (or annotate with tracker=lk)")
+        raise VistaError(
+            f"tracker=sim_oracle needs simulator state recorded with the demonstrations, and {where} has none",
+            "regenerate the demonstrations with `vista-demos demos.oracle=true` (or annotate with tracker=lk)",
+        )
 
 
 class SimOracleTracker:
@@ -70,8 +72,10 @@ class SimOracleTracker:
         T, H, W = frames.shape[:3]
         depth_maps = oracle["oracle_depth"].astype(np.float32)
         if depth_maps.shape[:3] != (T, H, W):
-            raise VistaError(f"the recorded oracle depth is {list(depth_maps.shape)} but the frames are {list(frames.shape[:3])}",
-                             "record the oracle at the store's render size (regenerate the demonstrations)")
+            raise VistaError(
+                f"the recorded oracle depth is {list(depth_maps.shape)} but the frames are {list(frames.shape[:3])}",
+                "record the oracle at the store's render size (regenerate the demonstrations)",
+            )
         flip = tuple(int(v) for v in oracle["oracle_flip"][0])
         q = np.asarray(queries, np.float64).reshape(-1, 3)
         n = len(q)

@@ -1,12 +1,12 @@
 """The track store: per-frame sampled tracks beside an episode store (tracks are stored, overlays drawn at load).
 
-    <tracks.path>/meta.json                  format, the settings that made it, the episode store it annotates
-    <tracks.path>/episodes/<shard>__<demo>.npz   one file per episode, written atomically:
-        points  [T, n, L, 2] float32   pixel (x, y) of n sampled tracks over L future frames, per frame t
-        visible [T, n, L] bool         False where a point is hidden or the track is padding
-        count   [T] int16              tracks kept for frame t (<= n; 0 flags a frame with no active track)
-        active  [T] int16              active tracks the frame could choose from
-    <tracks.path>/summary.json, histogram.png, previews/*.png   written by `vista-annotate`
+<tracks.path>/meta.json                  format, the settings that made it, the episode store it annotates
+<tracks.path>/episodes/<shard>__<demo>.npz   one file per episode, written atomically:
+    points  [T, n, L, 2] float32   pixel (x, y) of n sampled tracks over L future frames, per frame t
+    visible [T, n, L] bool         False where a point is hidden or the track is padding
+    count   [T] int16              tracks kept for frame t (<= n; 0 flags a frame with no active track)
+    active  [T] int16              active tracks the frame could choose from
+<tracks.path>/summary.json, histogram.png, previews/*.png   written by `vista-annotate`
 """
 
 from __future__ import annotations
@@ -45,8 +45,10 @@ class TrackStore:
         self.root = Path(root)
         meta_path = self.root / "meta.json"
         if not meta_path.exists():
-            raise VistaError(f"no track store at '{self.root}'",
-                             f"annotate the episodes first: `vista-annotate data.path={episodes.root}` (tracks.path picks the folder)")
+            raise VistaError(
+                f"no track store at '{self.root}'",
+                f"annotate the episodes first: `vista-annotate data.path={episodes.root}` (tracks.path picks the folder)",
+            )
         self.meta = read_json(meta_path)
         if self.meta.get("format") != FORMAT:
             raise VistaError(f"'{meta_path}' is not a track store", "point tracks.path at a folder written by vista-annotate")
@@ -56,15 +58,19 @@ class TrackStore:
             key, length = episodes.key(e), episodes.lengths[e]
             path = episode_file(self.root, key)
             if not path.exists():
-                raise VistaError(f"the track store at '{self.root}' has no tracks for episode {key} of '{episodes.root}': "
-                                 "the track data does not pair with the instruction data",
-                                 f"run `vista-annotate data.path={episodes.root} tracks.path={self.root}` (it resumes and fills the gaps)")
+                raise VistaError(
+                    f"the track store at '{self.root}' has no tracks for episode {key} of '{episodes.root}': "
+                    "the track data does not pair with the instruction data",
+                    f"run `vista-annotate data.path={episodes.root} tracks.path={self.root}` (it resumes and fills the gaps)",
+                )
             with np.load(path) as z:
                 arrays = {k: z[k] for k in ARRAYS}
             if len(arrays["count"]) != length:
-                raise VistaError(f"episode {key} has {length} frames but its tracks cover {len(arrays['count'])}: "
-                                 "the track data does not pair with the instruction data",
-                                 f"delete {path} and re-run vista-annotate, or point tracks.path at the store made for '{episodes.root}'")
+                raise VistaError(
+                    f"episode {key} has {length} frames but its tracks cover {len(arrays['count'])}: "
+                    "the track data does not pair with the instruction data",
+                    f"delete {path} and re-run vista-annotate, or point tracks.path at the store made for '{episodes.root}'",
+                )
             self._data.append(arrays)
 
     def tracks(self, episode: int, t: int) -> tuple[np.ndarray, np.ndarray]:

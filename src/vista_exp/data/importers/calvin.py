@@ -41,8 +41,10 @@ def split_folder(src: str | os.PathLike, split: str) -> Path:
     src = Path(src)
     folder = src / split if (src / split / ANNOTATIONS).exists() else src
     if not (folder / ANNOTATIONS).exists():
-        raise VistaError(f"'{src}' holds no CALVIN {split} split (no {split}/{ANNOTATIONS})",
-                         "pass the extracted dataset folder (e.g. task_ABC_D), which holds training/ and validation/")
+        raise VistaError(
+            f"'{src}' holds no CALVIN {split} split (no {split}/{ANNOTATIONS})",
+            "pass the extracted dataset folder (e.g. task_ABC_D), which holds training/ and validation/",
+        )
     return folder
 
 
@@ -53,11 +55,15 @@ def read_windows(folder: Path) -> list[tuple[int, int, str, str]]:
         data = load_object_npy(path).item()  # CALVIN's own format: a pickled dict, read without running code
         indx, ann, task = data["info"]["indx"], data["language"]["ann"], data["language"]["task"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError, pickle.UnpicklingError) as err:
-        raise VistaError(f"'{path}' is not CALVIN's language annotation file ({type(err).__name__}: {err})",
-                         "the download is damaged or another file: extract the dataset again") from None
+        raise VistaError(
+            f"'{path}' is not CALVIN's language annotation file ({type(err).__name__}: {err})",
+            "the download is damaged or another file: extract the dataset again",
+        ) from None
     if not len(indx) == len(ann) == len(task):
-        raise VistaError(f"'{path}' has {len(indx)} windows but {len(ann)} instructions and {len(task)} task names",
-                         "the annotation file is damaged: extract the dataset again")
+        raise VistaError(
+            f"'{path}' has {len(indx)} windows but {len(ann)} instructions and {len(task)} task names",
+            "the annotation file is damaged: extract the dataset again",
+        )
     return [(int(s), int(e), str(a), str(t)) for (s, e), a, t in zip(indx, ann, task)]
 
 
@@ -74,12 +80,12 @@ def read_frame(folder: Path, index: int, needed_by: str) -> dict[str, np.ndarray
     except FileNotFoundError:
         raise VistaError(f"{needed_by} needs '{path}', which is missing", "the split is incomplete: extract the whole download") from None
     except (OSError, ValueError, KeyError) as err:
-        raise VistaError(f"'{path}' is not a CALVIN frame ({type(err).__name__}: {err})",
-                         "the file is damaged: extract the dataset again") from None
+        raise VistaError(
+            f"'{path}' is not a CALVIN frame ({type(err).__name__}: {err})", "the file is damaged: extract the dataset again"
+        ) from None
 
 
-def read_window(folder: Path, start: int, end: int, language: str, task: str, number: int, max_frames: int,
-                wrist: bool) -> Episode:
+def read_window(folder: Path, start: int, end: int, language: str, task: str, number: int, max_frames: int, wrist: bool) -> Episode:
     """One window's frames [start, min(end, start + max_frames - 1)] as an Episode."""
     last = min(end, start + max_frames - 1)
     static, gripper, actions, robot, scene = [], [], [], [], []
@@ -94,13 +100,26 @@ def read_window(folder: Path, start: int, end: int, language: str, task: str, nu
     images = {"image": np.stack(static).astype(np.uint8)}
     if wrist:
         images["wrist"] = np.stack(gripper).astype(np.uint8)
-    return Episode(images=images, actions=np.stack(actions).astype(np.float32), language=language, task=task,
-                   source="calvin", seed=number,
-                   extra={"robot_obs": np.stack(robot).astype(np.float32), "scene_obs": np.stack(scene).astype(np.float32)})
+    return Episode(
+        images=images,
+        actions=np.stack(actions).astype(np.float32),
+        language=language,
+        task=task,
+        source="calvin",
+        seed=number,
+        extra={"robot_obs": np.stack(robot).astype(np.float32), "scene_obs": np.stack(scene).astype(np.float32)},
+    )
 
 
-def import_calvin(src: str | os.PathLike, out: str | os.PathLike, split: str = "training", max_frames: int = 64,
-                  shard_size: int = 32, wrist: bool = False, progress: bool = True) -> Path:
+def import_calvin(
+    src: str | os.PathLike,
+    out: str | os.PathLike,
+    split: str = "training",
+    max_frames: int = 64,
+    shard_size: int = 32,
+    wrist: bool = False,
+    progress: bool = True,
+) -> Path:
     """Import a CALVIN split into a new store at `out` (resuming an import of the same source that was cut off)."""
     from tqdm import tqdm
 
@@ -108,30 +127,40 @@ def import_calvin(src: str | os.PathLike, out: str | os.PathLike, split: str = "
     if out.exists():
         raise VistaError(f"'{out}' already exists", "import into a new folder; existing stores are never modified")
     if max_frames < 2 or shard_size < 1:
-        raise VistaError(f"--max-frames {max_frames} / shard size {shard_size}: too small",
-                         "use --max-frames of at least 2 (the paper: 64)")
+        raise VistaError(
+            f"--max-frames {max_frames} / shard size {shard_size}: too small", "use --max-frames of at least 2 (the paper: 64)"
+        )
     folder = split_folder(src, split)
     windows = read_windows(folder)
     if not windows:
         raise VistaError(f"'{folder / ANNOTATIONS}' annotates no windows", "import a split with language annotations")
-    source = {"path": str(folder.resolve()), "split": split, "windows": len(windows), "max_frames": int(max_frames),
-              "wrist": bool(wrist)}
+    source = {"path": str(folder.resolve()), "split": split, "windows": len(windows), "max_frames": int(max_frames), "wrist": bool(wrist)}
     partial = out.parent / f".{out.name}.partial"
     if (partial / "meta.json").exists() and read_json(partial / "meta.json").get("calvin") != source:
-        raise VistaError(f"'{partial}' holds a cut-off import of another CALVIN source or settings",
-                         f"re-run with the same source and options to finish it, or remove '{partial}'")
+        raise VistaError(
+            f"'{partial}' holds a cut-off import of another CALVIN source or settings",
+            f"re-run with the same source and options to finish it, or remove '{partial}'",
+        )
     cameras = ["image", "wrist"] if wrist else ["image"]
-    root = create_store(partial, action_dim=7, cameras=cameras, source="calvin", calvin=source, gripper="env",
-                        gripper_values=GRIPPER_VALUES, fast_render=False, verified=False)
+    root = create_store(
+        partial,
+        action_dim=7,
+        cameras=cameras,
+        source="calvin",
+        calvin=source,
+        gripper="env",
+        gripper_values=GRIPPER_VALUES,
+        fast_render=False,
+        verified=False,
+    )
     update_meta(root, image_size=int(read_frame(folder, windows[0][0], "the first window")["rgb_static"].shape[0]))
     shards = range(0, len(windows), shard_size)
     with tqdm(total=len(windows), desc=f"CALVIN {split}", unit="window", disable=not progress) as bar:
         for number, at in enumerate(shards):
             name = f"calvin_{number:05d}"
-            part = windows[at:at + shard_size]
+            part = windows[at : at + shard_size]
             if not (root / f"{name}.hdf5").exists():  # a shard appears whole (written atomically): kept on resume
-                write_shard(root, name, (read_window(folder, s, e, a, t, at + k, max_frames, wrist)
-                                         for k, (s, e, a, t) in enumerate(part)))
+                write_shard(root, name, (read_window(folder, s, e, a, t, at + k, max_frames, wrist) for k, (s, e, a, t) in enumerate(part)))
             bar.update(len(part))
     finalize_store(root)
     os.replace(root, out)

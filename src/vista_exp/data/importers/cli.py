@@ -16,8 +16,18 @@ from vista_exp.fileio import atomic_path
 from vista_exp.outputs import Snapshot
 
 
-def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = True, gripper: str = "env",
-        wrist: bool = False, image_key: str | None = None, shard_size: int = 50, replay=None) -> Path:
+def run(
+    fmt: str,
+    src: str,
+    out: str,
+    action_dim: int = 7,
+    drop_noops: bool = True,
+    gripper: str = "env",
+    wrist: bool = False,
+    image_key: str | None = None,
+    shard_size: int = 50,
+    replay=None,
+) -> Path:
     """replay: a libero_hdf5.Replay to re-render and verify LIBERO's demonstrations in the simulator (OpenVLA's
     regenerated data); its per-task kept/dropped counts go into the store's meta.json and are printed."""
     if gripper not in GRIPPER_CONVENTIONS:
@@ -28,20 +38,25 @@ def run(fmt: str, src: str, out: str, action_dim: int = 7, drop_noops: bool = Tr
     if not Path(src).exists():
         raise VistaError(f"'{src}' does not exist", "pass the downloaded dataset's folder or file")
     if replay is not None and fmt != "libero-hdf5":
-        raise VistaError(f"--replay needs LIBERO's original files (libero-hdf5), not {fmt}",
-                         "drop --replay: RLDS and LeRobot LIBERO data are already regenerated")
+        raise VistaError(
+            f"--replay needs LIBERO's original files (libero-hdf5), not {fmt}",
+            "drop --replay: RLDS and LeRobot LIBERO data are already regenerated",
+        )
     meta: dict = {"verified": False}  # success is the source's claim unless a replay checked it
     report = None
     if fmt == "libero-hdf5":
         from vista_exp.data.importers.libero_hdf5 import ReplayReport
         from vista_exp.data.importers.libero_hdf5 import read_libero_hdf5 as reader
+
         report = ReplayReport() if replay is not None else None
         episodes, source = reader(src, wrist=wrist, replay=replay, report=report), "libero_hdf5"
     elif fmt == "rlds":
         from vista_exp.data.importers.rlds import read_rlds
+
         episodes, source = read_rlds(src, action_dim=action_dim, wrist=wrist), "rlds"
     elif fmt == "lerobot":
         from vista_exp.data.importers.lerobot import read_lerobot
+
         episodes, source = read_lerobot(src, image_key=image_key), "lerobot"
     else:
         raise VistaError(f"unknown format {fmt!r}", "use libero-hdf5, rlds or lerobot")
@@ -73,13 +88,20 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("out", help="new episode store folder")
     p.add_argument("--action-dim", type=int, default=7, help="declared action dimension (LIBERO: 7)")
     p.add_argument("--keep-noops", action="store_true", help="keep no-op steps (dropped by OpenVLA's rule by default)")
-    p.add_argument("--gripper", default="env", choices=GRIPPER_CONVENTIONS,
-                   help="env: as recorded (-1 open, +1 close); openvla: [0, 1] with 1 = open, as OpenVLA trains")
+    p.add_argument(
+        "--gripper",
+        default="env",
+        choices=GRIPPER_CONVENTIONS,
+        help="env: as recorded (-1 open, +1 close); openvla: [0, 1] with 1 = open, as OpenVLA trains",
+    )
     p.add_argument("--wrist", action="store_true", help="also import the wrist camera")
     p.add_argument("--image-key", default=None, help="LeRobot: which image/video feature is the main camera")
-    p.add_argument("--replay", action="store_true",
-                   help="libero-hdf5: replay each demonstration in the simulator, re-render it and keep only successful "
-                        "replays (OpenVLA's regenerated LIBERO data)")
+    p.add_argument(
+        "--replay",
+        action="store_true",
+        help="libero-hdf5: replay each demonstration in the simulator, re-render it and keep only successful "
+        "replays (OpenVLA's regenerated LIBERO data)",
+    )
     p.add_argument("--size", type=int, default=256, help="--replay: rendered image side in pixels (OpenVLA: 256)")
     p.add_argument("--suite", default=None, help="--replay: the LIBERO suite (default: found from each file's task name)")
     p.add_argument("--split", default="training", help="calvin: training or validation")

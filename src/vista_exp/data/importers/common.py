@@ -31,8 +31,17 @@ def finish_episode(ep: Episode, drop_noops: bool, gripper: str) -> Episode:
     return ep
 
 
-def write_import(out: str | Path, episodes: Iterable[Episode], action_dim: int, cameras: list[str], source: str,
-                 drop_noops: bool, gripper: str, shard_size: int = 50, **meta) -> Path:
+def write_import(
+    out: str | Path,
+    episodes: Iterable[Episode],
+    action_dim: int,
+    cameras: list[str],
+    source: str,
+    drop_noops: bool,
+    gripper: str,
+    shard_size: int = 50,
+    **meta,
+) -> Path:
     """Write episodes into a new store at `out`, `shard_size` episodes per shard, then its statistics.
 
     The store records the frames' size and that they were rendered elsewhere (fast_render false: OpenVLA's

@@ -19,14 +19,19 @@ from vista_exp.fileio import read_json
 
 def _jsonl(path: Path) -> list[dict]:
     if not path.exists():
-        raise VistaError(f"the LeRobot dataset lacks '{path}'", "pass a complete LeRobot v2.x dataset (meta/ holds info.json, tasks.jsonl, episodes.jsonl)")
+        raise VistaError(
+            f"the LeRobot dataset lacks '{path}'",
+            "pass a complete LeRobot v2.x dataset (meta/ holds info.json, tasks.jsonl, episodes.jsonl)",
+        )
     rows = []
     for number, line in enumerate(path.read_text().splitlines(), 1):
         if line.strip():
             try:
                 rows.append(json.loads(line))
             except json.JSONDecodeError as err:
-                raise VistaError(f"line {number} of '{path}' is not JSON ({err})", "the dataset's metadata is damaged: download or export it again") from None
+                raise VistaError(
+                    f"line {number} of '{path}' is not JSON ({err})", "the dataset's metadata is damaged: download or export it again"
+                ) from None
     return rows
 
 
@@ -40,9 +45,11 @@ def read_video(path: Path) -> np.ndarray:
         frames.append(frame[:, :, ::-1])
     cap.release()
     if not frames:
-        raise VistaError(f"could not decode '{path}'",
-                         "OpenCV's ffmpeg may lack the codec (LeRobot often uses AV1): re-encode with "
-                         "`ffmpeg -i in.mp4 -c:v libx264 out.mp4` or install an OpenCV build with AV1")
+        raise VistaError(
+            f"could not decode '{path}'",
+            "OpenCV's ffmpeg may lack the codec (LeRobot often uses AV1): re-encode with "
+            "`ffmpeg -i in.mp4 -c:v libx264 out.mp4` or install an OpenCV build with AV1",
+        )
     return np.stack(frames)
 
 
@@ -53,8 +60,10 @@ def read_parquet(pq, path: Path) -> dict:
     try:
         return pq.read_table(path).to_pydict()
     except (pa.ArrowException, OSError) as err:
-        raise VistaError(f"'{path}' is not a readable parquet file ({type(err).__name__}: {err})",
-                         "the dataset is incomplete or damaged: download or export it again") from None
+        raise VistaError(
+            f"'{path}' is not a readable parquet file ({type(err).__name__}: {err})",
+            "the dataset is incomplete or damaged: download or export it again",
+        ) from None
 
 
 def inside(root: Path, relative: str, key: str) -> Path:
@@ -62,9 +71,11 @@ def inside(root: Path, relative: str, key: str) -> Path:
     supplies, and one with `..` or an absolute path would read (and import) files from elsewhere."""
     path = (root / relative).resolve()
     if not path.is_relative_to(root.resolve()):
-        raise VistaError(f"meta/info.json's {key} {relative!r} points outside the dataset at '{root}'",
-                         f"a LeRobot {key} is relative to the dataset root, e.g. data/chunk-{{episode_chunk:03d}}/episode_{{episode_index:06d}}.parquet; "
-                         "fix info.json or re-download the dataset")
+        raise VistaError(
+            f"meta/info.json's {key} {relative!r} points outside the dataset at '{root}'",
+            f"a LeRobot {key} is relative to the dataset root, e.g. data/chunk-{{episode_chunk:03d}}/episode_{{episode_index:06d}}.parquet; "
+            "fix info.json or re-download the dataset",
+        )
     return path
 
 
@@ -72,14 +83,18 @@ def read_lerobot(src: str | Path, image_key: str | None = None, action_key: str 
     try:
         import pyarrow.parquet as pq
     except ImportError as err:
-        raise VistaError("reading LeRobot parquet files needs pyarrow", "install the import extra: .venv/bin/pip install -e '.[import]'") from err
+        raise VistaError(
+            "reading LeRobot parquet files needs pyarrow", "install the import extra: .venv/bin/pip install -e '.[import]'"
+        ) from err
     root = Path(src)
     if not (root / "meta" / "info.json").exists():
         raise VistaError(f"no LeRobot dataset at '{root}' (missing meta/info.json)", "pass the dataset's root folder")
     info = read_json(root / "meta" / "info.json")
     if not isinstance(info, dict) or not isinstance(info.get("features"), dict) or "data_path" not in info:
-        raise VistaError(f"'{root / 'meta' / 'info.json'}' lacks LeRobot's features and data_path",
-                         "the dataset's metadata is damaged or of another format: download or export it again (LeRobot v2.x)")
+        raise VistaError(
+            f"'{root / 'meta' / 'info.json'}' lacks LeRobot's features and data_path",
+            "the dataset's metadata is damaged or of another format: download or export it again (LeRobot v2.x)",
+        )
     features = info["features"]
     visual = [k for k, v in features.items() if v.get("dtype") in ("video", "image")]
     if not visual:
@@ -97,12 +112,19 @@ def read_lerobot(src: str | Path, image_key: str | None = None, action_key: str 
         if features[image_key]["dtype"] == "video":
             frames = read_video(inside(root, info["video_path"].format(video_key=image_key, **fmt), "video_path"))
         else:
-            frames = np.stack([cv2.imdecode(np.frombuffer(x["bytes"], np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
-                               for x in table[image_key]])
+            frames = np.stack([cv2.imdecode(np.frombuffer(x["bytes"], np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1] for x in table[image_key]])
         if len(frames) < len(actions):
             raise VistaError(f"episode {idx} has {len(actions)} actions but {len(frames)} frames", "the video is truncated")
         task_index = table.get("task_index", [0])[0]
         language = tasks.get(task_index, (ep.get("tasks") or [""])[0])
         extra = {"state": np.asarray(table["observation.state"], np.float32)} if "observation.state" in table else {}
-        yield Episode(images={"image": frames[: len(actions)]}, actions=actions, language=language,
-                      task=language.replace(" ", "_"), success=True, source="lerobot", seed=-1, extra=extra)
+        yield Episode(
+            images={"image": frames[: len(actions)]},
+            actions=actions,
+            language=language,
+            task=language.replace(" ", "_"),
+            success=True,
+            source="lerobot",
+            seed=-1,
+            extra=extra,
+        )

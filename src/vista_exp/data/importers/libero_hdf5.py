@@ -28,7 +28,7 @@ from vista_exp.errors import VistaError
 
 CAMERAS = {"agentview_rgb": "image", "eye_in_hand_rgb": "wrist"}
 STATES = ("ee_states", "gripper_states", "joint_states")
-WAIT_STEPS = 10                                  # OpenVLA's settling steps before the replay
+WAIT_STEPS = 10  # OpenVLA's settling steps before the replay
 WAIT_ACTION = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0)
 
 
@@ -98,8 +98,10 @@ def find_suite(task: str, path: Path) -> str:
     for suite in LIBERO_SUITES:
         if task in task_names(suite):
             return suite
-    raise VistaError(f"'{path.name}' names task {task!r}, which no LIBERO suite has",
-                     "pass the suite with --suite, or keep LIBERO's file names (<task>_demo.hdf5)")
+    raise VistaError(
+        f"'{path.name}' names task {task!r}, which no LIBERO suite has",
+        "pass the suite with --suite, or keep LIBERO's file names (<task>_demo.hdf5)",
+    )
 
 
 def replay_demo(env, states: np.ndarray, actions: np.ndarray, wrist: bool) -> tuple[dict, np.ndarray, dict, bool, int]:
@@ -139,8 +141,9 @@ def quat_to_axis_angle(quat: np.ndarray) -> np.ndarray:
     return np.array([x, y, z]) * 2.0 * np.arccos(w) / s
 
 
-def read_libero_hdf5(src: str | Path, wrist: bool = True, replay: Replay | None = None,
-                     report: ReplayReport | None = None) -> Iterator[Episode]:
+def read_libero_hdf5(
+    src: str | Path, wrist: bool = True, replay: Replay | None = None, report: ReplayReport | None = None
+) -> Iterator[Episode]:
     """Episodes of the files at src, one file open at a time. With `replay`, re-rendered replays of the
     successful demonstrations (counts go to `report`); `Episode.success` is then verified."""
     for path in libero_files(src):
@@ -155,20 +158,31 @@ def read_libero_hdf5(src: str | Path, wrist: bool = True, replay: Replay | None 
                 continue
             from vista_exp.envs import make_env
 
-            env = make_env(replay.suite or find_suite(task, path), task, image_size=replay.image_size, wrist=wrist,
-                           fast_render=False, seed=0)  # OpenVLA: LIBERO's render settings, seeded once per task
+            env = make_env(
+                replay.suite or find_suite(task, path), task, image_size=replay.image_size, wrist=wrist, fast_render=False, seed=0
+            )  # OpenVLA: LIBERO's render settings, seeded once per task
             try:
                 for key in keys:
                     demo = f["data"][key]
                     if "states" not in demo:
-                        raise VistaError(f"{key} of '{path}' has no `states`, which --replay starts from",
-                                         "replay LIBERO's original files, or import without --replay")
+                        raise VistaError(
+                            f"{key} of '{path}' has no `states`, which --replay starts from",
+                            "replay LIBERO's original files, or import without --replay",
+                        )
                     images, actions, extra, success, noops = replay_demo(env, demo["states"][()], demo["actions"][()], wrist)
                     if report is not None:
                         report.count(task, success and len(actions) > 0, noops)
                     if success and len(actions):
-                        yield Episode(images=images, actions=actions, language=language, task=task, success=True,
-                                      source="libero_hdf5_replay", seed=-1, extra=extra)
+                        yield Episode(
+                            images=images,
+                            actions=actions,
+                            language=language,
+                            task=task,
+                            success=True,
+                            source="libero_hdf5_replay",
+                            seed=-1,
+                            extra=extra,
+                        )
             finally:
                 env.close()
 
@@ -179,5 +193,13 @@ def file_episode(demo: h5py.Group, task: str, language: str, wrist: bool) -> Epi
     if wrist and "eye_in_hand_rgb" in demo["obs"]:
         images["wrist"] = np.stack([upright(x) for x in demo["obs"]["eye_in_hand_rgb"][()]])
     extra = {s: demo["obs"][s][()] for s in STATES if s in demo["obs"]}
-    return Episode(images=images, actions=demo["actions"][()].astype(np.float32), language=language,
-                   task=task, success=True, source="libero_hdf5", seed=-1, extra=extra)
+    return Episode(
+        images=images,
+        actions=demo["actions"][()].astype(np.float32),
+        language=language,
+        task=task,
+        success=True,
+        source="libero_hdf5",
+        seed=-1,
+        extra=extra,
+    )

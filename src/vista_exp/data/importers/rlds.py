@@ -39,8 +39,10 @@ def read_rlds(src: str | Path, action_dim: int = 7, wrist: bool = True) -> Itera
         for record in read_records(path):
             ex = parse_example(record)
             if "steps/action" not in ex or "steps/observation/image" not in ex:
-                raise VistaError(f"a record in '{path}' has no steps/action or steps/observation/image",
-                                 "this importer reads OpenVLA's LIBERO RLDS (libero_*_no_noops)")
+                raise VistaError(
+                    f"a record in '{path}' has no steps/action or steps/observation/image",
+                    "this importer reads OpenVLA's LIBERO RLDS (libero_*_no_noops)",
+                )
             frames = ex["steps/observation/image"]
             actions = np.asarray(ex["steps/action"], np.float32).reshape(len(frames), action_dim)
             images = {"image": np.stack([decode_image(b) for b in frames])}
@@ -52,5 +54,4 @@ def read_rlds(src: str | Path, action_dim: int = 7, wrist: bool = True) -> Itera
             language = ex["steps/language_instruction"][0].decode() if ex.get("steps/language_instruction") else ""
             file_path = ex.get("episode_metadata/file_path", [b""])
             task = Path(file_path[0].decode()).stem.removesuffix("_demo") if file_path and file_path[0] else language.replace(" ", "_")
-            yield Episode(images=images, actions=actions, language=language, task=task, success=True,
-                          source="rlds", seed=-1, extra=extra)
+            yield Episode(images=images, actions=actions, language=language, task=task, success=True, source="rlds", seed=-1, extra=extra)

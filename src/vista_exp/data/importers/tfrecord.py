@@ -40,13 +40,13 @@ def _fields(buf: bytes) -> Iterator[tuple[int, int, bytes | int]]:
             yield field, wire, v
         elif wire == 2:
             size, i = _varint(buf, i)
-            yield field, wire, buf[i:i + size]
+            yield field, wire, buf[i : i + size]
             i += size
         elif wire == 5:
-            yield field, wire, buf[i:i + 4]
+            yield field, wire, buf[i : i + 4]
             i += 4
         elif wire == 1:
-            yield field, wire, buf[i:i + 8]
+            yield field, wire, buf[i : i + 8]
             i += 8
         else:
             raise VistaError(f"unsupported protobuf wire type {wire}", "the file is not a tf.train.Example TFRecord")
@@ -102,8 +102,10 @@ def _crc32c():
     try:
         import crc32c
     except ImportError as err:
-        raise VistaError("reading TFRecord files checks CRC-32C, which needs the crc32c package",
-                         "install the import extra: .venv/bin/pip install -e '.[import]'") from err
+        raise VistaError(
+            "reading TFRecord files checks CRC-32C, which needs the crc32c package",
+            "install the import extra: .venv/bin/pip install -e '.[import]'",
+        ) from err
     return crc32c.crc32c
 
 
@@ -134,6 +136,7 @@ def read_records(path: str | Path) -> Iterator[bytes]:
 
 
 # ---- writing (fixtures and round trips)
+
 
 def _key(field: int, wire: int) -> bytes:
     return _enc_varint((field << 3) | wire)
