@@ -25,7 +25,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install lint test demo study libero-spatial libero-table bench faults clean
+.PHONY: help install lint test demo study libero-spatial libero-table bench faults mutants clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -77,6 +77,9 @@ bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.
 
 faults: $(STAMP) ## the fault suite: seeded SIGKILL/SIGTERM trials and the bad-input catalogue (section in benchmarks/results.md)
 	$(BIN)/python benchmarks/run_all.py faults
+
+mutants: $(STAMP) ## the mutation check: deliberate one-line bugs, each against its fast tests (section in benchmarks/results.md)
+	$(BIN)/python benchmarks/run_all.py mutants
 
 clean: ## remove run outputs (not .venv, not data)
 	rm -rf outputs multirun benchmarks/out

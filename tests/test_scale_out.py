@@ -165,6 +165,8 @@ def test_the_artifact_hash_changes_with_the_world_size_and_the_data_not_its_path
     one = record_hash(stage_record(compose_job(*base), "stage0", None))
     assert record_hash(stage_record(compose_job(*base, "trainer.devices=2"), "stage0", None)) != one
     assert record_hash(stage_record(compose_job(*base, "data.max_per_device_batch=2"), "stage0", None)) != one
+    for changed in ("trainer.gradient_clip_val=0.5", "trainer.precision=bf16-mixed", "stage0.lr=0.123", "seed=7"):
+        assert record_hash(stage_record(compose_job(*base, changed), "stage0", None)) != one, changed  # each trains other weights
     copy = shutil.copytree(store_path, tmp_path / "elsewhere")
     assert record_hash(stage_record(compose_job("profile=smoke", f"data.path={copy}"), "stage0", None)) == one
     from vista_exp.data.synthetic import write_synthetic_store

@@ -170,6 +170,30 @@ def test_gamma_zero_is_exactly_the_sft_loss(stage1, batch):
     assert torch.equal(parts["loss"], vla.loss(batch))
 
 
+def test_the_stage2_loss_is_sft_plus_gamma_times_the_distillation(stage1, batch):
+    from vista_exp.stages.distill import DistillModule
+
+    vla, _, _ = stage1
+    vla.eval()
+    parts = DistillModule(vla, 1e-3, gamma=0.25).losses(paired(batch))
+    assert parts["distill"].abs().item() > 1e-3  # a term gamma can visibly scale
+    torch.testing.assert_close(parts["loss"], parts["sft"] + 0.25 * parts["distill"])
+    torch.testing.assert_close(parts["sft"], vla.loss(batch))
+
+
+def test_weights_that_went_nan_are_never_saved(tiny):
+    from vista_exp.train import check_finite
+
+    vla, _ = tiny
+    stage = OmegaConf.create({"name": "sft"})
+    check_finite(vla, stage)  # finite: passes
+    trained = next(p for p in vla.parameters() if p.requires_grad)
+    with torch.no_grad():
+        trained.view(-1)[0] = float("nan")
+    with pytest.raises(VistaError, match="sft diverged: 1 trained tensors hold NaN or inf"):
+        check_finite(vla, stage)
+
+
 def test_bad_stage_settings_are_refused(stage1):
     from vista_exp.stages.distill import DistillModule
 

@@ -115,3 +115,15 @@ def test_vc_refuses_an_oft_policy(tiny):
     vla.set_head(OmegaConf.create({"name": "oft", "placeholder": "zero", "mlp": "residual", "hidden": None}))
     with pytest.raises(VistaError, match="OFT policy"):
         visual_conditioning(vla, prompt_batch(vla, dm))
+
+
+def test_token_kl_is_the_papers_direction_clean_against_distorted():
+    """Eq. 2: KL(pi(.|o) || pi(.|o')), the clean distribution first; by hand for p = [1/4, 3/4], q = [1/2, 1/2]."""
+    import math
+
+    from vista_exp.eval.visual_conditioning import token_kl
+
+    clean = torch.tensor([[0.0, math.log(3.0)]])
+    noisy = torch.zeros(1, 2)
+    want = 0.25 * math.log(0.25 / 0.5) + 0.75 * math.log(0.75 / 0.5)  # 0.1308; the reverse direction is 0.1438
+    torch.testing.assert_close(token_kl(None, clean, noisy, "full"), torch.tensor([want]))
