@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_resume import kill_env
 from torch import nn
 
 from vista_exp.checkpointing import load_checkpoint
@@ -32,7 +33,7 @@ def plant(path: Path, marker: Path) -> None:
     torch.save({"global_step": 3, "state_dict": {}, "loops": {}, "rng_states": {}, "callbacks": CreatesAFile(marker)}, path)
 
 
-def vista_run(tmp_path: Path, store_path: Path, *extra: str) -> subprocess.Popen:
+def vista_run(tmp_path: Path, store_path: Path, kill_at: str | None = None) -> subprocess.Popen:
     return subprocess.Popen(
         [
             str(BIN / "vista-run"),
@@ -43,32 +44,23 @@ def vista_run(tmp_path: Path, store_path: Path, *extra: str) -> subprocess.Popen
             "pipeline.stages=[stage0]",
             "logger=csv",
             "vc.enabled=false",
-            "stage0.max_steps=400",
             "stage0.checkpoint_every=1",
             f"hydra.run.dir={tmp_path / 'job'}",
-            *extra,
         ],
         cwd=tmp_path,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "WANDB_MODE": "offline"},
+        env=kill_env(kill_at),
     )
 
 
 @pytest.mark.slow
 def test_a_planted_checkpoint_is_refused_and_never_runs(tmp_path, store_path):
-    proc = vista_run(tmp_path, store_path)
-    # the run's own staging folder, found by waiting on its first checkpoint (an event, not a time)
-    deadline = 300
-    import time
-
-    start = time.monotonic()
-    while not (found := list((tmp_path / "artifacts").glob(".stage0-*.staging/checkpoints/last.ckpt"))):
-        assert proc.poll() is None and time.monotonic() - start < deadline, proc.communicate()[1][-2000:]
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    proc = vista_run(tmp_path, store_path, kill_at="sft@1")  # killed by itself right after its first checkpoint
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == -signal.SIGKILL, err[-3000:]
+    found = list((tmp_path / "artifacts").glob(".stage0-*.staging/checkpoints/last.ckpt"))
     ckpt, marker = found[0], tmp_path / "pwned"
     plant(ckpt, marker)
     proc = vista_run(tmp_path, store_path)
@@ -96,7 +88,7 @@ def test_vista_train_refuses_a_planted_checkpoint_in_its_output_folder(tmp_path,
         cwd=tmp_path,
         capture_output=True,
         text=True,
-        env={**os.environ, "WANDB_MODE": "offline"},
+        env=kill_env(),
         timeout=300,
     )
     assert done.returncode == 2 and not marker.exists(), done.stderr[-3000:]

@@ -87,13 +87,15 @@ def test_each_sample_draws_from_its_own_seed_and_leaves_the_callers_stream():
     assert data[3] != data[13]  # same index, another epoch: another draw
 
 
+def kill_env(kill_at: str | None = None) -> dict[str, str]:
+    """A command's environment: offline W&B, and VISTA_KILL_AT=kill_at (where it kills itself,
+    checkpointing.kill_point) or none inherited."""
+    env = {k: v for k, v in os.environ.items() if k != "VISTA_KILL_AT"}
+    return {**env, "WANDB_MODE": "offline", **({"VISTA_KILL_AT": kill_at} if kill_at else {})}
+
+
 def run(tmp_path, artifacts, *extra, kill_at: str | None = None):
-    """vista-run of Stages 0-2 (24 steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT, where the run
-    kills itself (checkpointing.kill_point)."""
-    env = {**os.environ, "WANDB_MODE": "offline"}
-    env.pop("VISTA_KILL_AT", None)
-    if kill_at:
-        env["VISTA_KILL_AT"] = kill_at
+    """vista-run of Stages 0-2 (24 steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT."""
     return subprocess.Popen(
         [
             str(BIN / "vista-run"),
@@ -114,7 +116,7 @@ def run(tmp_path, artifacts, *extra, kill_at: str | None = None):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
+        env=kill_env(kill_at),
         # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
         # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
@@ -199,10 +201,6 @@ KILLS = {
 
 
 def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: str | None = None):
-    env = {**os.environ, "WANDB_MODE": "offline"}
-    env.pop("VISTA_KILL_AT", None)
-    if kill_at:
-        env["VISTA_KILL_AT"] = f"sft@{kill_at}"
     return subprocess.run(
         [
             str(BIN / "vista-train"),
@@ -221,7 +219,7 @@ def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: st
         cwd=job.parent,
         capture_output=True,
         text=True,
-        env=env,
+        env=kill_env(f"sft@{kill_at}" if kill_at else None),
         timeout=1800,
     )
 

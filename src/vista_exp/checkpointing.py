@@ -30,6 +30,7 @@ import os
 import pickle
 import random
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -52,9 +53,13 @@ def checkpoint_path(out: str | os.PathLike) -> Path:
     return Path(out) / "checkpoints" / CHECKPOINT
 
 
+class UntrustedCheckpoint(VistaError):
+    """A checkpoint file this project did not write (or cannot read): refused, and left where it is."""
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict:
     """A stage checkpoint loaded without running any pickled code (torch.load(weights_only=True), tensors
-    memory-mapped from the file); a file that is not one StageCheckpoints wrote raises a VistaError naming it."""
+    memory-mapped from the file); a file that is not one StageCheckpoints wrote raises an UntrustedCheckpoint naming it."""
     path = Path(path)
     fix = (
         f"delete '{path}' (the stage then starts again from step 0), and check who can write to "
@@ -65,13 +70,15 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     except pickle.UnpicklingError as err:  # weights_only refused it: a callable (what a payload needs) or not a pickle
         found = re.search(r"unsupported GLOBAL (\S+)", str(err), re.IGNORECASE)
         what = f"its pickle would call {found.group(1)}" if found else "it is not a pickle of tensors and plain containers"
-        raise VistaError(
+        raise UntrustedCheckpoint(
             f"'{path}' is not a checkpoint this project wrote: {what}; it was not loaded, and nothing in it ran", fix
         ) from None
     except (OSError, RuntimeError, EOFError, ValueError) as err:
-        raise VistaError(f"'{path}' is not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:200]})", fix) from None
+        raise UntrustedCheckpoint(
+            f"'{path}' is not a readable checkpoint ({type(err).__name__}: {str(err).splitlines()[0][:200]})", fix
+        ) from None
     if not isinstance(checkpoint, dict) or any(k not in checkpoint for k in OWN_KEYS):
-        raise VistaError(f"'{path}' is not a checkpoint this project wrote (it lacks {', '.join(OWN_KEYS)})", fix)
+        raise UntrustedCheckpoint(f"'{path}' is not a checkpoint this project wrote (it lacks {', '.join(OWN_KEYS)})", fix)
     return checkpoint
 
 
@@ -114,8 +121,6 @@ def kill_point(stage: str) -> tuple[int, str] | None:
 
 
 def kill_self() -> None:
-    import signal
-
     sys.stdout.flush()
     sys.stderr.flush()
     os.kill(os.getpid(), signal.SIGKILL)

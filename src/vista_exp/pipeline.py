@@ -28,7 +28,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.checkpointing import checkpoint_path, load_checkpoint
+from vista_exp.checkpointing import UntrustedCheckpoint, checkpoint_path
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
 from vista_exp.errors import VistaError
@@ -159,12 +159,12 @@ def ensure_stage(
         L.seed_everything(cfg.seed, workers=True, verbose=False)
         staging = staging_folder(folder)
         resuming = checkpoint_path(staging).exists()
-        if resuming:  # checked here, outside the clean-up below: a refused checkpoint stays for its owner to inspect
-            load_checkpoint(checkpoint_path(staging))
         print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {folder}")
         staging.mkdir(parents=True, exist_ok=True)
         try:
             summary = train_stage(cfg, cfg[key], staging, parent=parent_policy)
+        except UntrustedCheckpoint:  # not ours: it stays, with its folder, for its owner to inspect
+            raise
         except VistaError:  # bad input, a diverged run: nothing there is worth resuming
             remove_path(staging)
             raise
