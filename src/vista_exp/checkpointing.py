@@ -11,11 +11,13 @@ The data position needs nothing stored: the batch sampler starts each iteration 
 passes (data/batching.py), and each sample's draws are seeded by its own key. So on the CPU a resumed stage
 ends with the weights an uninterrupted run ends with, bit for bit (tests/test_resume.py).
 
-Fault injection: VISTA_KILL_AT="<stage>@<step>[:saving]" makes the stage SIGKILL its own process once
-optimizer step <step> has ended (after that step's checkpoint, if one is due), or with `:saving` in the middle
-of that step's checkpoint write (half the temporary written, the rename not done). <stage> is the stage's name
-(sft, co_sft, track_dpo, distill) and `*` matches any. The resume tests place kills with it exactly where
-they mean to, rather than where a machine's speed lets a watcher's signal land.
+Fault injection: VISTA_KILL_AT="<stage>@<step>[:saving|:policy]" makes the stage signal its own process once
+optimizer step <step> has ended (after that step's checkpoint, if one is due); with `:saving` in the middle
+of that step's checkpoint write (half the temporary written, the rename not done); with `:policy` as the
+trained policy starts to be written. The signal is SIGKILL, or SIGTERM with VISTA_KILL_SIGNAL=TERM (a
+preemption, whose handlers run). <stage> is the stage's name (sft, co_sft, track_dpo, distill) and `*`
+matches any. The resume tests place kills with it exactly where they mean to, rather than where a machine's
+speed lets a watcher's signal land.
 
 A checkpoint is only ever loaded with torch.load(weights_only=True), which refuses any pickled callable
 instead of running it: an artifact folder may be shared, and a `last.ckpt` planted in a stage's staging
@@ -42,7 +44,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from vista_exp.errors import VistaError
+from vista_exp.errors import VistaError, full_disk_error
 
 CHECKPOINT = "last.ckpt"
 # what every checkpoint StageCheckpoints writes holds at its top level
@@ -104,8 +106,11 @@ def set_rng_states(states: dict) -> None:
         torch.cuda.set_rng_state_all(states["cuda"])
 
 
+KILL_POINTS = ("after", "saving", "policy")  # after the step (and its checkpoint); mid-checkpoint; as the policy is written
+
+
 def kill_point(stage: str) -> tuple[int, str] | None:
-    """(step, "after" | "saving") where VISTA_KILL_AT asks this stage to kill itself, or None."""
+    """(step, point) where VISTA_KILL_AT=<stage>@<step>[:saving|:policy] asks this stage to signal itself, or None."""
     spec = os.environ.get("VISTA_KILL_AT")
     if not spec:
         return None
@@ -113,17 +118,29 @@ def kill_point(stage: str) -> tuple[int, str] | None:
         name, rest = spec.split("@")
         step, _, point = rest.partition(":")
         point = point or "after"
-        if point not in ("after", "saving"):
+        if point not in KILL_POINTS:
             raise ValueError(point)
+        kill_signal()
         return (int(step), point) if name in (stage, "*") else None
     except ValueError:
-        raise VistaError(f"VISTA_KILL_AT={spec!r} is not <stage>@<step>[:saving]", "unset it, or e.g. VISTA_KILL_AT=sft@5") from None
+        raise VistaError(
+            f"VISTA_KILL_AT={spec!r} / VISTA_KILL_SIGNAL={os.environ.get('VISTA_KILL_SIGNAL')!r} is not <stage>@<step>[:saving|:policy] / KILL|TERM",
+            "unset them, or e.g. VISTA_KILL_AT=sft@5 VISTA_KILL_SIGNAL=TERM",
+        ) from None
+
+
+def kill_signal() -> signal.Signals:
+    """VISTA_KILL_SIGNAL: KILL (the default: no handler runs) or TERM (a preemption: the handlers run)."""
+    name = os.environ.get("VISTA_KILL_SIGNAL", "KILL")
+    if name not in ("KILL", "TERM"):
+        raise ValueError(name)
+    return signal.Signals[f"SIG{name}"]
 
 
 def kill_self() -> None:
     sys.stdout.flush()
     sys.stderr.flush()
-    os.kill(os.getpid(), signal.SIGKILL)
+    os.kill(os.getpid(), kill_signal())
 
 
 class StageCheckpoints(L.Callback):
@@ -141,6 +158,7 @@ class StageCheckpoints(L.Callback):
         self.saved_step = -1
         self.resumed_step: int | None = None  # the step training resumed from (None: from the start)
         self.earlier_seconds = 0.0  # training time of the runs before this one, up to the checkpoint resumed from
+        self.earlier_metrics: dict[str, float] = {}  # the logged metrics at the checkpoint resumed from
         self._started: float | None = None
         self._rng: dict | None = None
 
@@ -159,10 +177,15 @@ class StageCheckpoints(L.Callback):
         if (batch_idx + 1) % self.accumulation:  # mid-accumulation: the step is not complete
             return
         step = trainer.global_step
-        due = self.every is not None and step % self.every == 0
-        if (due or trainer.received_sigterm) and step != self.saved_step and step < trainer.max_steps:
+        preempted = self.kill_at == (step, "after") and kill_signal() == signal.SIGTERM
+        if preempted:  # a SIGTERM during this step: what it leaves is the stop checkpoint below
+            kill_self()
+        # the last step is checkpointed too: a stage stopped while its policy is written then resumes with
+        # nothing left to train, and only writes the policy
+        due = self.every is not None and (step % self.every == 0 or step >= trainer.max_steps)
+        if (due or trainer.received_sigterm) and step != self.saved_step:
             self.save(trainer)
-        if self.kill_at == (step, "after"):
+        if self.kill_at == (step, "after") and not preempted:
             kill_self()
 
     def save(self, trainer: L.Trainer) -> None:
@@ -170,7 +193,16 @@ class StageCheckpoints(L.Callback):
         if trainer.is_global_zero:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         trainer.strategy.barrier()
-        trainer.save_checkpoint(tmp)  # every rank takes part (FSDP gathers); rank 0 writes
+        try:
+            trainer.save_checkpoint(tmp)  # every rank takes part (FSDP gathers); rank 0 writes
+        except BaseException as err:
+            written = tmp.stat().st_size if tmp.exists() else 0
+            tmp.unlink(missing_ok=True)  # the last whole checkpoint stays the resume point
+            full = full_disk_error(err, self.path, written)
+            if full is not None:
+                full.keeps_output = self.saved_step >= 0  # the last checkpoint is the way back
+                raise full from None
+            raise
         if self.kill_at == (trainer.global_step, "saving"):
             os.truncate(tmp, tmp.stat().st_size // 2)
             kill_self()
@@ -179,11 +211,19 @@ class StageCheckpoints(L.Callback):
         trainer.strategy.barrier()
         self.saved_step = trainer.global_step
 
+    def saved(self) -> str:
+        """What a stopped stage leaves to resume from, for its last message."""
+        if self.saved_step < 0:
+            return "nothing was saved: a re-run starts the stage from step 0"
+        return f"checkpoint {self.path} holds step {self.saved_step}"
+
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         trainable = {name for name, p in pl_module.named_parameters() if p.requires_grad}
         checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if k in trainable}
         checkpoint["rng_states"] = rng_states()
         checkpoint["train_seconds"] = self.seconds()
+        # a stage resumed at its last step trains nothing, so logs nothing: its summary reports these instead
+        checkpoint["stage_metrics"] = {k: float(v) for k, v in trainer.callback_metrics.items()}
 
     def seconds(self) -> float:
         """Training time up to now, summed over the runs that reached this point (a resumed stage's whole cost)."""
@@ -193,6 +233,7 @@ class StageCheckpoints(L.Callback):
         self._rng = checkpoint.get("rng_states")
         self.resumed_step = int(checkpoint["global_step"])
         self.earlier_seconds = float(checkpoint.get("train_seconds", 0.0))
+        self.earlier_metrics = dict(checkpoint.get("stage_metrics", {}))
 
     def on_train_start(self, trainer, pl_module) -> None:
         self._started = time.perf_counter()

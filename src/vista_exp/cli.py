@@ -10,7 +10,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from vista_exp.errors import VistaError, exit_with
+from vista_exp.errors import VistaError, exit_with, full_disk_error
 
 CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
@@ -24,15 +24,19 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
     from vista_exp.outputs import discard_job_output
     from vista_exp.validate import validate
 
+    def give_up(err: VistaError) -> None:
+        # ranks > 0 share rank 0's job folder: only rank 0 tidies it
+        if rank_from_env() == 0 and not getattr(err, "keeps_output", False):
+            discard_job_output()
+        exit_with(err)
+
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
     def main(cfg: DictConfig) -> None:
         try:
             validate(cfg, command)
             run(cfg)
         except VistaError as err:
-            if rank_from_env() == 0:  # ranks > 0 share rank 0's job folder: only rank 0 tidies it
-                discard_job_output()
-            exit_with(err)
+            give_up(err)
         except KeyboardInterrupt as err:  # Ctrl-C (or SIGTERM in an evaluation): no traceback; finished work stays
             from vista_exp.workers import SIGTERM_EXIT, Terminated
 
@@ -44,6 +48,9 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             )
             sys.exit(SIGTERM_EXIT if stopped else 130)
         except Exception as err:
+            full = full_disk_error(err)  # a writer that ran out of space: one message, like a user error
+            if full is not None:
+                give_up(full)
             # Hydra's multirun keeps a failed job's error until the whole sweep has run: say so now
             from hydra.core.hydra_config import HydraConfig
             from hydra.types import RunMode

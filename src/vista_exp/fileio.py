@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import shutil
@@ -35,9 +36,80 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
         if is_dir and final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
-    except BaseException:
+    except BaseException as err:
+        written = tree_size(tmp)
         remove_path(tmp)
+        from vista_exp.errors import VistaError, full_disk_error
+
+        full = None if isinstance(err, VistaError) else full_disk_error(err, final, written)
+        if full is not None:
+            raise full from None
         raise
+
+
+def tree_size(path: Path) -> int:
+    """Bytes in a file, or in all files under a folder (0 when it is gone)."""
+    try:
+        if not path.is_dir():
+            return path.stat().st_size
+        return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    except OSError:
+        return 0
+
+
+class FailLateFile(io.RawIOBase):
+    """A file for writers in native code (h5py/HDF5) that cannot survive a failed write: a write that fails
+    (a full disk, the file-size limit) is recorded and reported as done, so the writer finishes in a sound state,
+    and `close` raises the first error. HDF5 left to meet the error itself ends in a segmentation fault when it
+    closes the file. The bytes after the failure are lost, which is fine: the caller removes the file."""
+
+    def __init__(self, path: str | os.PathLike):
+        super().__init__()
+        self._file = open(path, "w+b", buffering=0)  # closed by close()
+        self.error: OSError | None = None
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        if self.error is None:
+            try:
+                done = 0
+                while done < len(view):
+                    done += self._file.write(view[done:])
+            except OSError as err:
+                self.error = err
+        return len(view)
+
+    def readinto(self, buffer) -> int:
+        return self._file.readinto(buffer)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._file.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def truncate(self, size: int | None = None) -> int:
+        try:
+            return self._file.truncate(size)
+        except OSError as err:
+            self.error = self.error or err
+            return self.tell() if size is None else size
+
+    def close(self) -> None:
+        if not self.closed:
+            self._file.close()
+            super().close()
+            if self.error is not None:
+                raise self.error
 
 
 def current_umask() -> int:
@@ -113,14 +185,17 @@ def read_jsonl(path: str | os.PathLike) -> list[dict]:
     path = Path(path)
     if not path.exists():
         return []
-    rows, lines = [], path.read_text().splitlines()
+    rows, lines = [], path.read_bytes().splitlines()
     for n, line in enumerate(lines):
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
+        try:  # line by line: a kill mid-write may cut a multi-byte character in the last line only
+            rows.append(json.loads(line.decode("utf-8")))
+        except (UnicodeDecodeError, json.JSONDecodeError):
             if n == len(lines) - 1:
                 break
-            raise VistaError(f"line {n + 1} of '{path}' is not JSON", "remove the damaged file to evaluate afresh") from None
+            raise VistaError(
+                f"line {n + 1} of '{path}' is not JSON text (the log is damaged or is another file)",
+                f"move it away (mv '{path}' '{path}.bad') and run again: its units are played afresh",
+            ) from None
     return rows
 
 
@@ -134,7 +209,21 @@ def append_jsonl(path: str | os.PathLike, row: dict) -> None:
     """Append one row, flushed and fsynced before the caller counts on it (a kill loses at most this line)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    line = (json.dumps(row) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    at = os.lseek(fd, 0, os.SEEK_END)
+    try:
+        done = 0
+        while done < len(line):
+            done += os.write(fd, line[done:])
+        os.fsync(fd)
+    except OSError as err:
+        os.ftruncate(fd, at)  # the log keeps whole rows only: no cut line for the next reader
+        from vista_exp.errors import full_disk_error
+
+        full = full_disk_error(err, path)
+        if full is not None:
+            raise full from None
+        raise
+    finally:
+        os.close(fd)

@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.checkpointing import UntrustedCheckpoint, checkpoint_path
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
-from vista_exp.errors import VistaError
+from vista_exp.errors import DiskFull, VistaError
 from vista_exp.fileio import read_json, remove_path, write_json
 from vista_exp.locks import shared_lock
 from vista_exp.train import (
@@ -164,6 +164,8 @@ def ensure_stage(
         try:
             summary = train_stage(cfg, cfg[key], staging, parent=parent_policy)
         except UntrustedCheckpoint:  # not ours: it stays, with its folder, for its owner to inspect
+            raise
+        except DiskFull:  # the last whole checkpoint is the resume point once space is freed
             raise
         except VistaError:  # bad input, a diverged run: nothing there is worth resuming
             remove_path(staging)

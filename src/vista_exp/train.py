@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 import lightning as L
 import torch
@@ -373,12 +374,8 @@ def train_stage(
     into out/checkpoints/ (checkpoints_in/ where given: the folder rank 0 trains in) and resumes from there."""
     from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-    from vista_exp.checkpointing import (
-        StageCheckpoints,
-        quiet_resume_warning,
-        requeue_if_slurm,
-    )
-    from vista_exp.workers import SIGTERM_EXIT
+    from vista_exp.checkpointing import StageCheckpoints, quiet_resume_warning
+    from vista_exp.workers import Terminated, sigterm_interrupts
 
     vla, dm, module = setup_stage(cfg, stage, parent)
     check_memory(cfg, stage, vla, dm)
@@ -394,16 +391,8 @@ def train_stage(
         # weights_only: Lightning's own load runs no pickled code either (checkpointing.load_checkpoint)
         trainer.fit(module, dm, ckpt_path=resume, weights_only=True)
     except SIGTERMException:
-        where = checkpoints.path
-        requeued = trainer.is_global_zero and requeue_if_slurm()
-        print(
-            f"{stage.name}: stopped by SIGTERM at step {trainer.global_step}; checkpoint {where} "
-            f"(step {checkpoints.saved_step}). {'Requeued: the job resumes from it.' if requeued else 'Run the same command again to resume.'}",
-            file=sys.stderr,
-        )
-        raise SystemExit(SIGTERM_EXIT) from None
+        stopped_by_sigterm(trainer, stage, checkpoints, f"at step {trainer.global_step}")
     seconds = time.perf_counter() - start
-    lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
     summary = {
         "stage": stage.name,
         "policy": str(out / "policy"),
@@ -414,10 +403,42 @@ def train_stage(
         "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
         "train_seconds_this_run": round(seconds, 2),
         "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
-        "metrics": {k: float(v) for k, v in trainer.callback_metrics.items()},
+        "metrics": {**checkpoints.earlier_metrics, **{k: float(v) for k, v in trainer.callback_metrics.items()}},
     }
     if hasattr(dm.train_set, "empty_frames"):
         summary["frames_without_tracks"] = int(dm.train_set.empty_frames)
+    # Lightning's SIGTERM handler ends with fit: from here a SIGTERM unwinds (the half-written policy goes) and
+    # the stage stops with the last step's checkpoint, from which a re-run only writes the policy
+    try:
+        with sigterm_interrupts():
+            save_stage(cfg, stage, out, trainer, module, vla, dm, parent, checkpoints, summary)
+    except Terminated:
+        stopped_by_sigterm(trainer, stage, checkpoints, f"after step {trainer.global_step}, while writing the policy")
+    return summary
+
+
+def stopped_by_sigterm(trainer: L.Trainer, stage: DictConfig, checkpoints, when: str) -> NoReturn:
+    """The stage's last words after a SIGTERM: where it stopped and what a re-run resumes from; exit 143."""
+    from vista_exp.checkpointing import requeue_if_slurm
+    from vista_exp.workers import SIGTERM_EXIT
+
+    requeued = trainer.is_global_zero and checkpoints.saved_step >= 0 and requeue_if_slurm()
+    print(
+        f"{stage.name}: stopped by SIGTERM {when}; {checkpoints.saved()}. "
+        f"{'Requeued: the job resumes from it.' if requeued else 'Run the same command again to resume.'}",
+        file=sys.stderr,
+        flush=True,
+    )
+    raise SystemExit(SIGTERM_EXIT) from None
+
+
+def save_stage(cfg, stage, out: Path, trainer, module, vla, dm, parent, checkpoints, summary: dict) -> None:
+    """Rank 0 writes the trained policy and the summary, then drops the stage's resume point."""
+    from vista_exp.checkpointing import kill_self
+
+    if checkpoints.kill_at == (trainer.global_step, "policy"):
+        kill_self()
+    lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
     with full_weights(trainer, module):
         if trainer.is_global_zero:
             check_finite(vla, stage)
@@ -433,7 +454,6 @@ def train_stage(
             )
             write_json(out / "train_summary.json", summary)
             remove_path(checkpoints.path.parent)  # the stage is done: its resume point is not needed
-    return summary
 
 
 def run(cfg: DictConfig) -> dict:

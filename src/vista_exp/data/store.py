@@ -24,7 +24,7 @@ import numpy as np
 
 from vista_exp.actions.normalizer import ActionStats
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.fileio import FailLateFile, atomic_path, read_json, write_json
 
 FORMAT = "vista-episodes"
 VERSION = 1
@@ -340,30 +340,29 @@ def write_shard(root: str | os.PathLike, shard: str, episodes: Iterator[Episode]
     meta = read_json(root / "meta.json")
     action_dim, cameras = int(meta["action_dim"]), list(meta["cameras"])
     final = root / f"{shard}{SHARD_SUFFIX}"
-    with atomic_path(final) as tmp:
-        with h5py.File(tmp, "w") as f:
-            data = f.create_group("data")
-            data.attrs["action_dim"] = action_dim
-            n = 0
-            for i, ep in enumerate(episodes):
-                validate_episode(ep, action_dim, cameras)
-                g = data.create_group(f"demo_{i}")
-                g.create_dataset("actions", data=np.asarray(ep.actions, dtype=np.float32))
-                obs = g.create_group("obs")
-                for cam in cameras:
-                    img = ep.images[cam]
-                    obs.create_dataset(cam, data=img, chunks=(1, *img.shape[1:]), compression=compression)
-                if ep.extra:
-                    ex = g.create_group("extra")
-                    for k, v in ep.extra.items():
-                        v = np.asarray(v)
-                        chunks = (1, *v.shape[1:]) if v.ndim >= 3 else None  # per-frame maps: one frame per chunk
-                        ex.create_dataset(k, data=v, chunks=chunks, compression=compression if chunks else None)
-                g.attrs.update(
-                    language=ep.language, task=ep.task, success=bool(ep.success), source=ep.source, seed=int(ep.seed), num_samples=len(ep)
-                )
-                n += 1
-            data.attrs["total"] = n
+    with atomic_path(final) as tmp, FailLateFile(tmp) as file, h5py.File(file, "w") as f:
+        data = f.create_group("data")
+        data.attrs["action_dim"] = action_dim
+        n = 0
+        for i, ep in enumerate(episodes):
+            validate_episode(ep, action_dim, cameras)
+            g = data.create_group(f"demo_{i}")
+            g.create_dataset("actions", data=np.asarray(ep.actions, dtype=np.float32))
+            obs = g.create_group("obs")
+            for cam in cameras:
+                img = ep.images[cam]
+                obs.create_dataset(cam, data=img, chunks=(1, *img.shape[1:]), compression=compression)
+            if ep.extra:
+                ex = g.create_group("extra")
+                for k, v in ep.extra.items():
+                    v = np.asarray(v)
+                    chunks = (1, *v.shape[1:]) if v.ndim >= 3 else None  # per-frame maps: one frame per chunk
+                    ex.create_dataset(k, data=v, chunks=chunks, compression=compression if chunks else None)
+            g.attrs.update(
+                language=ep.language, task=ep.task, success=bool(ep.success), source=ep.source, seed=int(ep.seed), num_samples=len(ep)
+            )
+            n += 1
+        data.attrs["total"] = n
     return final
 
 
