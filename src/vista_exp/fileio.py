@@ -227,3 +227,22 @@ def append_jsonl(path: str | os.PathLike, row: dict) -> None:
         raise
     finally:
         os.close(fd)
+
+
+@contextlib.contextmanager
+def open_safetensors(path: str | os.PathLike, fix: str) -> Iterator[Any]:
+    """safetensors' safe_open on the CPU; a missing, truncated or foreign file is a VistaError naming it (every
+    safetensors read goes through here)."""
+    from safetensors import SafetensorError, safe_open
+
+    from vista_exp.errors import VistaError
+
+    path = Path(path)
+    if not path.is_file():
+        raise VistaError(f"'{path}' is missing", fix)
+    try:
+        handle = safe_open(str(path), "pt", device="cpu")
+    except (SafetensorError, OSError, ValueError) as err:
+        raise VistaError(f"'{path}' is not a readable safetensors file (truncated or damaged? {err})", fix) from None
+    with handle as f:
+        yield f

@@ -9,6 +9,9 @@ Hydra creates a job's output folder before the task runs, so the snapshot of tha
 Hydra callback (`OutputGuard`, in every command's `hydra.callbacks`) at run or multirun start, before
 Hydra's mkdir. The callback travels to the job (it is part of the pickled Hydra context under launchers
 that run jobs elsewhere) and hands the snapshot over in `on_job_start`.
+
+A folder a command writes into and resumes (a store, a track store, an import's `.OUT.partial`) is claimed
+by its meta.json (`claim_folder`): a folder without it is the user's, and is refused, never filled.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from vista_exp.fileio import remove_path
+from vista_exp.errors import VistaError
+from vista_exp.fileio import atomic_path, remove_path, write_json
 
 DEPTH = 2  # levels of an existing folder recorded: a sweep folder's job folders and their entries
 
@@ -139,3 +143,23 @@ def discard_job_output() -> list[Path]:
             removed.append(snapshot.root)
             snapshot.remove_new_ancestors(snapshot.root.parent)
     return removed
+
+
+def not_ours(root: Path, what: str) -> VistaError:
+    return VistaError(
+        f"'{root}' holds files but not the meta.json this project writes into {what}: it is someone else's folder",
+        f"name a new or empty folder; '{root}' is left as it is",
+    )
+
+
+def claim_folder(root: Path, meta: dict, what: str) -> None:
+    """Make `root` ours by writing its meta.json (the marker every writer of ours checks on a re-run). A folder
+    that does not exist appears with its marker in place (built beside it, then renamed), so a folder of that
+    name without the marker is never ours; an empty folder the user made is used; one with files is refused."""
+    if root.exists():
+        if not root.is_dir() or any(root.iterdir()):
+            raise not_ours(root, what)
+        write_json(root / "meta.json", meta)
+        return
+    with atomic_path(root, is_dir=True) as tmp:
+        write_json(tmp / "meta.json", meta)

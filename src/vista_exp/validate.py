@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -258,7 +259,30 @@ def validate(cfg: DictConfig, command: str) -> None:
         _check_eval(cfg, problems)
     if command in ("train", "run", "demos", "annotate") and not problems.items:
         _check_tasks(cfg, problems)
+    _check_paths(cfg, command, problems)
     problems.raise_if_any(f"vista-{command}")
+
+
+def _check_paths(cfg: DictConfig, command: str, problems: Problems) -> None:
+    """The folders a command reads, by their file names (snapshots.py): a released snapshot (model.path), the
+    policy to evaluate (policy=). Checked here, so a wrong path is met before any model or simulator is built."""
+    from vista_exp.snapshots import policy_problems, snapshot_problems
+
+    model = cfg.get("model")
+    if command in ("train", "run") and isinstance(model, DictConfig) and model.get("name") == "prismatic":
+        if model.get("path") is None:  # random weights need the sizes (model=prismatic_tiny, openvla_7b_random)
+            if "vision" not in model:
+                problems.add("model.path=None must be the local folder of a released snapshot (e.g. openvla/openvla-7b)")
+        else:
+            problems.items += [
+                f"model.path: {p} (download the whole snapshot, e.g. openvla/openvla-7b, and point model.path at its folder)"
+                for p in snapshot_problems(Path(str(model.path)), to_act=False)
+            ]
+    if command == "eval" and OmegaConf.select(cfg, "policy", default=None) not in (None, "???"):
+        problems.items += [
+            f"policy: {p} (policy= takes a training job's policy/ folder or a released snapshot folder)"
+            for p in policy_problems(Path(str(cfg.policy)))
+        ]
 
 
 def _check_not_vista_train_keys(problems: Problems) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from vista_exp.actions.normalizer import ActionStats
 from vista_exp.errors import VistaError
 from vista_exp.fileio import FailLateFile, atomic_path, read_json, write_json
+from vista_exp.outputs import claim_folder, not_ours
 
 FORMAT = "vista-episodes"
 VERSION = 1
@@ -312,6 +313,8 @@ def create_store(root: str | os.PathLike, action_dim: int, cameras: list[str], *
     want = {"format": FORMAT, "version": VERSION, "action_dim": int(action_dim), "cameras": list(cameras), **meta}
     if meta_path.exists():
         have = read_json(meta_path)
+        if not isinstance(have, dict) or have.get("format") != FORMAT:
+            raise not_ours(root, "an episode store")
         if have.get("action_dim") != want["action_dim"] or have.get("cameras") != want["cameras"]:
             raise VistaError(
                 f"the store at '{root}' declares action_dim={have.get('action_dim')} cameras={have.get('cameras')}, "
@@ -319,8 +322,7 @@ def create_store(root: str | os.PathLike, action_dim: int, cameras: list[str], *
                 "write into a new folder, or match the existing declaration",
             )
         return root
-    root.mkdir(parents=True, exist_ok=True)
-    write_json(meta_path, want)
+    claim_folder(root, want, "an episode store")
     return root
 
 

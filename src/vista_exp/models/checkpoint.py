@@ -21,13 +21,12 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from safetensors import safe_open
 from safetensors.torch import save_file
 from torch import nn
 from transformers import LlamaConfig
 
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json
 from vista_exp.models.prismatic import build_llava
 from vista_exp.models.vit import TIMM_TOWERS, ViTSpec
 
@@ -39,6 +38,7 @@ PREFIXES = (
     ("language_model.lm_head.", "lm_head."),
 )
 INDEX = "model.safetensors.index.json"
+DOWNLOAD_AGAIN = "download that file of the snapshot again (a cut download leaves it short)"
 STATISTICS = "dataset_statistics.json"
 ARCH = "no-align+fused-gelu-mlp"
 
@@ -126,7 +126,7 @@ def shard_files(path: Path) -> dict[str, list[str]]:
         return files
     single = path / "model.safetensors"
     if single.exists():
-        with safe_open(str(single), "pt") as f:
+        with open_safetensors(single, DOWNLOAD_AGAIN) as f:
             return {single.name: list(f.keys())}
     raise VistaError(
         f"'{path}' has no safetensors weights (no {INDEX}, no model.safetensors)",
@@ -152,7 +152,7 @@ def load_released(
     params = dict(model.named_parameters())
     filled, unexpected = set(), []
     for file, names in sorted(files.items()):
-        with safe_open(str(path / file), "pt", device="cpu") as f:
+        with open_safetensors(path / file, DOWNLOAD_AGAIN) as f:
             for name in names:
                 ours = to_ours(name)
                 if ours not in params:

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from vista_exp.actions import Normalizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, read_json, write_json
+from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json
 from vista_exp.models.backbones import build_backbone
 from vista_exp.models.lora import apply_lora, merge_adapter
 from vista_exp.models.text_tokenizer import WordTokenizer
@@ -218,15 +218,9 @@ def parent_folder(path: Path, meta: dict) -> Path | None:
 
 def read_weights(file: Path) -> dict[str, torch.Tensor]:
     """A policy's model.safetensors; missing, truncated or not safetensors is a VistaError naming it."""
-    from safetensors import SafetensorError
-
     fix = "the policy folder is damaged: train it again (vista-run retrains a stage whose artifact folder you delete)"
-    if not file.exists():
-        raise VistaError(f"the policy's weights '{file}' are missing", fix)
-    try:
-        return load_file(str(file))
-    except (SafetensorError, OSError, ValueError) as err:
-        raise VistaError(f"'{file}' is not a readable safetensors file (truncated? {err})", fix) from None
+    with open_safetensors(file, fix) as f:
+        return {name: f.get_tensor(name) for name in f.keys()}  # safe_open is not a mapping
 
 
 def load_policy(

@@ -24,7 +24,7 @@ from vista_exp.data.store import EpisodeStore
 from vista_exp.envs.oracle import KEYS as ORACLE_KEYS
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, read_json, write_json
-from vista_exp.outputs import Snapshot
+from vista_exp.outputs import Snapshot, claim_folder, not_ours
 from vista_exp.tracking.backends import make_tracker
 from vista_exp.tracking.filters import active_track_mask
 from vista_exp.tracking.overlay import draw_tracks
@@ -175,6 +175,8 @@ def open_output(root: Path, record: dict) -> None:
     meta = root / "meta.json"
     if meta.exists():
         have = read_json(meta)
+        if not isinstance(have, dict) or have.get("format") != record.get("format"):
+            raise not_ours(root, "a track store")
         changed = [k for k in ("tracker", "settings", "camera") if have.get(k) != record[k]]
         if changed:
             raise VistaError(
@@ -182,7 +184,7 @@ def open_output(root: Path, record: dict) -> None:
                 "choose another tracks.path, or delete that folder to annotate from scratch",
             )
         return
-    write_json(meta, record)
+    claim_folder(root, record, "a track store")
 
 
 def write_histogram(path: Path, counts: np.ndarray, n: int) -> None:

@@ -136,6 +136,11 @@ def import_calvin(
         raise VistaError(f"'{folder / ANNOTATIONS}' annotates no windows", "import a split with language annotations")
     source = {"path": str(folder.resolve()), "split": split, "windows": len(windows), "max_frames": int(max_frames), "wrist": bool(wrist)}
     partial = out.parent / f".{out.name}.partial"
+    if partial.exists() and not (partial / "meta.json").exists():  # ours always appears with its meta.json
+        raise VistaError(
+            f"'{partial}' exists but is not a cut-off import of this command (it has no meta.json): it is someone else's folder",
+            f"move it away, or import into another folder than '{out}'; '{partial}' is left as it is",
+        )
     if (partial / "meta.json").exists() and read_json(partial / "meta.json").get("calvin") != source:
         raise VistaError(
             f"'{partial}' holds a cut-off import of another CALVIN source or settings",
