@@ -10,7 +10,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from vista_exp.errors import VistaError, exit_with, full_disk_error
+from vista_exp.errors import VistaError, environment_error, exit_with
 
 CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
@@ -48,9 +48,9 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             )
             sys.exit(SIGTERM_EXIT if stopped else 130)
         except Exception as err:
-            full = full_disk_error(err)  # a writer that ran out of space: one message, like a user error
-            if full is not None:
-                give_up(full)
+            machine = environment_error(err)  # a full disk, a read-only folder: one message, like a user error
+            if machine is not None:
+                give_up(machine)
             # Hydra's multirun keeps a failed job's error until the whole sweep has run: say so now
             from hydra.core.hydra_config import HydraConfig
             from hydra.types import RunMode

@@ -96,6 +96,29 @@ def full_disk_error(err: BaseException, path: str | os.PathLike | None = None, w
     return DiskFull(f"{FULL[code]} {where}{got}{free}", f"free {need} on that filesystem (or write to a larger disk) and {again}")
 
 
+# a folder the command may not write: the filesystem's answer, and what to do
+REFUSED = {
+    errno.EROFS: ("is on a read-only filesystem", "write to a folder on a writable filesystem"),
+    errno.EACCES: ("may not be written by this user (permission denied)", "write to a folder you own, or ask its owner for write access"),
+    errno.EPERM: ("may not be written by this user (operation not permitted)", "write to a folder you own"),
+}
+
+
+def unwritable_error(err: BaseException) -> VistaError | None:
+    """One message for a write the filesystem refused (read-only, no permission), else None."""
+    refused = next((e for e in _chain(err) if isinstance(e, OSError) and e.errno in REFUSED and e.filename), None)
+    if refused is None:
+        return None
+    what, fix = REFUSED[refused.errno]
+    return VistaError(f"'{refused.filename}' {what}", f"{fix}; nothing else was changed")
+
+
+def environment_error(err: BaseException) -> VistaError | None:
+    """The user-facing message for a failure of the machine rather than of the code (a full disk, a folder that
+    cannot be written), or None."""
+    return full_disk_error(err) or unwritable_error(err)
+
+
 def human_bytes(n: float) -> str:
     """1536 -> '1.5 KiB'."""
     for unit in ("bytes", "KiB", "MiB", "GiB"):
@@ -116,10 +139,10 @@ def exit_on_user_error(fn: F) -> F:
         except VistaError as err:
             exit_with(err)
         except Exception as err:
-            full = full_disk_error(err)
-            if full is None:
+            machine = environment_error(err)
+            if machine is None:
                 raise
-            exit_with(full)
+            exit_with(machine)
 
     return wrapper  # type: ignore[return-value]
 

@@ -21,13 +21,22 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
     On any exception the temporary is removed and `final` is left as it was.
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    if is_dir:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    else:
-        fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
-        os.close(fd)
-        tmp = Path(name)
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if is_dir:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+        else:
+            fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
+            os.close(fd)
+            tmp = Path(name)
+    except OSError as err:  # a read-only or foreign folder: name what was to be written, not the temporary
+        from vista_exp.errors import REFUSED, VistaError
+
+        if err.errno not in REFUSED:
+            raise
+        what, fix = REFUSED[err.errno]
+        folder = next((f for f in (final.parent, *final.parent.parents) if f.exists()), final.parent)
+        raise VistaError(f"'{final}' cannot be written: its folder '{folder}' {what}", fix) from None
     # mkdtemp/mkstemp create 0700/0600 whatever the umask: give the result the mode a plain mkdir/open would,
     # so colleagues sharing an artifact store can read it
     tmp.chmod((0o777 if is_dir else 0o666) & ~current_umask())

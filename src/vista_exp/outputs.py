@@ -95,6 +95,25 @@ class Snapshot:
             folder = folder.parent
 
 
+def require_writable(folder: str, key: str) -> str:
+    """`folder`, if this process can create or write it; else one message and exit 2, before Hydra's own mkdir
+    would end in its traceback (a read-only filesystem refuses even root)."""
+
+    from vista_exp.errors import exit_with
+
+    existing = Path(os.path.abspath(folder))
+    while not existing.exists():
+        existing = existing.parent
+    if not os.access(existing, os.W_OK):
+        exit_with(
+            VistaError(
+                f"{key}={folder}: '{existing}' cannot be written (a read-only filesystem, or no permission)",
+                f"set {key} to a writable folder",
+            )
+        )
+    return folder
+
+
 # The snapshot of the current Hydra job's output folder (set by OutputGuard.on_job_start).
 _current: tuple[Snapshot, str, bool] | None = None  # (snapshot, job folder relative to its root, multirun)
 
@@ -107,10 +126,10 @@ class OutputGuard(Callback):
         self.multirun = False
 
     def on_run_start(self, config: DictConfig, **kwargs) -> None:
-        self.snapshot, self.multirun = Snapshot.take(str(config.hydra.run.dir)), False
+        self.snapshot, self.multirun = Snapshot.take(require_writable(str(config.hydra.run.dir), "hydra.run.dir")), False
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
-        self.snapshot, self.multirun = Snapshot.take(str(config.hydra.sweep.dir)), True
+        self.snapshot, self.multirun = Snapshot.take(require_writable(str(config.hydra.sweep.dir), "hydra.sweep.dir")), True
 
     def on_job_start(self, config: DictConfig, **kwargs) -> None:
         global _current
