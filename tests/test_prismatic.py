@@ -280,7 +280,7 @@ def test_every_stage_trains_on_prismatic_tiny_from_a_snapshot(snapshot, store_pa
         assert [s["trained"] for s in pipeline["stages"]] == ([True, True, True] if head == "discrete" else [False, False, True])
 
 
-@pytest.mark.parametrize("case", ["absent", "no weights", "pickle", "architecture", "tokenizer size"])
+@pytest.mark.parametrize("case", ["absent", "no weights", "pickle", "architecture", "tokenizer size", "truncated shard"])
 def test_bad_snapshots_get_one_clear_message(snapshot, tmp_path, case):
     import shutil
 
@@ -295,6 +295,9 @@ def test_bad_snapshots_get_one_clear_message(snapshot, tmp_path, case):
             f.unlink()
         if case == "pickle":
             torch.save({}, folder / "pytorch_model.bin")
+    if case == "truncated shard":  # a cut download: the shard's header promises more than the file holds
+        shard = sorted(folder.glob("model-*.safetensors"))[-1]
+        shard.write_bytes(shard.read_bytes()[:5000])
     if case in ("architecture", "tokenizer size"):
         config = json.loads((folder / "config.json").read_text())
         if case == "architecture":
@@ -308,6 +311,7 @@ def test_bad_snapshots_get_one_clear_message(snapshot, tmp_path, case):
         "pickle": "pickle weights",
         "architecture": "not OpenVLA's fused DINOv2 \\+ SigLIP",
         "tokenizer size": "embedding only 64 rows",
+        "truncated shard": r"model-0000\d-of-0000\d.safetensors' is not a readable safetensors file",
     }[case]
     with pytest.raises(VistaError, match=needle):
         build_backbone(snapshot_cfg(folder).model, HFTokenizer.from_folder(snapshot))
