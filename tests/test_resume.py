@@ -196,7 +196,7 @@ KILLS = {
     "6:saving": "in the middle of a checkpoint write (resumes from step 4)",
     10: "at the checkpoint on an epoch's last step",
     11: "on the next epoch's first step (resumes at the boundary)",
-    12: "after the last step, before the policy is written",
+    12: "after the last step, before the policy is written (its checkpoint: nothing is retrained)",
 }
 
 
@@ -247,7 +247,7 @@ def test_kills_at_every_position_that_matters_resume_to_the_same_weights(tmp_pat
         killed = train_stage0(job, store_path, augment, workers, kill_at=str(position))
         assert killed.returncode == -signal.SIGKILL, f"{KILLS[position]}: {killed.stderr[-3000:]}"
     done = train_stage0(job, store_path, augment, workers)
-    assert done.returncode == 0 and "resumed at step 10" in done.stdout + done.stderr, done.stderr[-3000:]
+    assert done.returncode == 0 and "resumed at step 12" in done.stdout + done.stderr, done.stderr[-3000:]
     assert (job / "policy" / "model.safetensors").read_bytes() == stage0_reference[augment]
 
 

@@ -231,9 +231,11 @@ class StageCheckpoints(L.Callback):
 
     def on_load_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         self._rng = checkpoint.get("rng_states")
-        self.resumed_step = int(checkpoint["global_step"])
+        self.resumed_step = self.saved_step = int(checkpoint["global_step"])
         self.earlier_seconds = float(checkpoint.get("train_seconds", 0.0))
         self.earlier_metrics = dict(checkpoint.get("stage_metrics", {}))
+        # here, not at train start: a stage resumed at its last step trains nothing and never starts
+        print(f"resumed at step {self.resumed_step} from {self.path}")
 
     def on_train_start(self, trainer, pl_module) -> None:
         self._started = time.perf_counter()
@@ -241,8 +243,6 @@ class StageCheckpoints(L.Callback):
             return
         set_rng_states(self._rng)  # the data position needs nothing: the sampler reads the restored global step
         self._rng = None
-        self.saved_step = trainer.global_step
-        print(f"resumed at step {trainer.global_step} from {self.path}")
 
 
 def quiet_resume_warning() -> None:
