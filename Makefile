@@ -75,8 +75,8 @@ libero-table: $(STAMP) ## the paper's LIBERO table: demonstrations of the four s
 bench: $(STAMP) ## run every script in benchmarks/ and write benchmarks/results.md
 	$(BIN)/python benchmarks/run_all.py
 
-faults: $(STAMP) ## the fault suite: seeded SIGKILL/SIGTERM trials and the bad-input catalogue (section in benchmarks/results.md)
-	$(BIN)/python benchmarks/run_all.py faults
+faults: $(STAMP) ## the fault suite: seeded SIGKILL/SIGTERM trials, and every bad input (validation, planted checkpoint, hostile inputs), as tables in benchmarks/results.md
+	$(BIN)/python benchmarks/run_all.py faults bad_inputs
 
 mutants: $(STAMP) ## the mutation check: deliberate one-line bugs, each against its fast tests (section in benchmarks/results.md)
 	$(BIN)/python benchmarks/run_all.py mutants

@@ -6,8 +6,7 @@ finished work, ended equal to the reference, and how much work was lost (stage s
 vista-demos, vista-annotate, each stage of vista-run, evaluation, a 2-job multirun, and two identical runs
 started together on one artifact store (one trains, the other waits and reuses).
 
-Bad inputs: every override of tests/test_validate.py's catalogue given to vista-run, and every damaged file of
-tests/test_corrupt_files.py: exit code, the message's first line, and what was left behind.
+The bad inputs (the validation catalogue, a planted checkpoint, the hostile inputs) are benchmarks/bad_inputs.py.
 
 Usage: MUJOCO_GL=egl python benchmarks/faults.py [--trials 20] [--seed 0]
 """
@@ -249,55 +248,18 @@ def concurrent(root: Path, reference: str) -> dict:
     }
 
 
-def bad_inputs(root: Path) -> list[dict]:
-    from test_validate import BAD
-
-    rows = []
-    for override in BAD:
-        case = root / f"bad{len(rows)}"
-        case.mkdir(parents=True, exist_ok=True)
-        before = set(case.rglob("*"))
-        code, out = finish(run_args(OUT / "faults" / "base" / "store", case / "artifacts", case / "job", override), case, 300)
-        message = next(
-            (line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1] if out.strip() else ""
-        )
-        left = sorted(str(p.relative_to(case)) for p in set(case.rglob("*")) - before)
-        shown = ", ".join(left[:3]) + (f" and {len(left) - 3} more" if len(left) > 3 else "")
-        rows.append(
-            {"input": override, "exit": code, "message": message[:140], "leftovers": shown or "none", "traceback": "Traceback" in out}
-        )
-    return rows
-
-
-def planted_checkpoint(root: Path) -> dict:
-    """A Stage 0 killed after its first checkpoint, whose last.ckpt is then replaced by a pickle that would create
-    a file when loaded (what anyone who can write a shared artifact folder could plant): the re-run must refuse
-    it, and the file must not appear."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_checkpoint_trust import plant
-
-    root.mkdir(parents=True, exist_ok=True)
-    args = run_args(OUT / "faults" / "base" / "store", root / "artifacts", root / "job")
-    proc = start(args, root)
-    ready, began = when_ready("stage", root, "stage0"), time.monotonic()
-    while not ready() and proc.poll() is None and time.monotonic() - began < 600:
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.communicate()
-    ckpt, marker = next((root / "artifacts").glob(".stage0-*.staging/checkpoints/last.ckpt")), root / "pwned"
-    plant(ckpt, marker)
-    before = set(root.rglob("*"))
-    code, out = finish(args, root, 300)
-    message = next((line for line in out.splitlines() if line.startswith("error:")), out.strip().splitlines()[-1])
-    left = sorted(str(p.relative_to(root)) for p in set(root.rglob("*")) - before)
-    return {
-        "input": "a planted last.ckpt (pickle payload)",
-        "exit": code,
-        "message": message[:140],
-        "leftovers": ", ".join(left[:3]) or "none",
-        "traceback": "Traceback" in out,
-        "payload ran": marker.exists(),
-    }
+def base_run(base: Path) -> Path:
+    """Demonstrations, tracks, the three stages and an evaluation, uninterrupted: the reference (and the store,
+    artifacts and policy that bad-input cases start from)."""
+    base.mkdir(parents=True)
+    for args in (
+        demos_args(base / "store"),
+        annotate_args(base / "store"),
+        run_args(base / "store", base / "artifacts", base / "job", evaluate=True),
+    ):
+        code, out = finish(args, base)
+        assert code == 0, out[-3000:]
+    return base
 
 
 def main() -> None:
@@ -306,16 +268,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = random.Random(args.seed)
-    base = OUT / "faults" / "base"
     shutil.rmtree(OUT / "faults", ignore_errors=True)
-    base.mkdir(parents=True)
     started = time.perf_counter()
-    code, out = finish(demos_args(base / "store"), base)
-    assert code == 0, out[-3000:]
-    code, out = finish(annotate_args(base / "store"), base)
-    assert code == 0, out[-3000:]
-    code, out = finish(run_args(base / "store", base / "artifacts", base / "job", evaluate=True), base)
-    assert code == 0, out[-3000:]
+    base = base_run(OUT / "faults" / "base")
     refs = {kind: digest(outputs(kind, base)) for kind in ("demos", "annotate", "stage", "eval")}
     points = [
         ("vista-demos", "demos", lambda r: demos_args(r / "store"), None),
@@ -340,14 +295,10 @@ def main() -> None:
         rows.append(row)
         print(row, flush=True)
     rows.append(concurrent(OUT / "faults" / "concurrent", refs["stage"]))
-    bad = bad_inputs(OUT / "faults" / "bad") + [planted_checkpoint(OUT / "faults" / "planted")]
     minutes = (time.perf_counter() - started) / 60
     keys = ["point", "signal", "killed", "exit", "resumed", "reused", "equal", "rerun exit", "lost"]
     table = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     table += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
-    bad_keys = ["input", "exit", "message", "leftovers", "traceback"]
-    bad_table = ["| " + " | ".join(bad_keys) + " |", "|" + "---|" * len(bad_keys)]
-    bad_table += ["| " + " | ".join(str(r[k]).replace("|", "\\|") for k in bad_keys) + " |" for r in bad]
     equal = sum(r["equal"] for r in rows)
     write_section(
         "faults",
@@ -357,10 +308,6 @@ def main() -> None:
                 f"{machine()}; {minutes:.0f} minutes. Kill trials: {equal}/{len(rows)} ended equal to the uninterrupted run "
                 f"(weights, shards' actions, track arrays and episode outcomes hashed).\n",
                 *table,
-                "",
-                f"Bad inputs to vista-run: {sum(r['exit'] == 2 and not r['traceback'] for r in bad)}/{len(bad)} exit 2 with one "
-                f"message and no traceback; the planted checkpoint's payload ran: {bad[-1]['payload ran']}.\n",
-                *bad_table,
             ]
         )
         + "\n",
