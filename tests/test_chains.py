@@ -185,3 +185,21 @@ def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
         timeout=300,
     )
     assert proc.returncode == 2 and "calvin_env" in proc.stderr + proc.stdout
+
+
+def test_a_calvin_action_is_a_copy_with_the_gripper_exactly_plus_or_minus_one():
+    """calvin_env asserts `gripper_action in (-1, 1)` and scales the array it gets in place (calvin_env's
+    robot.py at the commit CALVIN pins): every trained head's gripper (a bin centre, a continuous value) crashed
+    the first step, and the stored chunk was overwritten."""
+    import numpy as np
+
+    from vista_exp.envs.calvin_adapter import calvin_action
+
+    chunk = np.array([[0.5, 0.1, -0.2, 0.0, 0.0, 0.3, 0.996], [0.5, 0.1, -0.2, 0.0, 0.0, 0.3, -0.004]], np.float32)
+    first, second = calvin_action(chunk[0]), calvin_action(chunk[1])
+    assert first[-1] == 1.0 and second[-1] == -1.0 and first.dtype == np.float64
+    first[:3] *= 0.02  # what calvin_env does to the array it is given
+    assert chunk[0, 0] == np.float32(0.5) and chunk[0, -1] == np.float32(0.996)
+    assert calvin_action(np.zeros(7))[-1] == -1.0  # 0 closes, as CALVIN's evaluation scripts round it
+    with pytest.raises(ValueError, match="7 numbers"):
+        calvin_action(np.zeros(4))

@@ -43,6 +43,18 @@ def import_calvin() -> tuple:
     return get_env, get_env_state_for_initial_condition, conf
 
 
+def calvin_action(action: np.ndarray) -> np.ndarray:
+    """[7] policy action -> what calvin_env.step takes: a float64 copy (calvin_env scales the array it is given in
+    place, which would overwrite the policy's stored chunk) whose gripper is exactly +1 (open) or -1 (close):
+    calvin_env asserts `gripper_action in (-1, 1)`, and a decoded bin centre (at most 0.996) or a continuous
+    head's output is neither. A value above 0 opens, as CALVIN's released evaluation scripts round it."""
+    out = np.array(action, dtype=np.float64, copy=True).reshape(-1)
+    if out.shape != (7,):
+        raise ValueError(f"a CALVIN action has 7 numbers, not {out.shape}")
+    out[-1] = 1.0 if out[-1] > 0 else -1.0
+    return out
+
+
 class CalvinChainEnv:
     """CALVIN's D scene (the dataset's validation split) as a ChainEnv (eval/chains.py)."""
 
@@ -83,7 +95,7 @@ class CalvinChainEnv:
         self.start_info = self.env.get_info()
 
     def step(self, action: np.ndarray, render: bool = True) -> np.ndarray:
-        obs, _, _, self.info = self.env.step(np.asarray(action, np.float64))
+        obs, _, _, self.info = self.env.step(calvin_action(action))
         return self._image(obs)
 
     def achieved(self, task: str) -> bool:
