@@ -191,12 +191,16 @@ def test_the_snapshot_tokenizer_actions_and_statistics(snapshot):
 
     tok = HFTokenizer.from_folder(snapshot)
     assert tok.vocab_size == len(tok) - 1 and tok.pad_id == len(tok) - 1 and tok.image_id == len(tok)
-    ids = tok.encode(OPENVLA_PROMPT.render("Pick up the black bowl.", 1))
+    ids = tok.encode(OPENVLA_PROMPT.render("Pick up the black bowl", 1))
     assert ids[-1] == tok.space_id and ids[-2] != tok.space_id  # "...\nOut:" then "▁", as OpenVLA appends 29871
     assert tok._tok.decode(ids).startswith("In: What action should the robot take to pick up the black bowl?\nOut:")
+    # OpenVLA only lower-cases: a released model is prompted with the tokens it was trained on, "." included
+    assert OPENVLA_PROMPT.render(" Pick up the black bowl.", 1) == "In: What action should the robot take to  pick up the black bowl.?\nOut: "
     openvla = ActionTokenizer(32000)
     assert openvla.first_id == 31744 and int(openvla.encode(np.array([1.0]))[0]) == 31744
     assert int(openvla.encode(np.array([-1.0]))[0]) == 31999
+    unmasked = {"k": {"action": {k: v for k, v in STATS["libero_spatial_no_noops"]["action"].items() if k != "mask"}}}
+    assert Normalizer.from_openvla(unmasked, "k").mask.tolist() == [True] * 7  # OpenVLA's default: all dimensions
     norm = Normalizer.from_openvla(STATS, "libero_spatial_no_noops")
     np.testing.assert_allclose(norm.unnormalize(np.array([[-1.0] * 6 + [0.5]])), [[-0.5, -0.6, -0.7, -0.1, -0.2, -0.3, 0.5]])
     with pytest.raises(VistaError, match=r"(?s)unnorm_key 'libero_goal' is not .*use one of: libero_spatial_no_noops"):

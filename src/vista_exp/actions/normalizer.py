@@ -163,4 +163,5 @@ class Normalizer:
             num_transitions=int(entry.get("num_transitions", 0)),
             num_episodes=int(entry.get("num_trajectories", 0)),
         )
-        return cls(stats, [bool(m) for m in a.get("mask", [True] * (len(a["q01"]) - 1) + [False])])
+        # no mask: every dimension un-normalised, as OpenVLA's predict_action defaults (np.ones_like(q01, bool))
+        return cls(stats, [bool(m) for m in a.get("mask", [True] * len(a["q01"]))])

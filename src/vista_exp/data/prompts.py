@@ -23,8 +23,11 @@ class PromptTemplate:
 
     template: str = INSTRUCTION
     wrapper: str = WRAPPER
+    cleaning: str = "vista"  # how the instruction is cleaned before it goes in: CLEANING's keys
 
     def __post_init__(self):
+        if self.cleaning not in CLEANING:
+            raise VistaError(f"prompt cleaning {self.cleaning!r} is unknown", f"use one of {sorted(CLEANING)}")
         fields = _fields(self.template)
         if "task" not in fields:
             raise VistaError(
@@ -43,7 +46,20 @@ class PromptTemplate:
             )
 
     def render(self, task: str, horizon: int) -> str:
-        # OpenVLA lower-cases the instruction and the paper's prompt has no trailing period; NFC first, so an
-        # instruction typed with a combining accent ("cafe\u0301") and its precomposed twin ("caf\u00e9") are one prompt
-        task = unicodedata.normalize("NFC", task).strip().rstrip(".").lower()
-        return self.wrapper.format(prompt=self.template.format(task=task, H=horizon))
+        return self.wrapper.format(prompt=self.template.format(task=CLEANING[self.cleaning](task), H=horizon))
+
+
+def vista_cleaning(task: str) -> str:
+    """Our training's: lower case as OpenVLA, and no trailing period, since the paper's prompt follows the
+    task with "?"; NFC first, so an instruction typed with a combining accent ("cafe\u0301") and its precomposed
+    twin ("caf\u00e9") are one prompt."""
+    return unicodedata.normalize("NFC", task).strip().rstrip(".").lower()
+
+
+def openvla_cleaning(task: str) -> str:
+    """OpenVLA's, exactly (prismatic/vla/datasets/datasets.py, experiments/robot/openvla_utils.py): lower case only.
+    A released snapshot was trained on these tokens, a trailing "." included."""
+    return task.lower()
+
+
+CLEANING = {"vista": vista_cleaning, "openvla": openvla_cleaning}

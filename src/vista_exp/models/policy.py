@@ -108,7 +108,7 @@ def save_policy(
                 "action_dim": vla.action_dim,
                 "model": OmegaConf.to_container(model_cfg, resolve=True),
                 "head": OmegaConf.to_container(head_cfg, resolve=True),
-                "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper},
+                "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper, "cleaning": vla.prompt.cleaning},
                 "data": data or {},
                 # relative to this policy folder: the store keeps working when mounted elsewhere or moved whole
                 "parent": os.path.relpath(Path(parent).resolve(), folder.resolve()) if parent else None,
@@ -121,7 +121,7 @@ def save_policy(
 
 
 # OpenVLA's single-action prompt, which its released fine-tuned checkpoints were trained with
-OPENVLA_PROMPT = PromptTemplate("What action should the robot take to {task}?", "In: {prompt}\nOut: ")
+OPENVLA_PROMPT = PromptTemplate("What action should the robot take to {task}?", "In: {prompt}\nOut: ", cleaning="openvla")
 
 
 def is_snapshot(path: Path) -> bool:
@@ -169,7 +169,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "lora": None,
         },
         "head": {"name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
-        "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper},
+        "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper, "cleaning": OPENVLA_PROMPT.cleaning},
         "normalizer": normalizer.to_dict(),
         "data": {
             "suite": data_suite if data_suite.startswith("libero") else None,
