@@ -25,7 +25,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install lint test demo study libero-spatial libero-table bench faults mutants clean
+.PHONY: help install lint test coverage demo study libero-spatial libero-table bench faults mutants clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -45,6 +45,13 @@ lint: $(STAMP) ## ruff: the lint rules and the formatting of pyproject.toml's [t
 
 test: $(STAMP) ## run the whole test suite (slow tests included); the 15 slowest are listed at the end
 	$(BIN)/python -m pytest --durations=15
+
+coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses included (pyproject's [tool.coverage]); slower than make test
+	rm -rf .coverage-data && mkdir -p .coverage-data
+	$(BIN)/python -m coverage run -m pytest -q
+	$(BIN)/python -m coverage combine -q
+	$(BIN)/python -m coverage report --format=total | sed 's/^/line coverage of src\/vista_exp (%): /'
+	$(BIN)/python -m coverage report --skip-covered --sort=cover | tail -25
 
 demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~40 min: training-bound)
 	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
