@@ -11,7 +11,11 @@ from hydra import compose, initialize_config_dir
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
-torch.set_num_threads(2)
+# under pytest-xdist each of the -n workers takes one core: torch's threads here and in the commands the tests
+# start (the smoke profile reads VISTA_THREADS), so workers do not oversubscribe the machine
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("VISTA_THREADS", str(max(1, (os.cpu_count() or 2) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))))
+torch.set_num_threads(int(os.environ.get("VISTA_THREADS", "2")))
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -50,3 +54,60 @@ def batch(tiny):
 
     vla, dm = tiny
     return collate([dm.train_set[i] for i in (0, 5, 11, 17)], vla.tokenizer.pad_id)
+
+
+MW_TASKS = ["reach-v3", "drawer-close-v3"]
+
+
+def compose_named(name: str, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="session")
+def mw_store(tmp_path_factory) -> Path:
+    """Meta-World's scripted expert: 2 demonstrations of reach-v3 and drawer-close-v3 at 32 px, one shard each
+    (vista-demos' entry point, in this process, with 2 workers). Shared by every test that needs Meta-World demonstrations."""
+    from vista_exp.demos import run
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    path = tmp_path_factory.mktemp("mw") / "store"
+    run(
+        compose_named(
+            "demos",
+            f"data.path={path}",
+            "data.render_size=32",
+            "demos.per_task=2",
+            "demos.block=1",
+            "demos.workers=2",  # in parallel, as users run it
+            f"data.tasks=[{','.join(MW_TASKS)}]",
+        )
+    )
+    return path
+
+
+@pytest.fixture(scope="session")
+def mw_policies(mw_store, tmp_path_factory) -> dict[str, Path]:
+    """head -> a smoke Stage 0 policy folder trained on mw_store (vista-train's entry point, in this process):
+    the one trained Meta-World policy per head that evaluation tests share."""
+    from vista_exp.train import run as train
+
+    root = tmp_path_factory.mktemp("mw_policies")
+    policies = {}
+    for head in ("discrete", "oft"):
+        train(
+            compose_named(
+                "config",
+                "profile=smoke",
+                "data=metaworld_mt10",
+                f"data.path={mw_store}",
+                f"data.tasks=[{','.join(MW_TASKS)}]",
+                "data.render_size=32",
+                f"head={head}",
+                "logger=csv",
+                "trainer.progress_bar=none",
+                f"output_dir={root}/{head}",
+            )
+        )
+        policies[head] = root / head / "policy"
+    return policies

@@ -37,15 +37,6 @@ def demos_cfg(path, *extra):
         )
 
 
-@pytest.fixture(scope="module")
-def mw_store(tmp_path_factory):
-    from vista_exp.demos import run
-
-    path = tmp_path_factory.mktemp("mw") / "store"
-    run(demos_cfg(path))
-    return path
-
-
 @pytest.mark.slow
 def test_demos_write_seeded_successful_episodes_and_resume(mw_store, capsys):
     from vista_exp.demos import run
@@ -83,28 +74,9 @@ def test_unknown_task_in_demos_is_refused(tmp_path):
         run(demos_cfg(tmp_path / "s", "data.tasks=[fly-v3]"))
 
 
-@pytest.fixture(scope="module")
-def mw_policy(mw_store, tmp_path_factory) -> Path:
-    """A smoke policy trained through vista-train on the Meta-World store."""
-    run = tmp_path_factory.mktemp("mw_train") / "train"
-    train = subprocess.run(
-        [
-            str(BIN / "vista-train"),
-            "experiment=metaworld_demo",
-            "profile=smoke",
-            "logger=csv",
-            f"data.path={mw_store}",
-            f"data.tasks={TASKS}",
-            "data.render_size=32",
-            f"hydra.run.dir={run}",
-        ],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "WANDB_MODE": "offline"},
-        timeout=300,
-    )
-    assert train.returncode == 0, train.stderr[-3000:]
-    return run / "policy"
+@pytest.fixture
+def mw_policy(mw_policies) -> Path:
+    return mw_policies["discrete"]
 
 
 @pytest.mark.slow

@@ -195,7 +195,9 @@ def test_the_snapshot_tokenizer_actions_and_statistics(snapshot):
     assert ids[-1] == tok.space_id and ids[-2] != tok.space_id  # "...\nOut:" then "▁", as OpenVLA appends 29871
     assert tok._tok.decode(ids).startswith("In: What action should the robot take to pick up the black bowl?\nOut:")
     # OpenVLA only lower-cases: a released model is prompted with the tokens it was trained on, "." included
-    assert OPENVLA_PROMPT.render(" Pick up the black bowl.", 1) == "In: What action should the robot take to  pick up the black bowl.?\nOut: "
+    assert (
+        OPENVLA_PROMPT.render(" Pick up the black bowl.", 1) == "In: What action should the robot take to  pick up the black bowl.?\nOut: "
+    )
     openvla = ActionTokenizer(32000)
     assert openvla.first_id == 31744 and int(openvla.encode(np.array([1.0]))[0]) == 31744
     assert int(openvla.encode(np.array([-1.0]))[0]) == 31999

@@ -14,11 +14,9 @@ import time
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from conftest import CONF  # noqa: E402
 
 BIN = Path(sys.executable).parent
 MW = ["reach-v3", "drawer-close-v3"]
@@ -134,53 +132,11 @@ def test_the_vectorised_runner_plays_the_experts_libero_episodes_exactly():
     assert len(same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))) == 6
 
 
-@pytest.fixture(scope="module")
-def mw_policies(tmp_path_factory):
-    """A Meta-World store (2 tasks x 2 demonstrations, 32 px) and a smoke-trained policy per head."""
-    from vista_exp.demos import run as demos
-    from vista_exp.train import run as train
-
-    root = tmp_path_factory.mktemp("vec")
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        demos(
-            compose(
-                config_name="demos",
-                overrides=[
-                    f"data.path={root}/store",
-                    "data.render_size=32",
-                    "demos.per_task=2",
-                    "demos.block=1",
-                    "demos.workers=1",
-                    f"data.tasks=[{','.join(MW)}]",
-                ],
-            )
-        )
-        policies = {}
-        for head in ("discrete", "oft"):
-            cfg = compose(
-                config_name="config",
-                overrides=[
-                    "profile=smoke",
-                    "data=metaworld_mt10",
-                    f"data.path={root}/store",
-                    f"data.tasks=[{','.join(MW)}]",
-                    "data.render_size=32",
-                    f"head={head}",
-                    "logger=csv",
-                    "trainer.progress_bar=none",
-                    f"output_dir={root}/{head}",
-                ],
-            )
-            train(cfg)
-            policies[head] = root / head / "policy"
-    return root, policies
-
-
 @pytest.mark.slow
 def test_a_trained_greedy_policy_gives_the_sequential_runners_episodes(mw_policies):
     from vista_exp.models import load_policy
 
-    _, policies = mw_policies
+    policies = mw_policies
     policy = load_policy(policies["discrete"])
     jobs = [job("metaworld_mt10", t, [10**9, 10**9 + 1], policy=str(policies["discrete"]), max_steps=40, record_vc=True) for t in MW]
     jobs.append(dataclasses.replace(jobs[0], blind=True, record_vc=False))
@@ -197,7 +153,7 @@ def test_an_oft_policy_runs_vectorised_with_one_batched_pass(mw_policies):
     from vista_exp.envs import make_env
     from vista_exp.models import load_policy
 
-    _, policies = mw_policies
+    policies = mw_policies
     policy = load_policy(policies["oft"])
     images = []
     for task in MW:
@@ -242,7 +198,7 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
 
 @pytest.mark.slow
 def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
-    _, policies = mw_policies
+    policies = mw_policies
     whole = subprocess.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
     # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
@@ -266,16 +222,15 @@ def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_
 
 
 @pytest.mark.slow
-def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_policies, tmp_path):
+def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_store, tmp_path):
     from vista_exp.pipeline import evaluation_count
 
-    root, _ = mw_policies
     base = [
         str(BIN / "vista-run"),
         "experiment=openvla_8step",
         "profile=smoke",
         "data=metaworld_mt10",
-        f"data.path={root}/store",
+        f"data.path={mw_store}",
         f"data.tasks=[{','.join(MW)}]",
         "data.render_size=32",
         "logger=csv",
@@ -299,7 +254,7 @@ def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_po
 def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     from vista_exp.report.tables import collect
 
-    _, policies = mw_policies
+    policies = mw_policies
     for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
         proc = subprocess.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-2000:]

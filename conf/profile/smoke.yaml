@@ -11,7 +11,7 @@ data:                           # data overrides
   num_workers: 0                # load in the main process (fast start)
 model:                          # model overrides
   image_size: 32                # input side in pixels
-threads: 2                      # torch CPU threads
+threads: ${oc.env:VISTA_THREADS,2}  # torch CPU threads; VISTA_THREADS in the environment wins (the test suite's parallel workers take 1 each)
 stage:                          # vista-train's stage
   checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 stage0:                         # vista-run's Stage 0
