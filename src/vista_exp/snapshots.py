@@ -22,6 +22,7 @@ SINGLE = "model.safetensors"
 STATISTICS = "dataset_statistics.json"
 TOKENIZER_FILES = ("tokenizer.json", "tokenizer.model")
 POLICY_FILES = ("policy.json", "normalizer.json", "model.safetensors")
+EXPERT = "expert"  # policy=expert: each simulator's scripted expert acts (checks the evaluation loop itself, no model)
 
 
 def snapshot_problems(path: Path, to_act: bool) -> list[str]:
@@ -53,7 +54,10 @@ def snapshot_problems(path: Path, to_act: bool) -> list[str]:
 
 
 def policy_problems(path: Path) -> list[str]:
-    """What `path` lacks to be a policy to evaluate: a policy folder of ours, or a released snapshot."""
+    """What `path` lacks to be a policy to evaluate: a policy folder of ours, or a released snapshot (or the
+    scripted expert, EXPERT)."""
+    if str(path) == EXPERT:
+        return []
     if not path.exists():
         return [f"'{path}' names no folder"]
     if (path / "policy.json").exists():

@@ -21,8 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.errors import VistaError
 from vista_exp.eval.chains import Chain, ChainResult, chain_scores, play_chain, read_chains, sample_chains, write_chains
 from vista_exp.fileio import append_jsonl, atomic_path, read_jsonl, write_json, write_jsonl
-
-EXPERT = "expert"
+from vista_exp.snapshots import EXPERT
 
 
 def make_chain_env(e: DictConfig, render_size: int):

@@ -35,8 +35,7 @@ from vista_exp.eval.runner import (
     vc_generator,
 )
 from vista_exp.eval.video import records_video
-
-EXPERT = "expert"  # policy=EXPERT: each slot's scripted expert acts (checks the loop itself, no model)
+from vista_exp.snapshots import EXPERT
 
 
 @dataclass
