@@ -193,7 +193,7 @@ def test_demos_worker_error_ends_within_seconds(tmp_path, workers):
 
 @pytest.mark.slow
 def test_demos_worker_killed_by_a_file_size_limit_leaves_no_temporary(tmp_path):
-    # a shard larger than the limit: h5py crashes (or fails) inside the worker while writing it
+    # a shard larger than the limit, written in a worker: one message (HDF5 meeting the error itself segfaults)
     def limit():
         import resource
 
@@ -218,8 +218,9 @@ def test_demos_worker_killed_by_a_file_size_limit_leaves_no_temporary(tmp_path):
         env={**ENV, "MUJOCO_GL": "egl"},
         preexec_fn=limit,
     )
-    assert proc.returncode != 0 and time.monotonic() - start < 100
-    assert "a worker process died" in proc.stderr or "File too large" in proc.stderr, proc.stderr[-2000:]
+    assert proc.returncode == 2 and time.monotonic() - start < 100, proc.stderr[-2000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "the file-size limit was reached" in errors[0] and "Traceback" not in proc.stderr, proc.stderr[-2000:]
     assert not list(tmp_path.rglob("*.tmp")) and not (tmp_path / "store").exists()
 
 

@@ -219,6 +219,8 @@ def parent_folder(path: Path, meta: dict) -> Path | None:
 def read_weights(file: Path) -> dict[str, torch.Tensor]:
     """A policy's model.safetensors; missing, truncated or not safetensors is a VistaError naming it."""
     fix = "the policy folder is damaged: train it again (vista-run retrains a stage whose artifact folder you delete)"
+    if not file.exists():
+        raise VistaError(f"the policy's weights '{file}' are missing", fix)
     with open_safetensors(file, fix) as f:
         return {name: f.get_tensor(name) for name in f.keys()}  # safe_open is not a mapping
 
