@@ -39,7 +39,7 @@ def test_every_shipped_combination_passes(profile):
     validate(composed("config", "experiment=metaworld_demo"), "run")
     validate(composed("demos"), "demos")
     validate(composed("annotate"), "annotate")
-    validate(composed("eval", "policy=somewhere", "eval=libero"), "eval")
+    validate(composed("eval", "policy=expert", "eval=libero"), "eval")  # the policy path is checked by name (test_hostile)
 
 
 BAD = {  # override -> what the message must say
