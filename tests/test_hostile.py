@@ -165,16 +165,22 @@ def test_the_full_disk_message_names_the_file_and_what_is_free(tmp_path):
     assert full_disk_error(OSError(errno.ENOENT, "missing")) is None
 
 
-@pytest.fixture
-def small_tmpfs(tmp_path):
-    """A 256 KiB tmpfs: a real ENOSPC (needs root with the mount capability; skipped with the reason otherwise)."""
-    mount = tmp_path / "small"
+def tmpfs(tmp_path: Path, options: str, without: str):
+    """A tmpfs mounted at tmp_path/fs for the test (root with the mount capability; skipped with the reason
+    otherwise), unmounted after it."""
+    mount = tmp_path / "fs"
     mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount)], capture_output=True, text=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mount)], capture_output=True, text=True)
     if done.returncode:
-        pytest.skip(f"cannot mount a tmpfs here ({done.stderr.strip()}): the ENOSPC path is covered by the EFBIG tests")
+        pytest.skip(f"cannot mount a tmpfs here ({done.stderr.strip()}): {without}")
     yield mount
     subprocess.run(["umount", str(mount)], check=True)
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 256 KiB tmpfs: a real ENOSPC."""
+    yield from tmpfs(tmp_path, "size=256k", "the ENOSPC path is covered by the EFBIG tests")
 
 
 def test_a_real_enospc_while_a_shard_is_written_removes_the_cut_shard(store_path, small_tmpfs):
@@ -193,19 +199,13 @@ def test_a_real_enospc_while_a_shard_is_written_removes_the_cut_shard(store_path
 @pytest.fixture
 def read_only(tmp_path):
     """A read-only tmpfs: root is refused too (chmod would not stop root, which the suite may run as)."""
-    mount = tmp_path / "ro"
-    mount.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mount)], capture_output=True, text=True)
-    if done.returncode:
-        pytest.skip(f"cannot mount a read-only tmpfs here ({done.stderr.strip()}); as a user, chmod -w stands in")
-    yield mount
-    subprocess.run(["umount", str(mount)], check=True)
+    yield from tmpfs(tmp_path, "ro,size=64k", "as a user, chmod -w stands in")
 
 
 def test_a_read_only_store_folder_is_one_message(read_only):
     from vista_exp.data.store import create_store
 
-    with pytest.raises(VistaError, match=r"'.*/ro/st' cannot be written: its folder '.*/ro' is on a read-only filesystem"):
+    with pytest.raises(VistaError, match=r"'.*/fs/st' cannot be written: its folder '.*/fs' is on a read-only filesystem"):
         create_store(read_only / "st", action_dim=7, cameras=["image"])
 
 
