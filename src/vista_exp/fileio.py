@@ -46,11 +46,11 @@ def atomic_path(final: str | os.PathLike, is_dir: bool = False) -> Iterator[Path
             shutil.rmtree(final)
         os.replace(tmp, final)
     except BaseException as err:
-        written = tree_size(tmp)
-        remove_path(tmp)
-        from vista_exp.errors import VistaError, full_disk_error
+        from vista_exp.errors import VistaError, full_disk_errno, full_disk_error
 
-        full = None if isinstance(err, VistaError) else full_disk_error(err, final, written)
+        # the size is measured (a folder walked) only for the message of a full disk, before the temporary goes
+        full = None if isinstance(err, VistaError) or full_disk_errno(err) is None else full_disk_error(err, final, tree_size(tmp))
+        remove_path(tmp)
         if full is not None:
             raise full from None
         raise
