@@ -2,6 +2,7 @@
 
 import os
 
+import clis
 import numpy as np
 import pytest
 
@@ -114,13 +115,12 @@ def test_data_calvin_abc_tracks_whole_windows_and_trains_in_epochs(tmp_path):
     """The imported store through vista-annotate (whole windows) and a stage given in epochs (profile=paper's
     CALVIN Stages 1-2): steps = ceil(epochs x samples / global batch)."""
     import json
-    import subprocess
     import sys
     from pathlib import Path
 
     bin_dir = Path(sys.executable).parent
     store = import_calvin(write_calvin(tmp_path / "calvin"), tmp_path / "store", progress=False)
-    annotate = subprocess.run(
+    annotate = clis.run(
         [str(bin_dir / "vista-annotate"), "data=calvin_abc", f"data.path={store}", f"hydra.run.dir={tmp_path / 'annotate'}"],
         capture_output=True,
         text=True,
@@ -129,7 +129,7 @@ def test_data_calvin_abc_tracks_whole_windows_and_trains_in_epochs(tmp_path):
     assert annotate.returncode == 0, annotate.stderr[-2000:]
     meta = json.loads((store / "tracks" / "lk" / "meta.json").read_text())
     assert meta["settings"]["segment_length"] is None  # each window tracked whole
-    train = subprocess.run(
+    train = clis.run(
         [
             str(bin_dir / "vista-train"),
             "profile=smoke",

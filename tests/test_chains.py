@@ -1,5 +1,6 @@
 """The long-horizon chain protocol: CALVIN's chain sampling and the chain scores."""
 
+import clis
 import numpy as np
 import pytest
 
@@ -53,9 +54,9 @@ def test_1000_chains_of_5_valid_seeded_and_spread_over_every_initial_scene():
 
 
 def test_the_draw_is_seeded():
-    draw = sample_chains(CALVIN_WORLD, n=200, length=5, seed=0)
-    assert sample_chains(CALVIN_WORLD, n=200, length=5, seed=0) == draw
-    assert [c.tasks for c in sample_chains(CALVIN_WORLD, n=200, length=5, seed=1)] != [c.tasks for c in draw]
+    draw = sample_chains(CALVIN_WORLD, n=40, length=5, seed=0)  # 40 initial scenes, each with its own stream
+    assert sample_chains(CALVIN_WORLD, n=40, length=5, seed=0) == draw
+    assert [c.tasks for c in sample_chains(CALVIN_WORLD, n=40, length=5, seed=1)] != [c.tasks for c in draw]
 
 
 def test_chains_round_trip_through_a_file(tmp_path):
@@ -127,7 +128,6 @@ def test_a_libero_scene_chain_keeps_the_scene_between_subtasks_and_counts_in_a_r
 def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chain(tmp_path):
     import json
     import os
-    import subprocess
     import sys
     from pathlib import Path
 
@@ -141,7 +141,7 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
         f"hydra.run.dir={tmp_path / 'run'}",
     ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    first = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    first = clis.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     run = tmp_path / "run"
     results = json.loads((run / "results.json").read_text())
@@ -150,7 +150,7 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
     assert results["chains"] == 2 and results["average_length"] == pytest.approx(np.mean(lengths))
     assert "| expert |" in (run / "results.md").read_text()
     (run / "chains.jsonl").write_text(lines[0] + "\n")  # as if killed after the first chain
-    second = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    second = clis.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert second.returncode == 0 and "resumed after 1 finished chain" in second.stdout
     assert json.loads((run / "results.json").read_text()) == results
     from vista_exp.report.cli import write_report
@@ -163,7 +163,6 @@ def test_vista_eval_plays_libero_chains_and_resumes_after_the_last_finished_chai
 
 
 def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
-    import subprocess
     import sys
     from pathlib import Path
 
@@ -172,7 +171,7 @@ def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
     with pytest.raises(VistaError, match="calvin_env") as err:
         CalvinChainEnv(tmp_path)
     assert "git clone" in err.value.fix and "pip install -e ." in err.value.fix
-    proc = subprocess.run(
+    proc = clis.run(
         [
             str(Path(sys.executable).parent / "vista-eval"),
             "eval=calvin",

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import clis
 import pytest
 import torch
 from test_resume import kill_env
@@ -34,7 +35,7 @@ def plant(path: Path, marker: Path) -> None:
 
 
 def vista_run(tmp_path: Path, store_path: Path, kill_at: str | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
+    return clis.popen(
         [
             str(BIN / "vista-run"),
             "profile=smoke",
@@ -76,7 +77,7 @@ def test_vista_train_refuses_a_planted_checkpoint_in_its_output_folder(tmp_path,
     ckpt, marker = tmp_path / "job" / "checkpoints" / "last.ckpt", tmp_path / "pwned"
     ckpt.parent.mkdir(parents=True)
     plant(ckpt, marker)
-    done = subprocess.run(
+    done = clis.run(
         [
             str(BIN / "vista-train"),
             "profile=smoke",

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import clis
 import h5py
 import numpy as np
 import pytest
@@ -16,10 +17,11 @@ from vista_exp.models import load_policy
 BIN = Path(sys.executable).parent
 
 
-def vista_train(tmp_path, *overrides, env=None):
+def vista_train(tmp_path, *overrides, env=None, runner=clis.run):
+    """runner: clis.run (a preloaded process) or subprocess.run (the installed console script itself)."""
     run_dir = tmp_path / "run"
     cmd = [str(BIN / "vista-train"), "profile=smoke", f"hydra.run.dir={run_dir}", *overrides]
-    proc = subprocess.run(
+    proc = runner(
         cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env={**os.environ, "WANDB_MODE": "offline", **(env or {})}
     )
     return proc, run_dir
@@ -27,7 +29,7 @@ def vista_train(tmp_path, *overrides, env=None):
 
 @pytest.mark.slow
 def test_smoke_profile_trains_end_to_end(tmp_path, store_path):
-    proc, run = vista_train(tmp_path, f"data.path={store_path}")
+    proc, run = vista_train(tmp_path, f"data.path={store_path}", runner=subprocess.run)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["steps"] == 6 and np.isfinite(summary["metrics"]["val/loss"])

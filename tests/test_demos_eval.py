@@ -2,7 +2,6 @@
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -12,6 +11,7 @@ from hydra import compose, initialize_config_dir
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import clis
 from conftest import CONF  # noqa: E402
 
 from vista_exp.data.store import EpisodeStore  # noqa: E402
@@ -84,7 +84,7 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
     env = {**os.environ, "WANDB_MODE": "offline"}
     info = json.loads((mw_policy / "policy.json").read_text())["data"]
     assert info["suite"] == "metaworld_mt10" and info["tasks"] == ["reach-v3", "drawer-close-v3"]
-    ev = subprocess.run(
+    ev = clis.run(
         [
             str(BIN / "vista-eval"),
             f"policy={mw_policy}",
@@ -110,7 +110,7 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
         "reach-v3.mp4",
         "reach-v3_blind.mp4",
     ]
-    bad = subprocess.run(
+    bad = clis.run(
         [str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.suite=libero_spatial", f"hydra.run.dir={tmp_path / 'eval2'}"],
         capture_output=True,
         text=True,
@@ -127,7 +127,7 @@ def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, workers):
     import time
 
     start = time.monotonic()
-    ev = subprocess.run(
+    ev = clis.run(
         [
             str(BIN / "vista-eval"),
             f"policy={mw_policy}",

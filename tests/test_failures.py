@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import clis
 import h5py
 import pytest
 
@@ -26,7 +27,7 @@ def tree(root: Path) -> list[str]:
 
 def command(tmp_path, name, *overrides, env=None, timeout=120):
     start = time.monotonic()
-    proc = subprocess.run(
+    proc = clis.run(
         [str(BIN / name), *overrides], cwd=tmp_path, capture_output=True, text=True, timeout=timeout, env={**ENV, **(env or {})}
     )
     return proc, time.monotonic() - start
@@ -200,7 +201,7 @@ def test_demos_worker_killed_by_a_file_size_limit_leaves_no_temporary(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (200 * 1024, 200 * 1024))
 
     start = time.monotonic()
-    proc = subprocess.run(
+    proc = clis.run(
         [
             str(BIN / "vista-demos"),
             *DEMOS[:1],

@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import clis
 import numpy as np
 import pytest
 from test_calvin_import import write_calvin
@@ -81,7 +82,7 @@ def test_a_store_or_track_store_is_never_written_into_a_users_folder(store_path,
 def test_vista_demos_into_a_users_folder_exits_2_and_changes_nothing(tmp_path):
     mine = user_folder(tmp_path / "st")
     before = tree(mine)
-    proc = subprocess.run(
+    proc = clis.run(
         [str(BIN / "vista-demos"), "data=metaworld_mt10", "data.tasks=[reach-v3]", "demos.per_task=1", f"data.path={mine}"]
         + [f"hydra.run.dir={tmp_path / 'log'}"],
         capture_output=True,
@@ -105,7 +106,7 @@ def limited(kib: int):
 @pytest.mark.slow
 def test_a_full_disk_while_demonstrations_are_written_is_one_message_and_leaves_nothing(tmp_path):
     """HDF5 meeting a failed write itself ends in a segmentation fault (exit 139) with a temporary left."""
-    proc = subprocess.run(
+    proc = clis.run(
         [str(BIN / "vista-demos"), "data=metaworld_mt10", "data.tasks=[drawer-close-v3]", "data.render_size=64"]
         + ["demos.per_task=2", "demos.block=2", "demos.workers=1", f"data.path={tmp_path / 'st'}", f"hydra.run.dir={tmp_path / 'log'}"],
         capture_output=True,
@@ -125,7 +126,7 @@ def test_a_full_disk_while_demonstrations_are_written_is_one_message_and_leaves_
 def test_a_sigterm_whose_checkpoint_meets_a_full_disk_says_so_and_exits(tmp_path, store_path):
     """A SIGTERM mid-stage checkpoints; when that write fails, the stop says what failed (it claimed a
     checkpoint of step -1 and hung), within the process's own exit."""
-    proc = subprocess.run(
+    proc = clis.run(
         [str(BIN / "vista-train"), "profile=smoke", f"data.path={store_path}", f"hydra.run.dir={tmp_path / 'run'}", "logger=csv"],
         capture_output=True,
         text=True,
@@ -211,7 +212,7 @@ def test_a_read_only_store_folder_is_one_message(read_only):
 
 @pytest.mark.slow
 def test_a_read_only_job_folder_is_one_message_before_hydra_creates_it(read_only, tmp_path):
-    proc = subprocess.run(
+    proc = clis.run(
         [str(BIN / "vista-eval"), f"policy={tmp_path}", f"hydra.run.dir={read_only / 'run'}"],
         capture_output=True,
         text=True,
@@ -273,7 +274,7 @@ def test_a_sigterm_while_the_policy_is_written_resumes_without_retraining(tmp_pa
     from safetensors.torch import load_file
 
     def train(run: Path, **env):
-        return subprocess.run(
+        return clis.run(
             [str(BIN / "vista-train"), "profile=smoke", f"data.path={store_path}", f"hydra.run.dir={run}", "logger=csv"],
             capture_output=True,
             text=True,

@@ -2,7 +2,6 @@
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -11,6 +10,7 @@ from hydra import compose, initialize_config_dir
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import clis
 from conftest import CONF  # noqa: E402
 
 BIN = Path(sys.executable).parent
@@ -53,7 +53,7 @@ def vista_run(store, artifacts, sweep_dir, *args):
         f"hydra.sweep.dir={sweep_dir}",
         *args,
     ]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    return clis.run(cmd, capture_output=True, text=True, timeout=900)
 
 
 @pytest.mark.slow
@@ -82,7 +82,7 @@ def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store
     assert proc.stdout.count("): reused ") == 6 and not list(artifacts.glob(".*.tmp"))
     assert proc.stdout.count("evaluation: reused ") == 2  # gamma 0.1 cosine at 8-4 and 8-8 were evaluated above
     # the report renders the sweep
-    report = subprocess.run([str(BIN / "vista-report"), str(tmp_path / "sweep")], capture_output=True, text=True)
+    report = clis.run([str(BIN / "vista-report"), str(tmp_path / "sweep")], capture_output=True, text=True)
     assert report.returncode == 0 and "vista (gamma=0.01, cosine)" in report.stdout
     assert (tmp_path / "sweep" / "report.tex").exists()
 

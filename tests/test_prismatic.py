@@ -5,6 +5,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+import clis
 import numpy as np
 import pytest
 import torch
@@ -253,12 +254,11 @@ def test_lora_all_linear_reaches_the_towers_and_projector_and_merges_in_float32(
 def test_every_stage_trains_on_prismatic_tiny_from_a_snapshot(snapshot, store_path, tmp_path):
     """SFT, DPO and distillation (discrete and OFT student) through vista-run's smoke profile."""
     import os
-    import subprocess
     import sys
 
     bin_ = Path(sys.executable).parent
     for head in ("discrete", "oft"):
-        proc = subprocess.run(
+        proc = clis.run(
             [
                 str(bin_ / "vista-run"),
                 "profile=smoke",
@@ -369,10 +369,9 @@ def test_memory_estimate_counts_the_adapter_exactly_and_the_activations_closely(
 
 
 def test_a_run_that_cannot_fit_is_refused_before_training(tmp_path, store_path):
-    import subprocess
     import sys
 
-    proc = subprocess.run(
+    proc = clis.run(
         [
             str(Path(sys.executable).parent / "vista-train"),
             "profile=smoke",

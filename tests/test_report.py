@@ -1,9 +1,10 @@
 """vista-report renders the paper's layouts and figures from a fixture results folder."""
 
 import json
-import subprocess
 import sys
 from pathlib import Path
+
+import clis
 
 BIN = Path(sys.executable).parent
 
@@ -57,7 +58,7 @@ def test_report_renders_tables_and_figures(tmp_path):
             for gamma, extra in ((0.01, 0), (0.1, 1)):
                 write_job(runs / str(n), "vista", suite, rhc, base + extra, gamma=gamma, stages=stages, vc_level=2.0)
                 n += 1
-    proc = subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
+    proc = clis.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     md = (runs / "report.md").read_text()
     assert "| Method | Spatial | Object | Mean |" in md
@@ -70,7 +71,7 @@ def test_report_renders_tables_and_figures(tmp_path):
 
 
 def test_report_on_an_empty_folder_says_what_to_run(tmp_path):
-    proc = subprocess.run([str(BIN / "vista-report"), str(tmp_path)], capture_output=True, text=True)
+    proc = clis.run([str(BIN / "vista-report"), str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 2 and "vista-run" in proc.stderr
 
 

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import clis
 import pytest
 import torch
 
@@ -16,7 +17,7 @@ from vista_exp.data.batching import GlobalBatchSampler, SeededSamples
 from vista_exp.distributed import BatchPlan
 
 BIN = Path(sys.executable).parent
-STEPS = 24
+STEPS = 12  # the kills below land at steps 5, 6 and 9, between checkpoints every 3
 STAGE0_ONLY = "pipeline.stages=[stage0]"  # the SIGTERM and Ctrl-C cases: one stage is enough, and quicker
 
 
@@ -87,16 +88,18 @@ def test_each_sample_draws_from_its_own_seed_and_leaves_the_callers_stream():
     assert data[3] != data[13]  # same index, another epoch: another draw
 
 
-def kill_env(kill_at: str | None = None) -> dict[str, str]:
-    """A command's environment: offline W&B, and VISTA_KILL_AT=kill_at (where it kills itself,
-    checkpointing.kill_point) or none inherited."""
-    env = {k: v for k, v in os.environ.items() if k != "VISTA_KILL_AT"}
-    return {**env, "WANDB_MODE": "offline", **({"VISTA_KILL_AT": kill_at} if kill_at else {})}
+def kill_env(kill_at: str | None = None, signal_name: str = "KILL") -> dict[str, str]:
+    """A command's environment: offline W&B, and VISTA_KILL_AT=kill_at with VISTA_KILL_SIGNAL=signal_name
+    (where and how it signals itself, checkpointing.kill_point) or neither inherited."""
+    env = {k: v for k, v in os.environ.items() if k not in ("VISTA_KILL_AT", "VISTA_KILL_SIGNAL")}
+    wanted = {"VISTA_KILL_AT": kill_at, "VISTA_KILL_SIGNAL": signal_name} if kill_at else {}
+    return {**env, "WANDB_MODE": "offline", **wanted}
 
 
-def run(tmp_path, artifacts, *extra, kill_at: str | None = None):
-    """vista-run of Stages 0-2 (24 steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT."""
-    return subprocess.Popen(
+def run(tmp_path, artifacts, *extra, kill_at: str | None = None, signal_name: str = "KILL"):
+    """vista-run of Stages 0-2 (STEPS steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT, with
+    VISTA_KILL_SIGNAL=signal_name."""
+    return clis.popen(
         [
             str(BIN / "vista-run"),
             "profile=smoke",
@@ -116,10 +119,7 @@ def run(tmp_path, artifacts, *extra, kill_at: str | None = None):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=kill_env(kill_at),
-        # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
-        # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        env=kill_env(kill_at, signal_name),  # the command takes Ctrl-C as from a terminal, even in a suite started in the background
     )
 
 
@@ -149,6 +149,13 @@ def interrupted(tmp_path, artifacts: Path, store_path, key: str, sig: int, *extr
     """(exit code, stderr) of a run sent `sig` once stage `key` has checkpointed."""
     proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra)
     interrupt_when_checkpointed(proc, artifacts, key, sig)
+    _, err = proc.communicate(timeout=CHECKPOINT_WAIT)
+    return proc.returncode, err
+
+
+def stopped_by_sigterm(tmp_path, artifacts: Path, store_path, kill_at: str, *extra: str) -> tuple[int, str]:
+    """(exit code, stderr) of a run that sends itself SIGTERM at kill_at (a preemption at a known step)."""
+    proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra, kill_at=kill_at, signal_name="TERM")
     _, err = proc.communicate(timeout=CHECKPOINT_WAIT)
     return proc.returncode, err
 
@@ -201,7 +208,7 @@ KILLS = {
 
 
 def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: str | None = None):
-    return subprocess.run(
+    return clis.run(
         [
             str(BIN / "vista-train"),
             "profile=smoke",
@@ -257,7 +264,7 @@ def test_sigterm_saves_a_checkpoint_exits_143_and_resumes(tmp_path, store_path, 
     import json
 
     artifacts = tmp_path / "artifacts"
-    code, err = interrupted(tmp_path, artifacts, store_path, "stage0", signal.SIGTERM, STAGE0_ONLY)
+    code, err = stopped_by_sigterm(tmp_path, artifacts, store_path, "sft@5", STAGE0_ONLY)
     assert code == 143, err[-3000:]
     assert "stopped by SIGTERM at step" in err and "Run the same command again to resume" in err
     stopped = int(err.split("stopped by SIGTERM at step ")[1].split(";")[0])
@@ -290,6 +297,6 @@ def test_a_stopped_co_sft_resumes_to_the_uninterrupted_weights(tmp_path, store_p
     assert proc.returncode == 0, err[-3000:]
     reference = weights(whole / "artifacts")
     artifacts = tmp_path / "artifacts"
-    code, err = interrupted(tmp_path, artifacts, store_path, "stage0", signal.SIGTERM, co_sft)
+    code, err = stopped_by_sigterm(tmp_path, artifacts, store_path, "co_sft@5", co_sft)
     assert code == 143 and "co_sft: stopped by SIGTERM at step" in err, err[-3000:]
     run_to_the_end(tmp_path, artifacts, store_path, reference, co_sft)

@@ -12,10 +12,12 @@ import textwrap
 import time
 from pathlib import Path
 
+import clis
 import pytest
 import torch
 from conftest import CONF
 from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from safetensors.torch import load_file
 
 BIN = Path(sys.executable).parent
@@ -77,12 +79,22 @@ def test_every_device_count_and_accumulation_sees_the_same_global_batches_and_pa
 
 
 def compose_job(*overrides: str, hydra_config: bool = False):
+    if GlobalHydra.instance().is_initialized():  # inside a caller's initialize_config_dir: compose from it
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra_config)
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra_config)
 
 
 @pytest.mark.parametrize("trainer", TRAINERS)
 def test_every_trainer_launcher_and_profile_composes(trainer):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # one search path for every composition
+        check_every_launcher_and_profile(trainer)
+    slurm = compose_job("hydra/launcher=slurm", hydra_config=True).hydra.launcher
+    for key in ("partition", "account", "nodes", "gpus_per_node", "timeout_min", "max_num_timeout", "tasks_per_node"):
+        assert key in slurm
+
+
+def check_every_launcher_and_profile(trainer):
     from omegaconf import OmegaConf
 
     from vista_exp.distributed import world_size
@@ -101,9 +113,6 @@ def test_every_trainer_launcher_and_profile_composes(trainer):
             for key in ("stage0", "stage1", "stage2"):
                 plan = stage_plan(cfg, cfg[key])
                 assert plan.world == world_size(cfg.trainer) and plan.per_device * plan.accumulation * plan.world == plan.global_batch
-    slurm = compose_job("hydra/launcher=slurm", hydra_config=True).hydra.launcher
-    for key in ("partition", "account", "nodes", "gpus_per_node", "timeout_min", "max_num_timeout", "tasks_per_node"):
-        assert key in slurm
 
 
 def test_the_paper_profile_is_the_appendix_per_suite():
@@ -257,7 +266,7 @@ def smoke_run(store, artifacts, out, *args, env=None):
         f"hydra.run.dir={out}",
         *args,
     ]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return clis.popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
 @pytest.mark.slow
@@ -330,7 +339,7 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
 
 
 def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):
-    proc = subprocess.run(
+    proc = clis.run(
         [
             str(BIN / "vista-run"),
             "-m",
@@ -363,7 +372,7 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
         "pipeline.stages=[stage0]",
         "data.batch_size=4",
     ]
-    spawn = subprocess.run(
+    spawn = clis.run(
         [
             str(BIN / "vista-run"),
             "-m",
@@ -379,7 +388,7 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
         timeout=600,
     )
     assert spawn.returncode == 0, spawn.stderr[-3000:]
-    one = subprocess.run(
+    one = clis.run(
         [str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
         capture_output=True,
         text=True,
@@ -442,7 +451,7 @@ def test_gradient_checkpointing_gives_the_same_loss_and_gradients(store_path, tm
 
 
 def test_an_evaluation_only_job_refuses_to_train(store_path, tmp_path):
-    proc = subprocess.run(
+    proc = clis.run(
         [
             str(BIN / "vista-run"),
             "profile=smoke",

@@ -2,10 +2,10 @@
 
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
+import clis
 import numpy as np
 import pytest
 
@@ -188,7 +188,7 @@ def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
     for s in range(3):
         write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)), blind_wins=all_tasks([]))
         write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(6)))
-    proc = subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
+    proc = clis.run([str(BIN / "vista-report"), str(runs)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     md = (runs / "report.md").read_text()
     assert "## Success per training seed" in md and "| vista | 8-4 | 60 | 60 | 60 | 60.0 (36/60) |" in md
@@ -259,7 +259,7 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
     for s in range(2):
         write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(5)), blind_wins=all_tasks([]))
         write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(6)))
-    assert subprocess.run([str(BIN / "vista-report"), str(runs)], capture_output=True).returncode == 0
+    assert clis.run([str(BIN / "vista-report"), str(runs)], capture_output=True).returncode == 0
     (tmp_path / "out" / "time.md").write_text("| part | runs | minutes |\n")
     readme, main_readme = tmp_path / "README.md", tmp_path / "MAIN.md"
     readme.write_text("# Study\n\n<!-- verdicts:start -->\nold\n<!-- verdicts:end -->\n\nkept\n<!-- time:start -->\n<!-- time:end -->\n")

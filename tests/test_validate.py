@@ -2,10 +2,10 @@
 named with what it must be, and a command given one exits 2 having trained, written and created nothing."""
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
+import clis
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -99,7 +99,7 @@ def test_libero_init_states_bound_and_demos_ranges():
 
 
 def _command(tmp_path, name, *overrides):
-    return subprocess.run(
+    return clis.run(
         [str(BIN / name), *overrides],
         cwd=tmp_path,
         capture_output=True,

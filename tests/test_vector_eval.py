@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import clis
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -187,7 +188,7 @@ def strip_timing(results: dict) -> dict:
 
 def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tuple[int, str]:
     """Run cmd, send it `sig` once its episodes file has `lines` lines: (exit code, stderr)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = clis.popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= lines):
         time.sleep(0.02)
@@ -199,7 +200,7 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
 @pytest.mark.slow
 def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
     policies = mw_policies
-    whole = subprocess.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
+    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
     # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
     one = "eval.num_envs=1"
@@ -210,12 +211,12 @@ def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_
         assert 2 <= kept < 6 and not (tmp_path / cut / "results.json").exists()
         if sig == signal.SIGTERM:  # a stop ends the simulator processes first: one line, no worker's traceback
             assert code == 143 and "stopped by SIGTERM: run the same command again" in err and "Traceback" not in err, err
-        again = subprocess.run(vista_eval(policies["discrete"], tmp_path / cut, one), capture_output=True, text=True, timeout=600)
+        again = clis.run(vista_eval(policies["discrete"], tmp_path / cut, one), capture_output=True, text=True, timeout=600)
         assert again.returncode == 0, again.stderr[-2000:]
         a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", cut))
         assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
         assert episodes.read_text().count("\n") == 6
-    other = subprocess.run(
+    other = clis.run(
         vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True, text=True, timeout=600
     )
     assert other.returncode == 2 and "another evaluation" in other.stderr  # never mixes settings in one file
@@ -240,7 +241,7 @@ def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_st
         "eval.max_steps=30",
     ]
     runs = [
-        subprocess.run([*base, f"hydra.run.dir={tmp_path}/{name}", *extra], capture_output=True, text=True, timeout=600)
+        clis.run([*base, f"hydra.run.dir={tmp_path}/{name}", *extra], capture_output=True, text=True, timeout=600)
         for name, extra in (("a", []), ("b", ["eval.num_envs=1"]), ("c", ["eval.execute_horizon=8"]))
     ]
     assert all(r.returncode == 0 for r in runs), [r.stderr[-1500:] for r in runs]
@@ -256,7 +257,7 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
 
     policies = mw_policies
     for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
-        proc = subprocess.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
+        proc = clis.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-2000:]
     parts = [json.loads((tmp_path / "shards" / i / "results.json").read_text()) for i in "01"]
     assert sorted(len(p["episodes"]) for p in parts) == [3, 3]  # 6 episodes, dealt alternately
@@ -265,7 +266,7 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     assert (merged.successes, merged.episodes, merged.per_task.keys()) == (whole.successes, whole.episodes, whole.per_task.keys())
     strip = lambda rows: sorted((e["task"], e["seed"], e["success"], e["steps"], e["actions"]) for e in rows)  # noqa: E731
     assert strip(merged.episodes_detail) == strip(whole.episodes_detail) and merged.method == "discrete"
-    bad = subprocess.run(vista_eval(policies["discrete"], tmp_path / "bad", "eval.shard=2/2"), capture_output=True, text=True)
+    bad = clis.run(vista_eval(policies["discrete"], tmp_path / "bad", "eval.shard=2/2"), capture_output=True, text=True)
     assert bad.returncode == 2 and "no shard 2 among 2" in bad.stderr
 
 

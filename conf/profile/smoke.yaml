@@ -4,6 +4,7 @@ trainer:                        # Lightning Trainer overrides
   max_steps: 6                  # optimizer steps
   val_check_interval: 3         # validate every this many steps
   limit_val_batches: 1          # validation batches per check
+  num_sanity_val_steps: 0       # no check before the first step: the validation at step 3 runs the same code
   log_every_n_steps: 1          # log every step
 data:                           # data overrides
   batch_size: 4                 # samples per step

@@ -7,6 +7,7 @@ precision: 32-true              # numeric precision
 max_steps: 300                  # optimizer steps
 val_check_interval: 100         # validate every this many training steps
 limit_val_batches: 4            # validation batches per check (int) or fraction (float)
+num_sanity_val_steps: 2         # validation batches run before the first step (Lightning's check that validation works; 0 = none)
 log_every_n_steps: 10           # how often metrics are logged
 gradient_clip_val: 1.0          # clip the gradient norm to this (null = off)
 progress_bar: rich              # rich = Lightning's rich progress bar; none = no bar

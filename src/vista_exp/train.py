@@ -77,6 +77,7 @@ def build_trainer(
         val_check_interval=min(int(t.val_check_interval), int(max_steps or t.max_steps)),
         check_val_every_n_epoch=None,
         limit_val_batches=t.limit_val_batches,
+        num_sanity_val_steps=int(t.get("num_sanity_val_steps", 2)),
         log_every_n_steps=t.log_every_n_steps,
         gradient_clip_val=t.gradient_clip_val,
         enable_checkpointing=t.enable_checkpointing,

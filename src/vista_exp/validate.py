@@ -107,6 +107,7 @@ MODEL = {"image_size": integer(8)}
 TRAINER = {
     "max_steps": COUNT,
     "val_check_interval": COUNT,
+    "num_sanity_val_steps": integer(0, optional=True),
     "log_every_n_steps": COUNT,
     "num_nodes": COUNT,
     "gradient_clip_val": real(0, optional=True),
