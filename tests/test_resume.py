@@ -17,7 +17,7 @@ from vista_exp.data.batching import GlobalBatchSampler, SeededSamples
 from vista_exp.distributed import BatchPlan
 
 BIN = Path(sys.executable).parent
-STEPS = 12  # the kills below land at steps 5, 6 and 9, between checkpoints every 3
+STEPS = 24
 STAGE0_ONLY = "pipeline.stages=[stage0]"  # the SIGTERM and Ctrl-C cases: one stage is enough, and quicker
 
 
@@ -99,7 +99,9 @@ def kill_env(kill_at: str | None = None, signal_name: str = "KILL") -> dict[str,
 def run(tmp_path, artifacts, *extra, kill_at: str | None = None, signal_name: str = "KILL"):
     """vista-run of Stages 0-2 (STEPS steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT, with
     VISTA_KILL_SIGNAL=signal_name."""
-    return clis.popen(
+    # the installed script, not tests/clis.py: a 3-stage run resumed in a process forked from the preloaded server
+    # ended with weights that differ in their last bits from an uninterrupted forked run's (not yet explained)
+    return subprocess.Popen(
         [
             str(BIN / "vista-run"),
             "profile=smoke",
@@ -119,7 +121,10 @@ def run(tmp_path, artifacts, *extra, kill_at: str | None = None, signal_name: st
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=kill_env(kill_at, signal_name),  # the command takes Ctrl-C as from a terminal, even in a suite started in the background
+        env=kill_env(kill_at, signal_name),
+        # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
+        # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 

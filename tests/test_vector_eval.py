@@ -302,8 +302,8 @@ def test_a_simulator_killed_mid_evaluation_is_one_message_naming_it(tmp_path):
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             # the slots are forked by the evaluation's forkserver (a child of this process): its children
-            me = os.getpid()
-            sims = sorted((c for c in psutil.Process().children(recursive=True) if c.ppid() != me), key=lambda c: c.pid)
+            servers = [c for c in psutil.Process().children() if "forkserver" in " ".join(c.cmdline())]
+            sims = sorted((s for f in servers for s in f.children()), key=lambda c: c.pid)
             if len(sims) == 2:
                 time.sleep(1.0)  # starting or stepping: both calls must end the same way
                 sims[1].kill()
