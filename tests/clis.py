@@ -98,8 +98,16 @@ def command(request, fds):
     os._exit(code & 0xFF)
 
 
+parent = os.getppid()
+listener.settimeout(5.0)
 while True:
-    conn, _ = listener.accept()
+    try:
+        conn, _ = listener.accept()
+    except TimeoutError:
+        if os.getppid() != parent:  # the test process died without stopping us
+            sys.exit(0)
+        continue
+    conn.settimeout(None)
     while True:  # reap finished waiters
         try:
             if os.waitpid(-1, os.WNOHANG)[0] == 0:
