@@ -125,7 +125,6 @@ while True:
             command(json.loads(message), fds)
         for fd in fds:
             os.close(fd)
-        _, status = pid, None
         try:
             conn.sendall(f"{pid}\n".encode())
             _, status = os.waitpid(pid, 0)
@@ -154,9 +153,7 @@ class _Server:
     def __init__(self):
         self.folder = tempfile.mkdtemp(prefix="vista-clis-")
         self.path = os.path.join(self.folder, "socket")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", SERVER, self.path, ",".join(PRELOAD)], stdin=DEVNULL, stdout=PIPE, text=True, start_new_session=False
-        )
+        self.proc = subprocess.Popen([sys.executable, "-c", SERVER, self.path, ",".join(PRELOAD)], stdin=DEVNULL, stdout=PIPE, text=True)
         line = self.proc.stdout.readline()
         if line.strip() != "ready":
             raise RuntimeError(f"the preloaded command server did not start (exit {self.proc.wait()})")
@@ -197,7 +194,7 @@ class Popen:
     """subprocess.Popen's interface (pid, poll, wait, communicate, send_signal, kill, terminate, returncode,
     stdout/stderr pipes) for a project console script run in a forked, preloaded process."""
 
-    def __init__(self, args, *, stdin=None, stdout=None, stderr=None, text=False, env=None, cwd=None, timeout=None):
+    def __init__(self, args, *, stdin=None, stdout=None, stderr=None, text=False, env=None, cwd=None):
         self.args = list(map(str, args))
         entry = _script(self.args)
         if entry is None:
