@@ -6,7 +6,17 @@ import pytest
 
 from vista_exp.errors import VistaError
 from vista_exp.eval.calvin_world import CALVIN_WORLD, INSTRUCTIONS
-from vista_exp.eval.chains import chain_length, chain_scores, read_chains, sample_chains, split_sizes, write_chains
+from vista_exp.eval.chains import (
+    SHIPPED_DRAWS,
+    chain_length,
+    chain_scores,
+    evaluation_chains,
+    read_chains,
+    sample_chains,
+    split_sizes,
+    state_chains,
+    write_chains,
+)
 
 
 def test_calvin_world_has_its_34_tasks_and_192_initial_scenes():
@@ -41,9 +51,12 @@ def test_preconditions_and_effects():
     assert w.next_states({**state, "red_block": "grasped", "grasped": 1}, "stack_block")[0]["pink_block"] == "stacked_bottom"
 
 
-@pytest.mark.slow
-def test_1000_chains_of_5_valid_seeded_and_spread_over_every_initial_scene():
-    chains = sample_chains(CALVIN_WORLD, n=1000, length=5, seed=0)
+def test_the_shipped_1000_chains_are_the_draw_valid_and_spread_over_every_initial_scene():
+    """src/vista_exp/eval/calvin_chains.json was written by
+    python -c "from vista_exp.eval.chains import sample_chains, write_chains; from vista_exp.eval.calvin_world import CALVIN_WORLD; write_chains(sample_chains(CALVIN_WORLD, 1000, 5, 0), 'src/vista_exp/eval/calvin_chains.json')"
+    Redrawn here for a sample of initial scenes: each scene's chains, drawn alone, sit exactly where the draw's
+    final shuffle puts them."""
+    chains = read_chains(SHIPPED_DRAWS[("calvin", 1000, 5, 0)], CALVIN_WORLD)
     assert len(chains) == 1000 and all(len(c.tasks) == 5 for c in chains)
     assert all(CALVIN_WORLD.is_valid(c.initial_state, c.tasks) for c in chains)
     assert all(len(set(c.tasks)) == 5 for c in chains)
@@ -51,6 +64,24 @@ def test_1000_chains_of_5_valid_seeded_and_spread_over_every_initial_scene():
     assert len(scenes) == 192  # 1000 over 192 scenes: 40 get 6 chains, the rest 5
     first = [c.tasks[0] for c in chains]
     assert len(set(first)) > 25  # every kind of task opens some chain
+    states, sizes = CALVIN_WORLD.initial_states(), split_sizes(1000, 192)
+    position = np.arange(1000)
+    np.random.RandomState(0).shuffle(position)  # the draw's shuffle: chain k is the position[k]-th drawn
+    where = {int(drawn): k for k, drawn in enumerate(position)}
+    for i in (0, 1, 39, 40, 100, 191):  # scenes with 6 chains and with 5, both ends
+        start = sum(sizes[:i])
+        alone = state_chains(CALVIN_WORLD, states[i], i, sizes[i], 5, 0)
+        assert [chains[where[start + j]] for j in range(sizes[i])] == alone
+
+
+def test_fewer_chains_are_a_prefix_of_the_drawn_set_as_calvin_plays_them():
+    chains = evaluation_chains(CALVIN_WORLD, n=7, drawn=1000, length=5, seed=0)
+    assert chains == read_chains(SHIPPED_DRAWS[("calvin", 1000, 5, 0)])[:7]
+    drawn = sample_chains(CALVIN_WORLD, n=20, length=3, seed=2)  # a set that does not ship is drawn
+    assert evaluation_chains(CALVIN_WORLD, n=4, drawn=20, length=3, seed=2) == drawn[:4]
+    assert sample_chains(CALVIN_WORLD, n=4, length=3, seed=2) != drawn[:4]  # which a draw of 4 is not
+    with pytest.raises(VistaError, match="chains_drawn"):
+        evaluation_chains(CALVIN_WORLD, n=21, drawn=20, length=3, seed=2)
 
 
 def test_the_draw_is_seeded():

@@ -92,6 +92,9 @@ def test_all_problems_come_in_one_message():
 def test_libero_init_states_bound_and_demos_ranges():
     with pytest.raises(VistaError, match="at most 50"):
         validate(composed("eval", "policy=p", "eval=libero", "eval.seed_base=40", "eval.episodes_per_task=20"), "eval")
+    with pytest.raises(VistaError, match="a draw of eval.chains_drawn=1000: at most that many"):
+        validate(composed("eval", "policy=p", "eval=calvin", "eval.dataset_path=/d", "eval.chains=1001"), "eval")
+    validate(composed("eval", "policy=expert", "eval=calvin", "eval.dataset_path=/d", "eval.chains=1001", "eval.chains_drawn=2000"), "eval")
     with pytest.raises(VistaError, match="demos.block=0 must be a whole number >= 1"):
         validate(composed("demos", "demos.block=0"), "demos")
     with pytest.raises(VistaError, match="demos.workers=0 must be a whole number >= 1"):

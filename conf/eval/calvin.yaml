@@ -4,6 +4,7 @@ protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.
 simulator: calvin               # calvin_env behind the chain protocol (envs/calvin_adapter.py)
 dataset_path: ???               # the extracted CALVIN dataset (e.g. ~/datasets/task_ABC_D): its validation/ scene
 chains: 1000                    # chains played (CALVIN: 1000)
+chains_drawn: 1000              # the fixed set drawn; eval.chains plays its first N (CALVIN: a prefix of its 1000)
 chain_length: 5                 # subtasks per chain (CALVIN: 5)
 chains_seed: 0                  # 0 = CALVIN's own draw of its evaluation chains
 chains_file: null               # a chains file (write_chains layout) to play instead of a draw

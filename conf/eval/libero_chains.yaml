@@ -5,6 +5,7 @@ simulator: libero               # libero: a LIBERO-90 scene (envs/libero_chains.
 suite: libero_90                # the scenes' suite
 scene: LIVING_ROOM_SCENE2       # the scene whose tasks are chained (LIVING_ROOM_SCENE2: five pick-and-place tasks)
 chains: 50                      # chains played (chain k starts from the scene's fixed initial state k mod 50)
+chains_drawn: 50                # the fixed set drawn; eval.chains plays its first N (as CALVIN plays a prefix of its 1000)
 chain_length: 5                 # subtasks per chain (CALVIN: 5); at most the scene's number of tasks
 chains_seed: 0                  # seeds the draw of chains (eval/chains.py)
 chains_file: null               # a chains file (write_chains layout) to play instead of a draw

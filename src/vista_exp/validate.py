@@ -172,6 +172,7 @@ EVAL = {
 }
 CHAINS = {
     "chains": COUNT,
+    "chains_drawn": COUNT,
     "chain_length": COUNT,
     "steps_per_subtask": COUNT,
     "chains_seed": integer(0),
@@ -328,6 +329,8 @@ def _check_eval(cfg: DictConfig, problems: Problems) -> None:
             f"eval.seed_base + eval.episodes_per_task = {int(ev.seed_base) + int(ev.episodes_per_task)} must be at most "
             f"{LIBERO_INIT_STATES}: LIBERO ships {LIBERO_INIT_STATES} fixed initial states per task"
         )
+    if ev.get("protocol") == "chains" and not ev.get("chains_file") and int(ev.chains) > int(ev.chains_drawn):
+        problems.add(f"eval.chains={ev.chains} plays the first chains of a draw of eval.chains_drawn={ev.chains_drawn}: at most that many")
     if ev.get("shard"):
         from vista_exp.evaluate import parse_shard
 

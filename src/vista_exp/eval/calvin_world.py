@@ -122,6 +122,7 @@ CALVIN_WORLD = ChainWorld(
         "grasped": (0,),
     },
     keep=_keep,
+    name="calvin",
 )
 
 INSTRUCTIONS = {

@@ -1,7 +1,8 @@
 """vista-eval with a chain protocol (eval=libero_chains, eval=calvin): long-horizon chains of subtasks.
 
-The chains come from eval.chains_file, or are drawn from the simulator's symbolic world (eval/chains.py:
-CALVIN's world and draw for calvin, the scene's tasks for a LIBERO-90 scene). Each chain is played in one
+The chains come from eval.chains_file, or are the first eval.chains of eval.chains_drawn chains drawn from the
+simulator's symbolic world (eval/chains.py: CALVIN's world and draw for calvin, whose 1000 ship with the
+package, and the scene's tasks for a LIBERO-90 scene). Each chain is played in one
 simulator without a reset between its subtasks; the policy (a trained policy folder, or `expert` for the
 scripted planner where it can do the subtasks) runs with receding-horizon control, its queue emptied at
 each subtask. Every finished chain is appended to chains.jsonl (one flushed line) and a re-run plays only
@@ -19,7 +20,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.errors import VistaError
-from vista_exp.eval.chains import Chain, ChainResult, chain_scores, play_chain, read_chains, sample_chains, write_chains
+from vista_exp.eval.chains import Chain, ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
 from vista_exp.fileio import append_jsonl, atomic_path, read_jsonl, write_json, write_jsonl
 from vista_exp.snapshots import EXPERT
 
@@ -46,7 +47,7 @@ def make_chain_env(e: DictConfig, render_size: int):
 def plan_chains(e: DictConfig, world) -> list[Chain]:
     if e.get("chains_file"):
         return read_chains(e.chains_file, world)[: int(e.chains)]
-    return sample_chains(world, n=int(e.chains), length=int(e.chain_length), seed=int(e.chains_seed))
+    return evaluation_chains(world, n=int(e.chains), drawn=int(e.chains_drawn), length=int(e.chain_length), seed=int(e.chains_seed))
 
 
 class ChainsFile:

@@ -57,12 +57,13 @@ class Transition:
 class ChainWorld:
     """tasks: name -> its transitions (in order); categories: name -> category (a chain's tasks differ in
     category); domain: variable -> its possible initial values (in order); keep(values) filters the initial
-    assignments (values in the domain's order)."""
+    assignments (values in the domain's order); name: see SHIPPED_DRAWS."""
 
     tasks: Mapping[str, tuple[Transition, ...]]
     categories: Mapping[str, int]
     domain: Mapping[str, tuple]
     keep: Callable[[tuple], bool]
+    name: str = ""  # names the world's shipped draws (SHIPPED_DRAWS)
 
     def initial_states(self) -> list[State]:
         """Every kept assignment, in itertools.product order over the domain."""
@@ -101,29 +102,54 @@ def sample_chains(world: ChainWorld, n: int = 1000, length: int = 5, seed: int =
     """n valid chains of `length` subtasks (see the module's docstring for the draw)."""
     if n < 1 or length < 1:
         raise VistaError(f"chains: n={n}, length={length}: both must be at least 1", "use e.g. n=1000, length=5 (CALVIN)")
-    names = list(world.tasks)
-    if length > len(names):
-        raise VistaError(f"chains of {length} distinct subtasks from a world of {len(names)} tasks", f"use length <= {len(names)}")
+    if length > len(world.tasks):
+        raise VistaError(
+            f"chains of {length} distinct subtasks from a world of {len(world.tasks)} tasks", f"use length <= {len(world.tasks)}"
+        )
     states = world.initial_states()
     chains: list[Chain] = []
     for i, (state, count) in enumerate(zip(states, split_sizes(n, len(states)))):
-        rng = np.random.RandomState(i if seed == 0 else [seed, i])  # seed 0: CALVIN's per-state seeding
-        found, tries = 0, 0
-        while found < count:
-            # RandomState.choice(names, length, replace=False) is the head of permutation(len(names)): the same
-            # draw, without choice's per-call checks and string array (millions of draws for 1000 chains)
-            picked = tuple(names[j] for j in rng.permutation(len(names))[:length].tolist())
-            tries += 1
-            if world.is_valid(state, picked):
-                chains.append(Chain(dict(state), picked))
-                found += 1
-            elif tries > 100_000 and not found:
-                raise VistaError(
-                    f"chains: no valid chain of {length} subtasks from the initial state {state}",
-                    "shorten the chains or fix the world's preconditions",
-                )
+        chains += state_chains(world, state, i, count, length, seed)
     np.random.RandomState(0 if seed == 0 else [seed]).shuffle(chains)
     return chains
+
+
+def state_chains(world: ChainWorld, state: State, index: int, count: int, length: int, seed: int) -> list[Chain]:
+    """The `count` chains initial state number `index` draws, in the order it draws them (before the shuffle)."""
+    names = list(world.tasks)
+    rng = np.random.RandomState(index if seed == 0 else [seed, index])  # seed 0: CALVIN's per-state seeding
+    found: list[Chain] = []
+    tries = 0
+    while len(found) < count:
+        # RandomState.choice(names, length, replace=False) is the head of permutation(len(names)): the same
+        # draw, without choice's per-call checks and string array (millions of draws for 1000 chains)
+        picked = tuple(names[j] for j in rng.permutation(len(names))[:length].tolist())
+        tries += 1
+        if world.is_valid(state, picked):
+            found.append(Chain(dict(state), picked))
+        elif tries > 100_000 and not found:
+            raise VistaError(
+                f"chains: no valid chain of {length} subtasks from the initial state {state}",
+                "shorten the chains or fix the world's preconditions",
+            )
+    return found
+
+
+# draws shipped with the package, (world name, n, length, seed) -> file: CALVIN's 1000 evaluation chains take
+# about a minute to draw (tests/test_chains.py checks the file against the draw)
+SHIPPED_DRAWS = {("calvin", 1000, 5, 0): Path(__file__).with_name("calvin_chains.json")}
+
+
+def evaluation_chains(world: ChainWorld, n: int, drawn: int, length: int, seed: int) -> list[Chain]:
+    """The first n of the `drawn` chains that sample_chains draws: CALVIN evaluates a prefix of its fixed 1000,
+    so 100 chains are the first 100 of those 1000, not a draw of 100."""
+    if not 1 <= n <= drawn:
+        raise VistaError(
+            f"chains: {n} chains to play from a draw of {drawn}", f"play between 1 and {drawn} chains, or draw more (eval.chains_drawn)"
+        )
+    shipped = SHIPPED_DRAWS.get((world.name, drawn, length, seed))
+    chains = read_chains(shipped, world) if shipped else sample_chains(world, n=drawn, length=length, seed=seed)
+    return chains[:n]
 
 
 def write_chains(chains: Iterable[Chain], path: str | Path) -> None:
