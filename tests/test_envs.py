@@ -99,7 +99,7 @@ def test_libero_adapter_and_planner_on_spatial():
         assert obs["image"].shape == (48, 48, 3) and obs["image"].dtype == np.uint8
         obs, success, done, _ = env.step(np.zeros(7))
         assert not done
-        traj = run_expert_episode(env, make_expert(env), seed=0)
+        traj = run_expert_episode(env, make_expert(env), seed=0, cameras=())  # the planner acts on state, unrendered
         assert traj.success
 
 
@@ -108,7 +108,7 @@ def test_libero_planner_takes_a_bowl_out_of_a_drawer():
     task = task_names("libero_spatial")[4]
     assert "drawer" in task
     with make_env("libero_spatial", task, image_size=32) as env:
-        assert run_expert_episode(env, make_expert(env), seed=0).success
+        assert run_expert_episode(env, make_expert(env), seed=0, cameras=()).success
 
 
 @pytest.mark.slow
@@ -118,7 +118,7 @@ def test_libero_planner_on_object():
         assert env.max_steps == 280 and "basket" in env.instruction
         lo, hi = env.object_aabb("cream_cheese_1")
         assert (hi > lo).all()
-        assert run_expert_episode(env, make_expert(env), seed=0).success
+        assert run_expert_episode(env, make_expert(env), seed=0, cameras=()).success
 
 
 def test_unknown_suite_and_task_are_clear_errors():

@@ -47,6 +47,23 @@ def fast_render_model(model) -> None:
     model.vis.quality.offsamples = 0
 
 
+def fast_render_xml(xml: str) -> str:
+    """An MJCF model with fast_render_model's settings written into it (<visual><quality>), for simulators that
+    compile the model and build its render context in one go."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    visual = root.find("visual")
+    if visual is None:
+        visual = ET.SubElement(root, "visual")
+    quality = visual.find("quality")
+    if quality is None:
+        quality = ET.SubElement(visual, "quality")
+    quality.set("shadowsize", "0")
+    quality.set("offsamples", "0")
+    return ET.tostring(root, encoding="unicode")
+
+
 def fast_render_scene(scene) -> None:
     """Switch off shadows and reflections on an mjvScene."""
     import mujoco

@@ -15,8 +15,8 @@ import numpy as np
 from vista_exp.envs.base import (
     SimEnv,
     ensure_gl_backend,
-    fast_render_model,
     fast_render_scene,
+    fast_render_xml,
     render_backend_error,
     upright,
 )
@@ -92,7 +92,10 @@ class LiberoEnv(SimEnv):
                 bddl_file_name=bddl, camera_heights=self.image_size, camera_widths=self.image_size, camera_names=cameras, hard_reset=False
             )
             self.fast_render = fast_render
-            self._apply_render_settings()
+            if fast_render:
+                # every model a hard reset compiles comes without shadow map and multisampling, so the render
+                # context robosuite then builds (about 2 s: LIBERO's textures and meshes) is built once, not twice
+                self._env.env.set_xml_processor(fast_render_xml)
         except VistaError:
             raise
         except Exception as err:
@@ -111,12 +114,9 @@ class LiberoEnv(SimEnv):
         return MAX_STEPS[suite]
 
     def _apply_render_settings(self) -> None:
+        """The scene flags of a context built from a fast_render_xml model (shadows and reflections off)."""
         if self.fast_render:
-            sim = self._env.env.sim
-            fast_render_model(sim.model)
-            ctx = sim._render_context_offscreen
-            ctx._set_mujoco_context_and_buffers()  # rebuild the context so the new shadow/multisample sizes apply
-            fast_render_scene(ctx.scn)
+            fast_render_scene(self._env.env.sim._render_context_offscreen.scn)
 
     def init_states(self) -> np.ndarray:
         """The suite's fixed initial states for this task [50, state_dim] (held out for evaluation)."""

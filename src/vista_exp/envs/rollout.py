@@ -41,12 +41,14 @@ def noop_mask(actions: np.ndarray) -> np.ndarray:
 
 def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("image",), init_state=None, recorder=None) -> Trajectory:
     """Roll the scripted expert out from reset(seed); frames are the observations each action was taken from.
-    A recorder (`OracleRecorder`) adds its arrays for every frame to `extra`."""
+    A recorder (`OracleRecorder`) adds its arrays for every frame to `extra`. With no cameras and no recorder
+    the steps after the reset render nothing (the experts act on the simulator's state)."""
     obs = env.reset(seed=seed, init_state=init_state)
     expert.reset()
     if recorder is not None:
         recorder.reset(obs)
     traj = Trajectory(frames={c: [] for c in cameras})
+    render = bool(cameras) or recorder is not None
     for _ in range(env.max_steps):
         action = np.asarray(expert(obs), np.float32)
         for c in cameras:
@@ -55,7 +57,7 @@ def run_expert_episode(env, expert, seed: int, cameras: tuple[str, ...] = ("imag
             for k, v in recorder.record().items():
                 traj.extra.setdefault(k, []).append(v)
         traj.actions.append(action)
-        obs, success, done, _ = env.step(action)
+        obs, success, done, _ = env.step(action, render=render)
         traj.steps += 1
         if done:
             traj.success = success
