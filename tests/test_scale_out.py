@@ -294,7 +294,9 @@ def current_umask() -> int:
 @pytest.mark.slow
 def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_path, tmp_path):
     """2 processes (gloo) through vista-run at the global batch of 4: Stage 0 and Stage 1 train once, rank 0
-    alone writes, and Stage 0's weights equal a one-process run's at the same global batch."""
+    alone writes, and Stage 0's weights equal a one-process run's at the same global batch. A SIGTERM that
+    reaches rank 1 alone, mid-Stage-0, stops both ranks after the same step with one checkpoint (it had
+    deadlocked in Lightning's SIGTERM handler), and the re-run ends with the uninterrupted weights."""
     from vista_exp.pipeline import trained_counts
 
     stages = [
@@ -304,9 +306,24 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
         "tracks.segment_length=8",
         "tracks.segment_stride=4",
     ]
-    ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *stages, "trainer.devices=2", "trainer.strategy=ddp")
+    ddp_args = (*stages, "trainer.devices=2", "trainer.strategy=ddp")
+    ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *ddp_args)
     out, err = ddp.communicate(timeout=900)
     assert ddp.returncode == 0, err[-3000:]
+    preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1"}
+    stopped = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args, env=preempt)
+    _, err_stopped = stopped.communicate(timeout=300)  # a deadlock ends here as a timeout
+    assert stopped.returncode == 143, err_stopped[-3000:]
+    assert err_stopped.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, err_stopped[-3000:]  # both ranks
+    [staging] = (tmp_path / "stopped").glob(".stage0-*.staging")
+    assert torch.load(staging / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 3
+    resumed = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args)
+    out_resumed, err_resumed = resumed.communicate(timeout=900)
+    assert resumed.returncode == 0 and "resumed at step 3" in out_resumed, err_resumed[-3000:]
+    assert not (tmp_path / "job_stopped" / ".ranks").exists()
+    for name in ("stage0", "stage1"):
+        a, b = (load_file(str(next((tmp_path / d).glob(f"{name}-*")) / "policy" / "model.safetensors")) for d in ("ddp", "stopped"))
+        assert all(torch.equal(a[k], b[k]) for k in a), name
     one = smoke_run(store_path, tmp_path / "one", tmp_path / "job_one", *stages)
     out1, err1 = one.communicate(timeout=900)
     assert one.returncode == 0, err1[-3000:]

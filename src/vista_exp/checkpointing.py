@@ -16,7 +16,8 @@ optimizer step <step> has ended (after that step's checkpoint, if one is due); w
 of that step's checkpoint write (half the temporary written, the rename not done); with `:policy` as the
 trained policy starts to be written. The signal is SIGKILL, or SIGTERM with VISTA_KILL_SIGNAL=TERM (a
 preemption, whose handlers run). <stage> is the stage's name (sft, co_sft, track_dpo, distill) and `*`
-matches any. The resume tests place kills with it exactly where they mean to, rather than where a machine's
+matches any. VISTA_KILL_RANK=<global rank> signals that rank alone (the default: every rank), as a
+preemption that reaches one process of a DDP job first. The resume tests place kills with it exactly where they mean to, rather than where a machine's
 speed lets a watcher's signal land.
 
 A checkpoint is only ever loaded with torch.load(weights_only=True), which refuses any pickled callable
@@ -129,6 +130,16 @@ def kill_point(stage: str) -> tuple[int, str] | None:
         ) from None
 
 
+def kill_rank() -> int | None:
+    """VISTA_KILL_RANK: the one global rank that signals itself (None: every rank)."""
+    rank = os.environ.get("VISTA_KILL_RANK")
+    if rank is None:
+        return None
+    if not rank.isdigit():
+        raise VistaError(f"VISTA_KILL_RANK={rank!r} is not a global rank", "unset it, or e.g. VISTA_KILL_RANK=1")
+    return int(rank)
+
+
 def kill_signal() -> signal.Signals:
     """VISTA_KILL_SIGNAL: KILL (the default: no handler runs) or TERM (a preemption: the handlers run)."""
     name = os.environ.get("VISTA_KILL_SIGNAL", "KILL")
@@ -148,11 +159,20 @@ class StageCheckpoints(L.Callback):
     the random states when a stage is resumed from it.
 
     accumulation: passes per optimizer step (a checkpoint is only taken between steps); stage: the stage's name
-    (for VISTA_KILL_AT)."""
+    (for VISTA_KILL_AT).
+
+    SIGTERM: Lightning's own handler broadcasts to the other ranks from inside the handler, so a rank that the
+    signal finds inside another collective (backward's gradient all-reduce) never answers and a DDP job
+    deadlocks. This callback replaces it once Lightning has installed it: the handler only notes the signal
+    (and passes it on to the processes the launcher started, as Lightning's does), and at every step boundary
+    the ranks all-reduce the note (`stop_agreed`), a collective each of them reaches after the same step. So
+    every rank stops after the same step, with one checkpoint of it."""
 
     def __init__(self, out: str | os.PathLike, every: int | None, accumulation: int = 1, stage: str = ""):
         self.path = checkpoint_path(out)
         self.kill_at = kill_point(stage)
+        self.kill_rank = kill_rank()
+        self.sigterm = False  # this rank was sent SIGTERM during fit
         self.every = int(every) if every else None
         self.accumulation = max(1, int(accumulation))
         self.saved_step = -1
@@ -172,21 +192,54 @@ class StageCheckpoints(L.Callback):
 
     def setup(self, trainer, pl_module, stage: str) -> None:
         pl_module.strict_loading = False  # the checkpoint holds the trainable tensors only
+        self.sigterm = False
+
+    def on_sanity_check_start(self, trainer, pl_module) -> None:
+        self.note_sigterm(trainer)
+
+    def note_sigterm(self, trainer) -> None:
+        """Put the noting handler in place of Lightning's, which fit installs after setup and on_fit_start
+        (and restores the handler before it at its end)."""
+        if signal.getsignal(signal.SIGTERM) is getattr(self, "_handler", None):
+            return
+
+        def noted(signum, frame) -> None:
+            launcher = trainer.strategy.launcher
+            if not self.sigterm and launcher is not None:
+                launcher.kill(signum)
+            self.sigterm = True
+
+        self._handler = noted
+        signal.signal(signal.SIGTERM, noted)
+
+    def stop_agreed(self, trainer) -> bool:
+        """Whether any rank was sent SIGTERM, agreed by all of them: one all-reduce of a flag [1] per step."""
+        if trainer.world_size == 1 or not torch.distributed.is_initialized():
+            return self.sigterm
+        flag = torch.tensor([int(self.sigterm)], device=trainer.strategy.root_device)
+        torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        return bool(flag.item())
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         if (batch_idx + 1) % self.accumulation:  # mid-accumulation: the step is not complete
             return
         step = trainer.global_step
-        preempted = self.kill_at == (step, "after") and kill_signal() == signal.SIGTERM
+        killed_here = self.kill_at == (step, "after") and self.kill_rank in (None, trainer.global_rank)
+        preempted = killed_here and kill_signal() == signal.SIGTERM
         if preempted:  # a SIGTERM during this step: what it leaves is the stop checkpoint below
             kill_self()
+        stop = self.stop_agreed(trainer)
         # the last step is checkpointed too: a stage stopped while its policy is written then resumes with
         # nothing left to train, and only writes the policy
         due = self.every is not None and (step % self.every == 0 or step >= trainer.max_steps)
-        if (due or trainer.received_sigterm) and step != self.saved_step:
+        if (due or stop) and step != self.saved_step:
             self.save(trainer)
-        if self.kill_at == (step, "after") and not preempted:
+        if killed_here and not preempted:
             kill_self()
+        if stop:
+            from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+            raise SIGTERMException
 
     def save(self, trainer: L.Trainer) -> None:
         tmp = self.path.with_name(f".{CHECKPOINT}.tmp")
@@ -203,7 +256,7 @@ class StageCheckpoints(L.Callback):
                 full.keeps_output = self.saved_step >= 0  # the last checkpoint is the way back
                 raise full from None
             raise
-        if self.kill_at == (trainer.global_step, "saving"):
+        if self.kill_at == (trainer.global_step, "saving") and self.kill_rank in (None, trainer.global_rank):
             os.truncate(tmp, tmp.stat().st_size // 2)
             kill_self()
         if trainer.is_global_zero:
@@ -238,6 +291,7 @@ class StageCheckpoints(L.Callback):
         print(f"resumed at step {self.resumed_step} from {self.path}")
 
     def on_train_start(self, trainer, pl_module) -> None:
+        self.note_sigterm(trainer)
         self._started = time.perf_counter()
         if self._rng is None:  # a fresh start
             return

@@ -143,6 +143,7 @@ class RankChannel:
         self.folder = Path(job) / ".ranks" / job_run_id()
         self.rank, self.world, self.timeout = int(rank), int(world), float(timeout)
         self._saw_rank0 = False  # a folder that disappears after rank 0 was seen means rank 0 is gone
+        self.trained = False  # rank 0 decided to train a stage (the ranks Lightning starts then exist)
         if self.rank == 0:
             self.folder.mkdir(parents=True, exist_ok=True)
             write_json(self.folder / "rank0.json", {"pid": os.getpid(), "host": socket.gethostname()})
@@ -152,13 +153,14 @@ class RankChannel:
         return self.rank == 0
 
     def decide(self, key: str, decision: dict) -> None:
+        self.trained = self.trained or decision.get("action") == "train"
         write_json(self.folder / f"{key}.json", decision)
 
     def abort(self, reason: str) -> None:
         write_json(self.folder / "abort.json", {"reason": reason})
 
     def done(self) -> None:
-        """A rank other than 0 has read every decision it needs."""
+        """A rank other than 0 has read every decision it needs, or has stopped."""
         write_json(self.folder / f"done-rank{self.rank}.json", {"pid": os.getpid()})
 
     def close(self, others_started: bool, wait: float = 60.0) -> None:

@@ -300,6 +300,11 @@ def run(cfg: DictConfig) -> dict:
     except BaseException as err:
         if ranks is not None and ranks.is_zero:
             ranks.abort(str(err) or type(err).__name__)
+            # the other ranks stop too (they read abort.json, or the same SIGTERM stopped them at the same step):
+            # once they have, nothing of this run's channel is left for a re-run to trip over
+            ranks.close(others_started=launched_externally() or ranks.trained, wait=30.0)
+        elif ranks is not None:
+            ranks.done()
         raise
 
 
@@ -344,7 +349,7 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
         shutil.copyfile(Path(report["evaluation"]) / "results.md", job / "results.md")
         info = report
     if ranks is not None:
-        ranks.close(others_started=launched_externally() or any(s["trained"] for s in steps))
+        ranks.close(others_started=launched_externally() or ranks.trained)
     return info
 
 
