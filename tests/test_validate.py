@@ -70,6 +70,7 @@ BAD = {  # override -> what the message must say
     "stage2.warmup_steps=1.5": "stage2.warmup_steps=1.5 must be a whole number >= 0",
     "eval.video=maybe": "eval.video='maybe' must be true or false",
     "trainer.profiler=pytorch": "trainer.profiler='pytorch' must be one of simple, advanced",
+    "trainer.strategy=fsdp": "trainer.strategy=fsdp with trainer.accelerator=cpu: Lightning's FSDP runs on GPUs only",
 }
 
 

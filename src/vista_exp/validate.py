@@ -246,6 +246,12 @@ def validate(cfg: DictConfig, command: str) -> None:
         if command == "run":
             problems.section(cfg, "pipeline", PIPELINE)
             _check_not_vista_train_keys(problems)
+        trainer = cfg.get("trainer")
+        if isinstance(trainer, DictConfig) and trainer.get("strategy") == "fsdp" and trainer.get("accelerator") not in ("gpu", "cuda"):
+            problems.add(
+                f"trainer.strategy=fsdp with trainer.accelerator={trainer.get('accelerator')}: Lightning's FSDP runs on "
+                "GPUs only (trainer=fsdp sets accelerator=gpu); on the CPU use trainer=ddp"
+            )
         if not problems.items:
             _check_batches(cfg, stages, problems)
     if command in ("train", "run", "annotate"):
