@@ -1,7 +1,7 @@
 """`vista-import FORMAT SRC OUT`: convert published demonstrations into an episode store.
 
 FORMAT: libero-hdf5 (LIBERO's original files), rlds (OpenVLA's libero_*_no_noops TFRecords),
-lerobot (LeRobot v2 parquet + video), calvin (CALVIN's released splits, one episode per annotated window;
+lerobot (LeRobot v2.x and v3.0, by the dataset's codebase_version: parquet + video), calvin (CALVIN's released splits, one episode per annotated window;
 resumable). OUT must not exist yet: an import never touches an existing store.
 """
 

@@ -1,0 +1,1 @@
+"""Writers of an episode store in other projects' formats (vista-export)."""
