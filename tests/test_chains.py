@@ -201,7 +201,7 @@ def test_eval_calvin_without_calvin_env_says_how_to_install_it(tmp_path):
 
     with pytest.raises(VistaError, match="calvin_env") as err:
         CalvinChainEnv(tmp_path)
-    assert "git clone" in err.value.fix and "pip install -e ." in err.value.fix
+    assert "bash scripts/install_calvin.sh" in err.value.fix and (Path(__file__).parents[1] / "scripts" / "install_calvin.sh").exists()
     proc = clis.run(
         [
             str(Path(sys.executable).parent / "vista-eval"),
@@ -233,3 +233,24 @@ def test_a_calvin_action_is_a_copy_with_the_gripper_exactly_plus_or_minus_one():
     assert calvin_action(np.zeros(7))[-1] == -1.0  # 0 closes, as CALVIN's evaluation scripts round it
     with pytest.raises(ValueError, match="7 numbers"):
         calvin_action(np.zeros(4))
+
+
+def test_calvins_scenes_for_its_initial_states_without_calvin_models():
+    """tests/fixtures/calvin_scenes.json holds what CALVIN's own get_env_state_for_initial_condition returned for
+    each of the 192 initial states, run unmodified with pyhash 0.9.3 (tests/fixtures/make_calvin_scenes.py):
+    our FNV-1 seed and both observations equal it exactly."""
+    import json
+    from pathlib import Path
+
+    from vista_exp.envs.calvin_scene import fnv1_32, pyhash_fnv1_32, scene_for_initial_condition
+
+    record = json.loads((Path(__file__).parent / "fixtures" / "calvin_scenes.json").read_text())
+    assert record["pyhash"] == "0.9.3" and len(record["scenes"]) == 192
+    assert fnv1_32(b"test") == record["fnv1_32"]["bytes test"] and pyhash_fnv1_32("test") == record["fnv1_32"]["str test"]
+    before = np.random.get_state()[1].copy()
+    for scene in record["scenes"]:
+        state = scene["initial_state"]
+        assert pyhash_fnv1_32(str(state.values())) == scene["seed"]
+        robot_obs, scene_obs = scene_for_initial_condition(state)
+        assert robot_obs.tolist() == scene["robot_obs"] and scene_obs.tolist() == scene["scene_obs"], state
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # numpy's global stream is left as it was

@@ -1,12 +1,13 @@
 """CALVIN's simulator (calvin_env, PyBullet) behind the chain protocol (eval=calvin).
 
-calvin_env and CALVIN's evaluation helpers (calvin_models: the task oracle's config, the scene for a
-symbolic initial state) install from CALVIN's source, not from the package index; they are imported only
-here, when a CALVIN evaluation starts, and their absence is one message with the install steps. The
-mapping: a chain's symbolic initial state -> robot_obs and scene_obs (CALVIN's own
-get_env_state_for_initial_condition) -> env.reset; a subtask's start -> env.get_info(); a step -> env.step
-with the policy's 7-DoF relative action (CALVIN's convention: gripper +1 open, -1 close, as the imported
-store holds it); success -> the task oracle's get_task_info_for_set(start, now, {subtask}).
+calvin_env installs from CALVIN's source, not from the package index (scripts/install_calvin.sh: calvin_env
+and its tacto at the commits CALVIN pins); it is imported only here, when a CALVIN evaluation starts, and its
+absence is one message with the install step. What CALVIN's evaluation adds to calvin_env (calvin_models:
+the scene for a symbolic initial state, the task oracle's configuration) is envs/calvin_scene.py. The mapping:
+a chain's symbolic initial state -> robot_obs and scene_obs (scene_for_initial_condition) -> env.reset; a
+subtask's start -> env.get_info(); a step -> env.step with the policy's 7-DoF relative action (CALVIN's
+convention: gripper +1 open, -1 close, as the imported store holds it); success -> the task oracle's
+get_task_info_for_set(start, now, {subtask}).
 """
 
 from __future__ import annotations
@@ -15,32 +16,25 @@ from pathlib import Path
 
 import numpy as np
 
+from vista_exp.envs.calvin_scene import ORACLE_TASKS, scene_for_initial_condition
 from vista_exp.errors import VistaError
 from vista_exp.eval.calvin_world import CALVIN_WORLD, INSTRUCTIONS
 from vista_exp.eval.chains import Chain
 
 INSTALL = (
-    "install CALVIN from its source (it is not on PyPI): git clone --recurse-submodules https://github.com/mees/calvin.git; "
-    "cd calvin/calvin_env && pip install -e . && cd ../calvin_models && pip install -e . "
-    "(pybullet comes from PyPI); then set eval.dataset_path to the extracted dataset"
+    "install CALVIN's simulator from its source (it is not on PyPI): bash scripts/install_calvin.sh "
+    "(calvin_env and tacto at the commits CALVIN pins; pybullet from PyPI); then set eval.dataset_path to the extracted dataset"
 )
 
 
 def import_calvin() -> tuple:
-    """(get_env, get_env_state_for_initial_condition, the calvin_models conf folder), or one VistaError."""
+    """(calvin_env's get_env, its task oracle class Tasks), or one VistaError naming what is missing."""
     try:
         from calvin_env.envs.play_table_env import get_env
+        from calvin_env.envs.tasks import Tasks
     except ImportError as err:
         raise VistaError(f"eval=calvin needs CALVIN's simulator calvin_env, which is not installed ({err})", INSTALL) from None
-    try:
-        import calvin_agent
-        from calvin_agent.evaluation.utils import get_env_state_for_initial_condition
-    except ImportError as err:
-        raise VistaError(
-            f"eval=calvin needs CALVIN's calvin_models (its task oracle and initial scenes), which is not installed ({err})", INSTALL
-        ) from None
-    conf = Path(calvin_agent.__file__).resolve().parents[1] / "conf"
-    return get_env, get_env_state_for_initial_condition, conf
+    return get_env, Tasks
 
 
 def calvin_action(action: np.ndarray) -> np.ndarray:
@@ -62,10 +56,7 @@ class CalvinChainEnv:
     world = CALVIN_WORLD
 
     def __init__(self, dataset_path, image_size: int | None = None):
-        get_env, self._scene_for, conf = import_calvin()
-        import hydra
-        from omegaconf import OmegaConf
-
+        get_env, tasks = import_calvin()
         if dataset_path in (None, "???"):
             raise VistaError(
                 "eval=calvin needs eval.dataset_path", "set eval.dataset_path to the extracted CALVIN dataset (e.g. task_ABC_D)"
@@ -74,7 +65,7 @@ class CalvinChainEnv:
         if not validation.is_dir():
             raise VistaError(f"'{validation}' does not exist", "point eval.dataset_path at the extracted dataset, which holds validation/")
         self.env = get_env(validation, show_gui=False)
-        self.oracle = hydra.utils.instantiate(OmegaConf.load(conf / "callbacks" / "rollout" / "tasks" / "new_playtable_tasks.yaml"))
+        self.oracle = tasks(ORACLE_TASKS)
         self.image_size = image_size
         self.render = True
 
@@ -87,7 +78,7 @@ class CalvinChainEnv:
         return image
 
     def start(self, chain: Chain, number: int) -> np.ndarray:
-        robot_obs, scene_obs = self._scene_for(dict(chain.initial_state))
+        robot_obs, scene_obs = scene_for_initial_condition(dict(chain.initial_state))
         self.env.reset(robot_obs=robot_obs, scene_obs=scene_obs)
         return self._image(self.env.get_obs())
 
