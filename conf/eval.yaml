@@ -11,6 +11,8 @@ hydra:                          # Hydra's own settings
   callbacks:                    # Hydra callbacks
     output_guard:               # on a user error the command removes only what it created (vista_exp/outputs.py)
       _target_: vista_exp.outputs.OutputGuard   # the callback class
+    slurm_request_check:        # a SLURM sweep asking more than a node has stops before submitting (vista_exp/slurm.py)
+      _target_: vista_exp.slurm.SlurmRequestCheck   # the callback class
   run:                          # single-run output
     dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}   # a single evaluation's folder
   sweep:                        # multirun output

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -481,3 +482,38 @@ def test_an_evaluation_only_job_refuses_to_train(store_path, tmp_path):
     )
     assert proc.returncode == 2 and "pipeline.train=false" in proc.stderr and "pipeline.train=true" in proc.stderr
     assert not list((tmp_path / "a").glob("stage0-*"))
+
+
+def test_a_slurm_request_no_node_can_hold_is_named_before_submitting(tmp_path):
+    """SLURM accepts a job asking more than any node of its partition has, and leaves it pending for ever: the
+    slurm_cpu launcher's own defaults (4 CPUs, 16 GB) on a 2-CPU, 15.6 GB node. The sweep stops first."""
+    from omegaconf import OmegaConf
+
+    from vista_exp.slurm import request_problem
+
+    launcher = OmegaConf.create({"cpus_per_task": 4, "tasks_per_node": 1, "mem_gb": 16})
+    problem = request_problem(launcher, ("debug", [(2, 16000)]))
+    assert "at most 2 CPUs and 15.6 GB" in problem.problem and "cpus_per_task=2 hydra.launcher.mem_gb=15" in problem.fix
+    assert request_problem(OmegaConf.create({"cpus_per_task": 2, "tasks_per_node": 1, "mem_gb": 15}), ("debug", [(2, 16000)])) is None
+    assert request_problem(launcher, ("small", [(2, 16000), (8, 64000)])) is None  # one node that holds it suffices
+
+
+@pytest.mark.skipif(shutil.which("sinfo") is None, reason="no SLURM on this machine (sinfo)")
+def test_a_sweep_on_a_real_slurm_stops_before_submitting_what_no_node_holds(tmp_path):
+    from omegaconf import OmegaConf
+
+    from vista_exp.slurm import partition_nodes, request_problem
+
+    launcher = OmegaConf.create({"cpus_per_task": 4, "tasks_per_node": 1, "mem_gb": 16})  # slurm_cpu's defaults
+    name, nodes = partition_nodes(None)
+    if request_problem(launcher, (name, nodes)) is None:
+        pytest.skip(f"partition {name!r} holds the slurm_cpu defaults")
+    sweep = tmp_path / "sweep"
+    proc = clis.run(
+        ["vista-run", "-m", "hydra/launcher=slurm_cpu", f"hydra.sweep.dir={sweep}", "profile=smoke", "pipeline.train=false", "seed=0,1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "SLURM would leave every job pending" in proc.stderr, proc.stderr[-2000:]
+    assert not sweep.exists()
