@@ -254,3 +254,61 @@ def test_calvins_scenes_for_its_initial_states_without_calvin_models():
         robot_obs, scene_obs = scene_for_initial_condition(state)
         assert robot_obs.tolist() == scene["robot_obs"] and scene_obs.tolist() == scene["scene_obs"], state
     np.testing.assert_array_equal(np.random.get_state()[1], before)  # numpy's global stream is left as it was
+
+
+def calvin_env_dataset(root):
+    """A folder in the released dataset's layout as far as calvin_env's get_env reads it (validation/.hydra/
+    merged_config.yaml), composed from calvin_env's own config: scene D, the static and gripper cameras."""
+    from pathlib import Path
+
+    import calvin_env
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    conf = Path(calvin_env.__file__).resolve().parents[1] / "conf"
+    overrides = ["cameras=static_and_gripper", "scene=calvin_scene_D", "use_vr=false", "~vr_input", "~recorder"]
+    with initialize_config_dir(config_dir=str(conf), version_base="1.1"):
+        cfg = OmegaConf.to_container(compose("config_data_collection", overrides=overrides), resolve=True)
+    cfg.pop("hydra", None)
+    (root / "validation" / ".hydra").mkdir(parents=True)
+    OmegaConf.save(OmegaConf.create(cfg), root / "validation" / ".hydra" / "merged_config.yaml")
+    return root
+
+
+@pytest.mark.slow
+def test_a_trained_smoke_policy_plays_chains_in_the_real_calvin_env(store_path, tmp_path):
+    """eval=calvin end to end in calvin_env (scripts/install_calvin.sh), with no calvin_models: 3 chains, each
+    subtask cut to 20 steps (CALVIN's 360 take about 3 minutes a subtask on 2 cores)."""
+    pytest.importorskip("calvin_env", reason="calvin_env is not installed (bash scripts/install_calvin.sh)")
+    import json
+
+    from conftest import compose_named
+
+    from vista_exp.train import run as train
+
+    dataset = calvin_env_dataset(tmp_path / "task_ABC_D")
+    train(
+        compose_named(
+            "config",
+            "profile=smoke",
+            f"data.path={store_path}",
+            "logger=csv",
+            "trainer.progress_bar=none",
+            f"output_dir={tmp_path / 'train'}",
+        )
+    )
+    run = tmp_path / "eval"
+    args = [
+        f"policy={tmp_path / 'train' / 'policy'}",
+        "eval=calvin",
+        f"eval.dataset_path={dataset}",
+        "eval.chains=3",
+        "eval.steps_per_subtask=20",
+    ]
+    proc = clis.run(["vista-eval", *args, f"hydra.run.dir={run}"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Exception ignored" not in proc.stderr  # calvin_env closed once
+    results = json.loads((run / "results.json").read_text())
+    lines = [json.loads(x) for x in (run / "chains.jsonl").read_text().splitlines()]
+    assert results["chains"] == 3 and len(lines) == 3
+    assert [x["tasks"] for x in lines] == [list(c.tasks) for c in read_chains(SHIPPED_DRAWS[("calvin", 1000, 5, 0)])[:3]]

@@ -100,3 +100,5 @@ class CalvinChainEnv:
 
     def close(self) -> None:
         self.env.close()
+        # calvin_env's __del__ closes again, and pybullet raises on a second disconnect ("Exception ignored in")
+        self.env.ownsPhysicsClient = False
