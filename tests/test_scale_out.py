@@ -412,6 +412,9 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
     assert one.returncode == 0, one.stderr[-3000:]
     a, b = (load_file(str(next((tmp_path / d).glob("stage0-*")) / "policy" / "model.safetensors")) for d in ("spawn", "one"))
     assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-4
+    spawned, alone = (json.loads((next((tmp_path / d).glob("stage0-*")) / "train_summary.json").read_text()) for d in ("spawn", "one"))
+    assert spawned["steps"] == alone["steps"] > 0 and spawned["samples_per_second"] > 0  # the spawned rank 0's steps
+    assert not list((tmp_path / "spawn").rglob(".progress.json"))
 
 
 def test_ranks_follow_rank_zeros_decisions_and_stop_when_it_fails(tmp_path, monkeypatch):

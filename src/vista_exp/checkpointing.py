@@ -46,8 +46,10 @@ import numpy as np
 import torch
 
 from vista_exp.errors import VistaError, full_disk_error
+from vista_exp.fileio import read_json, write_json
 
 CHECKPOINT = "last.ckpt"
+PROGRESS = ".progress.json"  # a spawned rank 0's training progress, for the process that called fit (in the stage folder)
 # what every checkpoint StageCheckpoints writes holds at its top level
 OWN_KEYS = ("global_step", "state_dict", "loops", "rng_states")
 
@@ -179,6 +181,7 @@ class StageCheckpoints(L.Callback):
         self.resumed_step: int | None = None  # the step training resumed from (None: from the start)
         self.earlier_seconds = 0.0  # training time of the runs before this one, up to the checkpoint resumed from
         self.earlier_metrics: dict[str, float] = {}  # the logged metrics at the checkpoint resumed from
+        self.spawned_steps: int | None = None  # the steps a spawned rank 0 trained (take_spawned_progress)
         self._started: float | None = None
         self._rng: dict | None = None
 
@@ -281,6 +284,33 @@ class StageCheckpoints(L.Callback):
     def seconds(self) -> float:
         """Training time up to now, summed over the runs that reached this point (a resumed stage's whole cost)."""
         return self.earlier_seconds + (time.perf_counter() - self._started if self._started is not None else 0.0)
+
+    def on_train_end(self, trainer, pl_module) -> None:
+        """Rank 0 of a strategy whose ranks are spawned inside fit (ddp_spawn) leaves what the stage's summary
+        reports in progress.json beside the checkpoint: the process that called fit gets back the weights and the
+        metrics, but its own trainer never stepped (global_step 0). The stage's folder holds it until
+        take_spawned_progress reads it."""
+        if trainer.is_global_zero:
+            write_json(self.path.parent.parent / PROGRESS, {"steps": trainer.global_step, **self.progress()})
+
+    def progress(self) -> dict:
+        return {"resumed_step": self.resumed_step, "earlier_seconds": self.earlier_seconds, "earlier_metrics": self.earlier_metrics}
+
+    def take_spawned_progress(self, trainer) -> None:
+        """In the process that called fit: adopt what ddp_spawn's rank 0 left (on_train_end), if it left it."""
+        path = self.path.parent.parent / PROGRESS
+        if not path.exists():
+            return
+        left = read_json(path)
+        path.unlink()
+        if trainer.global_step:  # fit ran in this process: its own trainer and callback know
+            return
+        self.spawned_steps = int(left["steps"])
+        self.resumed_step, self.earlier_seconds, self.earlier_metrics = (
+            left["resumed_step"],
+            left["earlier_seconds"],
+            left["earlier_metrics"],
+        )
 
     def on_load_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         self._rng = checkpoint.get("rng_states")

@@ -394,16 +394,18 @@ def train_stage(
     except SIGTERMException:
         stopped_by_sigterm(trainer, stage, checkpoints, f"at step {trainer.global_step}")
     seconds = time.perf_counter() - start
+    checkpoints.take_spawned_progress(trainer)
+    steps = trainer.global_step if checkpoints.spawned_steps is None else checkpoints.spawned_steps
     summary = {
         "stage": stage.name,
         "policy": str(out / "policy"),
-        "steps": trainer.global_step,
+        "steps": steps,
         "resumed_from_step": checkpoints.resumed_step,
         # the whole stage's training time, the runs before a resume included; this run's alone below
         "batch": plan.record(),
         "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
         "train_seconds_this_run": round(seconds, 2),
-        "samples_per_second": round((trainer.global_step - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
+        "samples_per_second": round((steps - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
         "metrics": {**checkpoints.earlier_metrics, **{k: float(v) for k, v in trainer.callback_metrics.items()}},
     }
     if hasattr(dm.train_set, "empty_frames"):
