@@ -299,7 +299,7 @@ class StageCheckpoints(L.Callback):
     def take_spawned_progress(self, trainer) -> None:
         """In the process that called fit: adopt what ddp_spawn's rank 0 left (on_train_end), if it left it."""
         path = self.path.parent.parent / PROGRESS
-        if not path.exists():
+        if not trainer.is_global_zero or not path.exists():  # another rank's folder may be rank 0's (vista-run)
             return
         left = read_json(path)
         path.unlink()
