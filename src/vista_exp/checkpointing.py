@@ -182,6 +182,7 @@ class StageCheckpoints(L.Callback):
         self.earlier_seconds = 0.0  # training time of the runs before this one, up to the checkpoint resumed from
         self.earlier_metrics: dict[str, float] = {}  # the logged metrics at the checkpoint resumed from
         self.spawned_steps: int | None = None  # the steps a spawned rank 0 trained (take_spawned_progress)
+        self._made_in = os.getpid()  # a rank spawned inside fit runs a pickled copy of this callback elsewhere
         self._started: float | None = None
         self._rng: dict | None = None
 
@@ -286,15 +287,13 @@ class StageCheckpoints(L.Callback):
         return self.earlier_seconds + (time.perf_counter() - self._started if self._started is not None else 0.0)
 
     def on_train_end(self, trainer, pl_module) -> None:
-        """Rank 0 of a strategy whose ranks are spawned inside fit (ddp_spawn) leaves what the stage's summary
-        reports in progress.json beside the checkpoint: the process that called fit gets back the weights and the
-        metrics, but its own trainer never stepped (global_step 0). The stage's folder holds it until
-        take_spawned_progress reads it."""
-        if trainer.is_global_zero:
-            write_json(self.path.parent.parent / PROGRESS, {"steps": trainer.global_step, **self.progress()})
-
-    def progress(self) -> dict:
-        return {"resumed_step": self.resumed_step, "earlier_seconds": self.earlier_seconds, "earlier_metrics": self.earlier_metrics}
+        """Rank 0 of a strategy whose ranks are spawned inside fit (ddp_spawn: this callback was pickled into
+        another process) leaves what the stage's summary reports in the stage folder's .progress.json: the
+        process that called fit gets back the weights and the metrics, but its own trainer never stepped
+        (global_step 0). take_spawned_progress reads and removes it."""
+        if trainer.is_global_zero and os.getpid() != self._made_in:
+            progress = {"resumed_step": self.resumed_step, "earlier_seconds": self.earlier_seconds, "earlier_metrics": self.earlier_metrics}
+            write_json(self.path.parent.parent / PROGRESS, {"steps": trainer.global_step, **progress})
 
     def take_spawned_progress(self, trainer) -> None:
         """In the process that called fit: adopt what ddp_spawn's rank 0 left (on_train_end), if it left it."""
