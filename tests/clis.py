@@ -51,7 +51,8 @@ for name in modules:
 listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
 listener.bind(path)
 listener.listen(64)
-print("ready", flush=True)
+threads = len(os.listdir("/proc/self/task"))
+print("ready" if threads == 1 else f"{threads} threads after the imports: a fork would copy their locks", flush=True)
 os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
 
 
@@ -64,6 +65,10 @@ def command(request, fds):
     os.environ.clear()
     os.environ.update(request["env"])
     sys.argv = request["argv"]
+    if os.environ.get("PYTHONFAULTHANDLER"):  # what a fresh interpreter does with it: stacks on SIGABRT/SIGSEGV
+        import faulthandler
+
+        faulthandler.enable(all_threads=True)
     # a fresh interpreter's dispositions (a suite started in the background ignores SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -153,10 +158,16 @@ class _Server:
     def __init__(self):
         self.folder = tempfile.mkdtemp(prefix="vista-clis-")
         self.path = os.path.join(self.folder, "socket")
-        self.proc = subprocess.Popen([sys.executable, "-c", SERVER, self.path, ",".join(PRELOAD)], stdin=DEVNULL, stdout=PIPE, text=True)
+        # OpenBLAS single-threaded in the server (numpy's, scipy's and OpenCV's copies each start a pool at import):
+        # the server then forks with no thread but its own, so no lock a pool thread holds is copied into a command
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", SERVER, self.path, ",".join(PRELOAD)], stdin=DEVNULL, stdout=PIPE, text=True, env=env
+        )
         line = self.proc.stdout.readline()
         if line.strip() != "ready":
-            raise RuntimeError(f"the preloaded command server did not start (exit {self.proc.wait()})")
+            self.proc.kill()
+            raise RuntimeError(f"the preloaded command server did not start ({line.strip() or f'exit {self.proc.wait()}'})")
         atexit.register(self.stop)
 
     def stop(self):
@@ -301,26 +312,60 @@ class Popen:
         return self
 
     def __exit__(self, *exc):
-        for pipe in (self.stdout, self.stderr):
-            if pipe is not None:
-                pipe.close()
         self.wait()
+        self.release()
+
+    def release(self):
+        """Close the pipes and the server connection; a pipe a reader thread still blocks on (a grandchild holds
+        its other end) is left to that daemon thread: closing it would wait for the read."""
+        for name in ("stdout", "stderr"):
+            pipe, reader = getattr(self, name), self._readers.get(name)
+            if pipe is not None and not (reader is not None and reader.is_alive()):
+                pipe.close()
         self._sock.close()
 
 
-def run(args, *, capture_output=False, timeout=None, check=False, preexec_fn=None, **kw) -> CompletedProcess:
-    """subprocess.run for a command line; a project console script runs in a preloaded process."""
-    if preexec_fn is not None or _script(args) is None:
-        return subprocess.run(args, capture_output=capture_output, timeout=timeout, check=check, preexec_fn=preexec_fn, **kw)
-    if capture_output:
-        kw.update(stdout=PIPE, stderr=PIPE)
-    with Popen(args, **kw) as proc:
+class Hung(TimeoutExpired):
+    """A command still running at its timeout: its message carries the end of its stderr, where the Python
+    stacks it printed on SIGABRT (faulthandler; conftest sets PYTHONFAULTHANDLER) say where it was stuck."""
+
+    def __str__(self):
+        tail = self.stderr[-6000:] if isinstance(self.stderr, str) else (self.stderr or b"")[-6000:].decode(errors="replace")
+        return f"{super().__str__()}; its stderr ends:\n{tail}"
+
+
+def communicate(proc, timeout: float):
+    """proc.communicate(timeout=timeout) for a subprocess.Popen or a Popen here; a command still running then is
+    sent SIGABRT (its stacks go to its stderr), killed if that did not end it, and raised as Hung."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except TimeoutExpired:
+        if proc.poll() is None:
+            proc.send_signal(6)
         try:
-            out, err = proc.communicate(timeout=timeout)
+            out, err = proc.communicate(timeout=30)
         except TimeoutExpired:
             proc.kill()
-            proc.wait()
-            raise
+            out, err = proc.communicate(timeout=30)
+        raise Hung(proc.args, timeout, output=out, stderr=err) from None
+
+
+def run(args, *, capture_output=False, timeout=None, check=False, preexec_fn=None, **kw) -> CompletedProcess:
+    """subprocess.run for a command line; a project console script runs in a preloaded process. A command that
+    outlives timeout raises Hung, with the stacks it was stuck in."""
+    if capture_output:
+        kw.update(stdout=PIPE, stderr=PIPE)
+    if preexec_fn is not None or _script(args) is None:
+        proc = subprocess.Popen(args, preexec_fn=preexec_fn, **kw)
+    else:
+        proc = Popen(args, **kw)
+    # no `with proc:` block: Python 3.11 can give an exception raised through a with-block's exit a traceback
+    # entry without a line number, on which pytest's report fails with INTERNALERROR and ends the whole run
+    try:
+        out, err = communicate(proc, timeout) if timeout is not None else proc.communicate()
+    finally:
+        if isinstance(proc, Popen):
+            proc.release()
     done = CompletedProcess(proc.args, proc.returncode, out, err)
     if check:
         done.check_returncode()

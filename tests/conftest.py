@@ -11,6 +11,9 @@ from hydra import compose, initialize_config_dir
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
+# every Python process a test starts prints its stacks on SIGABRT: clis.communicate sends it to a command that
+# outlives its timeout, so a hang fails its test with where it was stuck
+os.environ.setdefault("PYTHONFAULTHANDLER", "1")
 # under pytest-xdist each of the -n workers takes one core: torch's threads here and in the commands the tests
 # start (the smoke profile reads VISTA_THREADS), so workers do not oversubscribe the machine
 if os.environ.get("PYTEST_XDIST_WORKER"):

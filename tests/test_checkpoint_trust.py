@@ -59,13 +59,13 @@ def vista_run(tmp_path: Path, store_path: Path, kill_at: str | None = None) -> s
 @pytest.mark.slow
 def test_a_planted_checkpoint_is_refused_and_never_runs(tmp_path, store_path):
     proc = vista_run(tmp_path, store_path, kill_at="sft@1")  # killed by itself right after its first checkpoint
-    _, err = proc.communicate(timeout=600)
+    _, err = clis.communicate(proc, 600)
     assert proc.returncode == -signal.SIGKILL, err[-3000:]
     found = list((tmp_path / "artifacts").glob(".stage0-*.staging/checkpoints/last.ckpt"))
     ckpt, marker = found[0], tmp_path / "pwned"
     plant(ckpt, marker)
     proc = vista_run(tmp_path, store_path)
-    out, err = proc.communicate(timeout=300)
+    out, err = clis.communicate(proc, 300)
     assert proc.returncode == 2, err[-3000:]
     assert not marker.exists()  # nothing in the file ran
     assert "Traceback" not in err and err.count("error:") == 1, err

@@ -104,3 +104,12 @@ def test_bad_input_one_message_nonzero_exit_nothing_written(tmp_path, store_path
     assert "Traceback" not in proc.stderr
     assert not run.exists(), f"left {list(run.rglob('*'))}"
     assert sorted(p.name for p in Path(store_path).iterdir()) == before
+
+
+def test_a_command_stuck_past_its_timeout_fails_with_the_stacks_it_was_stuck_in():
+    """What a hang in any test that runs a command ends in: a failure within the command's timeout that shows
+    the command's own Python stack (faulthandler on SIGABRT), not a suite held until the test's timeout."""
+    stuck = "import time\n\ndef wait_for_nothing():\n    time.sleep(600)\n\nwait_for_nothing()\n"
+    with pytest.raises(clis.Hung) as hung:
+        clis.run([sys.executable, "-c", stuck], capture_output=True, text=True, timeout=3)
+    assert "in wait_for_nothing" in str(hung.value) and "timed out after 3 seconds" in str(hung.value)

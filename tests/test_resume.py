@@ -134,6 +134,10 @@ def weights(artifacts: Path) -> dict[str, bytes]:
 
 # generous: under a loaded 2-core machine a smoke checkpoint can take tens of seconds to appear
 CHECKPOINT_WAIT = 600
+# one vista-run of three smoke stages takes about a minute on 2 cores: a run still going after RUN_WAIT is stuck,
+# and fails its test with its stacks (clis.communicate) instead of holding the suite until the test's timeout
+RUN_WAIT = 900
+STAGE0_WAIT = 300  # the same for one 12-step vista-train (about 15 s)
 
 
 def interrupt_when_checkpointed(proc, artifacts: Path, key: str, sig: int, timeout: float = CHECKPOINT_WAIT) -> None:
@@ -154,14 +158,14 @@ def interrupted(tmp_path, artifacts: Path, store_path, key: str, sig: int, *extr
     """(exit code, stderr) of a run sent `sig` once stage `key` has checkpointed."""
     proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra)
     interrupt_when_checkpointed(proc, artifacts, key, sig)
-    _, err = proc.communicate(timeout=CHECKPOINT_WAIT)
+    _, err = clis.communicate(proc, CHECKPOINT_WAIT)
     return proc.returncode, err
 
 
 def stopped_by_sigterm(tmp_path, artifacts: Path, store_path, kill_at: str, *extra: str) -> tuple[int, str]:
     """(exit code, stderr) of a run that sends itself SIGTERM at kill_at (a preemption at a known step)."""
     proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra, kill_at=kill_at, signal_name="TERM")
-    _, err = proc.communicate(timeout=CHECKPOINT_WAIT)
+    _, err = clis.communicate(proc, CHECKPOINT_WAIT)
     return proc.returncode, err
 
 
@@ -169,7 +173,7 @@ def run_to_the_end(tmp_path, artifacts: Path, store_path, reference: dict[str, b
     """Re-run the interrupted command: it resumes, finishes, and its weights equal the uninterrupted run's
     (for the stages it trains: a Stage 0 artifact is the same whether or not later stages follow)."""
     proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", *extra)
-    out, err = proc.communicate(timeout=1800)
+    out, err = clis.communicate(proc, RUN_WAIT)
     assert proc.returncode == 0 and "resumed at step" in out + err, err[-3000:]
     mine = weights(artifacts)
     assert mine and mine == {k: reference[k] for k in mine}
@@ -179,7 +183,7 @@ def run_to_the_end(tmp_path, artifacts: Path, store_path, reference: dict[str, b
 def uninterrupted(tmp_path_factory, store_path):
     tmp = tmp_path_factory.mktemp("whole")
     proc = run(tmp, tmp / "artifacts", f"data.path={store_path}", "data.augment=true")
-    out, err = proc.communicate(timeout=1800)
+    out, err = clis.communicate(proc, RUN_WAIT)
     assert proc.returncode == 0, err[-3000:]
     return weights(tmp / "artifacts")
 
@@ -193,7 +197,7 @@ def test_a_sigkill_in_each_stage_resumes_to_the_uninterrupted_weights(tmp_path, 
     artifacts = tmp_path / "artifacts"
     for kill_at in ("sft@5", "track_dpo@6:saving", "distill@9"):
         proc = run(tmp_path, artifacts, f"data.path={store_path}", "data.augment=true", kill_at=kill_at)
-        _, err = proc.communicate(timeout=1800)
+        _, err = clis.communicate(proc, RUN_WAIT)
         assert proc.returncode == -signal.SIGKILL, err[-3000:]
     assert list(artifacts.glob(".stage2-*.staging/checkpoints/.last.ckpt.tmp")) == []  # the distill kill came after its write
     run_to_the_end(tmp_path, artifacts, store_path, uninterrupted)  # bit for bit, all three stages
@@ -232,7 +236,7 @@ def train_stage0(job: Path, store_path, augment: bool, workers: int, kill_at: st
         capture_output=True,
         text=True,
         env=kill_env(f"sft@{kill_at}" if kill_at else None),
-        timeout=1800,
+        timeout=STAGE0_WAIT,
     )
 
 
@@ -298,7 +302,7 @@ def test_a_stopped_co_sft_resumes_to_the_uninterrupted_weights(tmp_path, store_p
     whole = tmp_path / "whole"
     whole.mkdir()
     proc = run(whole, whole / "artifacts", f"data.path={store_path}", "data.augment=true", co_sft)
-    _, err = proc.communicate(timeout=1800)
+    _, err = clis.communicate(proc, RUN_WAIT)
     assert proc.returncode == 0, err[-3000:]
     reference = weights(whole / "artifacts")
     artifacts = tmp_path / "artifacts"

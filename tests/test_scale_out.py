@@ -273,7 +273,7 @@ def test_two_jobs_needing_one_artifact_train_it_once(store_path, tmp_path):
 
     artifacts = tmp_path / "artifacts"
     jobs = [smoke_run(store_path, artifacts, tmp_path / f"job{i}", "pipeline.stages=[stage0]") for i in range(2)]
-    outs = [job.communicate(timeout=600) for job in jobs]
+    outs = [clis.communicate(job, 600) for job in jobs]
     assert all(job.returncode == 0 for job in jobs), [o[1][-2000:] for o in outs]
     assert trained_counts(artifacts) == {"stage0": 1}
     said = "".join(o[0] for o in outs)
@@ -309,24 +309,24 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     ]
     ddp_args = (*stages, "trainer.devices=2", "trainer.strategy=ddp")
     ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *ddp_args)
-    out, err = ddp.communicate(timeout=900)
+    out, err = clis.communicate(ddp, 900)
     assert ddp.returncode == 0, err[-3000:]
     preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1"}
     stopped = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args, env=preempt)
-    _, err_stopped = stopped.communicate(timeout=300)  # a deadlock ends here as a timeout
+    _, err_stopped = clis.communicate(stopped, 300)  # a deadlock ends here as a timeout
     assert stopped.returncode == 143, err_stopped[-3000:]
     assert err_stopped.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, err_stopped[-3000:]  # both ranks
     [staging] = (tmp_path / "stopped").glob(".stage0-*.staging")
     assert torch.load(staging / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 3
     resumed = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args)
-    out_resumed, err_resumed = resumed.communicate(timeout=900)
+    out_resumed, err_resumed = clis.communicate(resumed, 900)
     assert resumed.returncode == 0 and "resumed at step 3" in out_resumed, err_resumed[-3000:]
     assert not (tmp_path / "job_stopped" / ".ranks").exists()
     for name in ("stage0", "stage1"):
         a, b = (load_file(str(next((tmp_path / d).glob(f"{name}-*")) / "policy" / "model.safetensors")) for d in ("ddp", "stopped"))
         assert all(torch.equal(a[k], b[k]) for k in a), name
     one = smoke_run(store_path, tmp_path / "one", tmp_path / "job_one", *stages)
-    out1, err1 = one.communicate(timeout=900)
+    out1, err1 = clis.communicate(one, 900)
     assert one.returncode == 0, err1[-3000:]
     assert trained_counts(tmp_path / "ddp") == {"stage0": 1, "stage1": 1}
     assert out.count("stage0 (sft): trained") == 1  # printed by rank 0 only
@@ -508,7 +508,10 @@ def test_a_sweep_on_a_real_slurm_stops_before_submitting_what_no_node_holds(tmp_
     from vista_exp.slurm import partition_nodes, request_problem
 
     launcher = OmegaConf.create({"cpus_per_task": 4, "tasks_per_node": 1, "mem_gb": 16})  # slurm_cpu's defaults
-    name, nodes = partition_nodes(None)
+    found = partition_nodes(None)
+    if found is None:
+        pytest.skip("sinfo is installed but no SLURM controller answers it")
+    name, nodes = found
     if request_problem(launcher, (name, nodes)) is None:
         pytest.skip(f"partition {name!r} holds the slurm_cpu defaults")
     sweep = tmp_path / "sweep"

@@ -193,7 +193,7 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
     while time.monotonic() < deadline and not (episodes.exists() and episodes.read_text().count("\n") >= lines):
         time.sleep(0.02)
     os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=120)
+    _, err = clis.communicate(proc, 120)
     return proc.returncode, err
 
 
