@@ -17,7 +17,7 @@ from vista_exp.data.batching import GlobalBatchSampler, SeededSamples
 from vista_exp.distributed import BatchPlan
 
 BIN = Path(sys.executable).parent
-STEPS = 24
+STEPS = 12  # per stage, a checkpoint every 3: room for each stage's kill point (sft@5, track_dpo@6:saving, distill@9)
 STAGE0_ONLY = "pipeline.stages=[stage0]"  # the SIGTERM and Ctrl-C cases: one stage is enough, and quicker
 
 
@@ -99,11 +99,9 @@ def kill_env(kill_at: str | None = None, signal_name: str = "KILL") -> dict[str,
 def run(tmp_path, artifacts, *extra, kill_at: str | None = None, signal_name: str = "KILL"):
     """vista-run of Stages 0-2 (STEPS steps each, a checkpoint every 3); kill_at: VISTA_KILL_AT, with
     VISTA_KILL_SIGNAL=signal_name."""
-    # the installed script, not tests/clis.py: a 3-stage run resumed in a process forked from the preloaded server
-    # ended with weights that differ in their last bits from an uninterrupted forked run's (not yet explained)
-    return subprocess.Popen(
+    return clis.popen(
         [
-            str(BIN / "vista-run"),
+            "vista-run",
             "profile=smoke",
             f"pipeline.artifacts={artifacts}",
             "pipeline.evaluate=false",
@@ -122,9 +120,6 @@ def run(tmp_path, artifacts, *extra, kill_at: str | None = None, signal_name: st
         stderr=subprocess.PIPE,
         text=True,
         env=kill_env(kill_at, signal_name),
-        # a suite started in the background (`nohup ... &`) ignores SIGINT, and a child would inherit that and
-        # never see the Ctrl-C the test sends: the child starts with the default action, as from a terminal
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 
