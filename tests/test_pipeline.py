@@ -112,3 +112,59 @@ def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(dem
     assert set(heads) == {"discrete", "oft"} and heads["oft"]["rhc"] == "8-4"
     policy = json.loads((Path(heads["oft"]["pipeline"]["policy"]) / "policy.json").read_text())
     assert policy["head"]["name"] == "oft" and policy["parent"]  # an OFT adapter + head on the discrete Stage 1
+    same_numbers_as_recorded(results_digests(artifacts, tmp_path / "sweep"))
+
+
+RECORDED = Path(__file__).parent / "fixtures" / "smoke_pipeline_digests.json"
+
+
+def results_digests(artifacts: Path, sweep: Path) -> dict:
+    """What a refactor must leave unchanged: the sha256 of every stage's weights, and every evaluated episode's
+    task, seed, success, steps, executed-action digest and VC values (an artifact's folder hash may change)."""
+    import hashlib
+
+    weights = {}
+    for model in sorted(artifacts.glob("stage*/policy/model.safetensors")):
+        stage, head = model.parents[1].name.split("-")[0], json.loads((model.parent / "policy.json").read_text())["head"]["name"]
+        weights[f"{stage} {head}"] = hashlib.sha256(model.read_bytes()).hexdigest()
+    episodes = {}
+    for path in sorted(sweep.rglob("results.json")):
+        results = json.loads(path.read_text())
+        head, log = results["pipeline"]["settings"]["head"], Path(results["evaluation"]) / "episodes.jsonl"
+        rows = [json.loads(line) for line in log.read_text().splitlines()]
+        episodes[head] = sorted(
+            (
+                r["task"],
+                r["seed"],
+                r["blind"],
+                r["success"],
+                r["steps"],
+                r["actions"],
+                hashlib.sha256(json.dumps(r["vc"]).encode()).hexdigest()[:16],
+            )
+            for r in rows
+        )
+    return {"weights": weights, "episodes": {k: [list(e) for e in v] for k, v in episodes.items()}}
+
+
+def machine_kind() -> str:
+    """Floating-point results are exact on one kind of machine only: the CPU's instruction set, torch's version."""
+    import platform
+
+    import torch
+
+    return f"{platform.machine()} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
+
+
+def same_numbers_as_recorded(found: dict) -> None:
+    """found against tests/fixtures/smoke_pipeline_digests.json for this machine kind; VISTA_RECORD_DIGESTS=1
+    records them (once, before a change that must not move any number)."""
+    recorded = json.loads(RECORDED.read_text()) if RECORDED.exists() else {}
+    kind = machine_kind()
+    assert found["weights"] and len(found["episodes"]) == 2
+    if os.environ.get("VISTA_RECORD_DIGESTS") == "1":
+        RECORDED.write_text(json.dumps({**recorded, kind: found}, indent=1, sort_keys=True) + "\n")
+        return
+    if kind not in recorded:
+        pytest.skip(f"no digests recorded for {kind!r} (VISTA_RECORD_DIGESTS=1 records them on a tree known to be right)")
+    assert found == recorded[kind]
