@@ -148,12 +148,18 @@ def results_digests(artifacts: Path, sweep: Path) -> dict:
 
 
 def machine_kind() -> str:
-    """Floating-point results are exact on one kind of machine only: the CPU's instruction set, torch's version."""
+    """Floating-point results are exact on one kind of machine only: the CPU model and instruction-set flags (the
+    BLAS kernels are picked by them, and each sums in its own order) and torch's version."""
+    import hashlib
     import platform
 
     import torch
 
-    return f"{platform.machine()} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
+    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+    model = fields.get("model name\t", platform.processor()).strip()
+    flags = hashlib.sha256(" ".join(sorted(fields.get("flags\t\t", "").split())).encode()).hexdigest()[:8]
+    return f"{platform.machine()} {model} (flags {flags}) {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
 
 
 def same_numbers_as_recorded(found: dict) -> None:
