@@ -20,6 +20,7 @@ import atexit
 import json
 import os
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -341,7 +342,7 @@ def communicate(proc, timeout: float):
         return proc.communicate(timeout=timeout)
     except TimeoutExpired:
         if proc.poll() is None:
-            proc.send_signal(6)
+            proc.send_signal(signal.SIGABRT)
         try:
             out, err = proc.communicate(timeout=30)
         except TimeoutExpired:

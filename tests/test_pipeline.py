@@ -133,7 +133,7 @@ def results_digests(artifacts: Path, sweep: Path) -> dict:
         head, log = results["pipeline"]["settings"]["head"], Path(results["evaluation"]) / "episodes.jsonl"
         rows = [json.loads(line) for line in log.read_text().splitlines()]
         episodes[head] = sorted(
-            (
+            [
                 r["task"],
                 r["seed"],
                 r["blind"],
@@ -141,10 +141,10 @@ def results_digests(artifacts: Path, sweep: Path) -> dict:
                 r["steps"],
                 r["actions"],
                 hashlib.sha256(json.dumps(r["vc"]).encode()).hexdigest()[:16],
-            )
+            ]
             for r in rows
         )
-    return {"weights": weights, "episodes": {k: [list(e) for e in v] for k, v in episodes.items()}}
+    return {"weights": weights, "episodes": episodes}
 
 
 def machine_kind() -> str:
@@ -156,20 +156,22 @@ def machine_kind() -> str:
     import torch
 
     info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
-    model = fields.get("model name\t", platform.processor()).strip()
-    flags = hashlib.sha256(" ".join(sorted(fields.get("flags\t\t", "").split())).encode()).hexdigest()[:8]
+    fields = {key.strip(): value.strip() for key, _, value in (line.partition(":") for line in info.splitlines())}
+    model = fields.get("model name", platform.processor())
+    flags = hashlib.sha256(" ".join(sorted(fields.get("flags", "").split())).encode()).hexdigest()[:8]
     return f"{platform.machine()} {model} (flags {flags}) {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
 
 
 def same_numbers_as_recorded(found: dict) -> None:
     """found against tests/fixtures/smoke_pipeline_digests.json for this machine kind; VISTA_RECORD_DIGESTS=1
     records them (once, before a change that must not move any number)."""
+    from vista_exp.fileio import write_json
+
     recorded = json.loads(RECORDED.read_text()) if RECORDED.exists() else {}
     kind = machine_kind()
     assert found["weights"] and len(found["episodes"]) == 2
     if os.environ.get("VISTA_RECORD_DIGESTS") == "1":
-        RECORDED.write_text(json.dumps({**recorded, kind: found}, indent=1, sort_keys=True) + "\n")
+        write_json(RECORDED, {**recorded, kind: found})
         return
     if kind not in recorded:
         pytest.skip(f"no digests recorded for {kind!r} (VISTA_RECORD_DIGESTS=1 records them on a tree known to be right)")
