@@ -1,5 +1,6 @@
 """vista-run end to end on real Meta-World demonstrations (smoke profile): a sweep trains each artifact once."""
 
+import hashlib
 import json
 import os
 import sys
@@ -112,7 +113,28 @@ def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(dem
     assert set(heads) == {"discrete", "oft"} and heads["oft"]["rhc"] == "8-4"
     policy = json.loads((Path(heads["oft"]["pipeline"]["policy"]) / "policy.json").read_text())
     assert policy["head"]["name"] == "oft" and policy["parent"]  # an OFT adapter + head on the discrete Stage 1
-    same_numbers_as_recorded(results_digests(artifacts, tmp_path / "sweep"))
+    # the discrete Stage 2 policy once more, with VC recorded at every query (vista-run refuses VC for an OFT one)
+    measured = tmp_path / "vc"
+    vc = clis.run(
+        [
+            str(BIN / "vista-eval"),
+            f"policy={heads['discrete']['pipeline']['policy']}",
+            "eval.episodes_per_task=2",
+            "eval.max_steps=16",
+            "eval.num_envs=2",
+            "eval.video=false",
+            "eval.record_vc=true",
+            f"hydra.run.dir={measured}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert vc.returncode == 0, vc.stderr[-3000:]
+    digests = results_digests(artifacts, tmp_path / "sweep")
+    digests["vc_episodes"] = episode_digests(measured / "episodes.jsonl")
+    assert all(row[-1] != NO_VC for row in digests["vc_episodes"])
+    same_numbers_as_recorded(digests)
 
 
 RECORDED = Path(__file__).parent / "fixtures" / "smoke_pipeline_digests.json"
@@ -121,8 +143,6 @@ RECORDED = Path(__file__).parent / "fixtures" / "smoke_pipeline_digests.json"
 def results_digests(artifacts: Path, sweep: Path) -> dict:
     """What a refactor must leave unchanged: the sha256 of every stage's weights, and every evaluated episode's
     task, seed, success, steps, executed-action digest and VC values (an artifact's folder hash may change)."""
-    import hashlib
-
     weights = {}
     for model in sorted(artifacts.glob("stage*/policy/model.safetensors")):
         stage, head = model.parents[1].name.split("-")[0], json.loads((model.parent / "policy.json").read_text())["head"]["name"]
@@ -130,27 +150,33 @@ def results_digests(artifacts: Path, sweep: Path) -> dict:
     episodes = {}
     for path in sorted(sweep.rglob("results.json")):
         results = json.loads(path.read_text())
-        head, log = results["pipeline"]["settings"]["head"], Path(results["evaluation"]) / "episodes.jsonl"
-        rows = [json.loads(line) for line in log.read_text().splitlines()]
-        episodes[head] = sorted(
-            [
-                r["task"],
-                r["seed"],
-                r["blind"],
-                r["success"],
-                r["steps"],
-                r["actions"],
-                hashlib.sha256(json.dumps(r["vc"]).encode()).hexdigest()[:16],
-            ]
-            for r in rows
-        )
+        episodes[results["pipeline"]["settings"]["head"]] = episode_digests(Path(results["evaluation"]) / "episodes.jsonl")
     return {"weights": weights, "episodes": episodes}
+
+
+def episode_digests(log: Path) -> list[list]:
+    """[task, seed, blind, success, steps, executed-action digest, digest of the VC values] per episode, sorted."""
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    return sorted(
+        [
+            r["task"],
+            r["seed"],
+            r["blind"],
+            r["success"],
+            r["steps"],
+            r["actions"],
+            hashlib.sha256(json.dumps(r["vc"]).encode()).hexdigest()[:16],
+        ]
+        for r in rows
+    )
+
+
+NO_VC = hashlib.sha256(b"null").hexdigest()[:16]  # the digest of an episode recorded without VC
 
 
 def machine_kind() -> str:
     """Floating-point results are exact on one kind of machine only: the CPU model and instruction-set flags (the
     BLAS kernels are picked by them, and each sums in its own order) and torch's version."""
-    import hashlib
     import platform
 
     import torch
@@ -175,4 +201,5 @@ def same_numbers_as_recorded(found: dict) -> None:
         return
     if kind not in recorded:
         pytest.skip(f"no digests recorded for {kind!r} (VISTA_RECORD_DIGESTS=1 records them on a tree known to be right)")
-    assert found == recorded[kind]
+    # a kind recorded before a part was added is checked on the parts it has
+    assert {k: found[k] for k in recorded[kind]} == recorded[kind]
