@@ -74,31 +74,32 @@ def _cfg(out, data):
 
 
 def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
-    from vista_exp.envs import task_names
+    from vista_exp.envs import LIBERO, METAWORLD, task_names
     from vista_exp.eval.runner import EvalJob
 
     libero = suite == "libero_spatial"
     # LIBERO's slots each play one task's episodes in order (its episodes depend on the simulator's history):
     # as many tasks as slots, the same number of episodes in all
-    tasks = task_names(suite)[:5] if libero else MW
+    tasks = task_names(LIBERO, suite)[:5] if libero else MW
     per_task = max(1, episodes * 2 // 5) if libero else episodes
     seeds = tuple(range(per_task)) if libero else tuple(10**9 + i for i in range(per_task))
     return [
         EvalJob(
-            policy,
-            suite,
-            t,
-            seeds,
-            libero,
-            64,
-            4,
-            steps,
-            10 if libero else 0,
-            (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
-            "env",
-            False,
-            None,
-            1,
+            policy=policy,
+            env=LIBERO if libero else METAWORLD,
+            suite=suite,
+            task=t,
+            seeds=seeds,
+            init_states=libero,
+            render_size=64,
+            execute_horizon=4,
+            max_steps=steps,
+            wait_steps=10 if libero else 0,
+            wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
+            gripper="env",
+            blind=False,
+            video_dir=None,
+            threads=1,
             record_vc=vc,
             env_seed=0 if libero else None,
         )

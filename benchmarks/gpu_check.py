@@ -96,9 +96,10 @@ def run_stage(cfg, key: str, vla, store, batch: int, steps: int) -> dict:
 
     from vista_exp.train import build_datamodule, build_module, build_trainer
 
-    stage = OmegaConf.merge(cfg[key], {"batch_size": batch, "max_steps": steps})
+    cfg = OmegaConf.merge(cfg, {key: {"batch_size": batch, "max_steps": steps}})  # the stage stays in its config (its interpolations)
+    stage = cfg[key]
     dm = build_datamodule(cfg, stage, vla, store)
-    module = build_module(cfg, stage, vla)
+    module = build_module(stage, vla)
     timer = StepTimer()
     trainer = build_trainer(cfg, OUT / "gpu_check_run", steps, [timer], model=vla)
     if torch.cuda.is_available():

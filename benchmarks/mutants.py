@@ -94,7 +94,7 @@ MUTANTS = (
     ),
     Mutant(
         "VC's KL direction reversed",
-        "eval/visual_conditioning.py",
+        "models/visual_conditioning.py",
         (("F.kl_div(noisy_lp, clean_lp, log_target=True", "F.kl_div(clean_lp, noisy_lp, log_target=True"),),
         ("tests/test_visual_conditioning.py::test_token_kl_is_the_papers_direction_clean_against_distorted",),
     ),

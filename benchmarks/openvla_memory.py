@@ -21,11 +21,11 @@ OPENVLA_7B = {
     "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000},
 }
 # (stage, what, global batch, GPUs) from the paper's appendix table (LIBERO); per-device batch = global / GPUs
-PAPER = [
-    ("sft", "Stage 0 (SFT)", 128, 8),
-    ("track_dpo", "Stage 1 (track DPO)", 16, 4),
-    ("distill", "Stage 2 (distillation)", 96, 8),
-    ("distill", "Stage 2, OFT student (CALVIN)", 64, 8),
+PAPER = [  # (the stage's LightningModule, the row, global batch, GPUs)
+    ("SFTModule", "Stage 0 (SFT)", 128, 8),
+    ("TrackDPOModule", "Stage 1 (track DPO)", 16, 4),
+    ("DistillModule", "Stage 2 (distillation)", 96, 8),
+    ("DistillModule", "Stage 2, OFT student (CALVIN)", 64, 8),
 ]
 PROMPT_TOKENS = 24  # "In: What 8 step actions should the robot take to <a LIBERO task>?\nOut: " in Llama tokens, about
 
@@ -35,14 +35,15 @@ def lora(name: str):
 
 
 def seven_b_rows() -> list[str]:
+    from vista_exp import stages
     from vista_exp.models.checkpoint import build_from_config
     from vista_exp.models.memory import estimate
 
     model = build_from_config(OPENVLA_7B, Path("."), 32001)
     seq = 1 + 256 + PROMPT_TOKENS + 56 + 1
     rows = []
-    for stage, what, global_batch, gpus in PAPER:
-        e = estimate(model, stage, global_batch // gpus, seq, lora("all_linear"), torch.bfloat16)
+    for module, what, global_batch, gpus in PAPER:
+        e = estimate(model, getattr(stages, module).trained_passes, global_batch // gpus, seq, lora("all_linear"), torch.bfloat16)
         rows.append(
             f"| {what} | {global_batch} / {gpus} = {global_batch // gpus} | {e.parameters / GB:.1f} | {e.adapter / GB:.2f} | "
             f"{(e.gradients + e.optimizer) / GB:.2f} | {e.activations / GB:.1f} | {e.total / GB:.1f} |"
@@ -65,7 +66,7 @@ def tiny_rows() -> list[str]:
         named = list(vla.backbone.named_parameters())
         params = sum(p.numel() for n, p in named if "lora_" not in n) * 4
         adapter = sum(p.numel() for n, p in named if "lora_" in n) * 4
-        e = estimate(plain, "sft", 8, seq, lora(name), torch.float32)
+        e = estimate(plain, 1, 8, seq, lora(name), torch.float32)
         rows.append(
             f"| prismatic_tiny, LoRA {name}, SFT, batch 8 x {seq} tokens | {params} / {e.parameters} | "
             f"{adapter} / {e.adapter} | {activations} / {e.activations} | {e.activations / activations:.2f} |"

@@ -16,9 +16,9 @@ from common import OUT, machine, write_section  # noqa: E402
 
 
 def steps_per_second(suite: str, task: str, size: int, fast: bool, steps: int) -> float:
-    from vista_exp.envs import make_env
+    from vista_exp.envs import LIBERO, METAWORLD, make_env
 
-    env = make_env(suite, task, image_size=size, fast_render=fast)
+    env = make_env(LIBERO if suite.startswith("libero") else METAWORLD, suite, task, image_size=size, fast_render=fast)
     try:
         env.reset(seed=0)
         zero = np.zeros(env.action_dim)
@@ -65,9 +65,9 @@ def main() -> None:
     rows = []
     for suite, task, steps in (("metaworld_mt10", "drawer-open-v3", 100), ("libero_spatial", None, 30)):
         if task is None:
-            from vista_exp.envs import task_names
+            from vista_exp.envs import LIBERO, task_names
 
-            task = task_names(suite)[0]
+            task = task_names(LIBERO, suite)[0]
         for size in (128, 224):
             fast = steps_per_second(suite, task, size, True, steps)
             slow = steps_per_second(suite, task, size, False, steps)

@@ -24,27 +24,29 @@ def child(suite: str, method: str, num_envs: int) -> dict:
     """Start num_envs slots with `method` and begin an episode in each: wall seconds and the slots' CPU seconds."""
     import psutil
 
-    from vista_exp.envs import task_names
+    from vista_exp.envs import LIBERO, METAWORLD, task_names
     from vista_exp.eval.runner import EvalJob
     from vista_exp.eval.vector import make_vector_env
 
     libero = suite == "libero_spatial"
-    tasks = SUITES[suite] or task_names(suite)[:num_envs]
+    env = LIBERO if libero else METAWORLD
+    tasks = SUITES[suite] or task_names(env, suite)[:num_envs]
     job = EvalJob(
-        "none",
-        suite,
-        tasks[0],
-        (0,),
-        libero,
-        128,
-        4,
-        10,
-        10 if libero else 0,
-        (0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
-        "env",
-        False,
-        None,
-        1,
+        policy="none",
+        env=env,
+        suite=suite,
+        task=tasks[0],
+        seeds=(0,),
+        init_states=libero,
+        render_size=128,
+        execute_horizon=4,
+        max_steps=10,
+        wait_steps=10 if libero else 0,
+        wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
+        gripper="env",
+        blind=False,
+        video_dir=None,
+        threads=1,
         env_seed=0 if libero else None,
     )
     start = time.perf_counter()

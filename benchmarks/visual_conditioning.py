@@ -21,13 +21,13 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=8)
     p.add_argument("--size", type=int, default=128)
     args = p.parse_args()
-    from vista_exp.eval.visual_conditioning import (
+    from vista_exp.models.visual_conditioning import (
         diffusion_noise,
-        fixed_frames,
         sample_prefix,
         visual_conditioning,
         visual_conditioning_stepwise,
     )
+    from vista_exp.stages.visual_conditioning import fixed_frames
 
     cfg, vla, dm = tiny_stage0(args.size)
     vla.eval()

@@ -5,6 +5,8 @@ defaults:                       # groups composed into this config, in order (la
   - eval: metaworld             # the protocol: which states, how many episodes, RHC, step limits
 
 policy: ???                     # folder of a trained policy (a training job's policy/); required
+model:                          # a policy trained from a released snapshot (model=openvla_7b, prismatic_tiny)
+  path: null                    # where that snapshot is now, if it moved since training; null = where policy.json says (relative to the policy; its fingerprint must match)
 output_dir: ${hydra:runtime.output_dir}   # where results.json, results.md and videos/ go
 
 hydra:                          # Hydra's own settings

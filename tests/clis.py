@@ -66,6 +66,9 @@ def command(request, fds):
     os.environ.clear()
     os.environ.update(request["env"])
     sys.argv = request["argv"]
+    # what a fresh interpreter does with PYTHONPATH: its entries first on sys.path (a plug-in's package)
+    extra = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p not in sys.path]
+    sys.path[:0] = extra
     if os.environ.get("PYTHONFAULTHANDLER"):  # what a fresh interpreter does with it: stacks on SIGABRT/SIGSEGV
         import faulthandler
 

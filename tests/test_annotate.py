@@ -150,7 +150,7 @@ def test_sim_oracle_annotation_uses_the_recorded_state(oracle_store):
 
 @pytest.mark.slow
 def test_track_and_paired_datasets_share_the_sample_code(oracle_store):
-    from vista_exp.data.datamodule import PairedDataModule, TrackDataModule, open_store
+    from vista_exp.data.datamodule import PairedDataModule, TrackDataModule, TrackView, open_store
     from vista_exp.tracking.annotate import run
     from vista_exp.tracking.store import TrackStore
     from vista_exp.train import prompts, setup
@@ -170,9 +170,11 @@ def test_track_and_paired_datasets_share_the_sample_code(oracle_store):
     vla, _, _ = setup(cfg)
     store = open_store(cfg.data)
     tracks = TrackStore(oracle_store / "tracks" / "lk", store)
-    instruction, track = prompts(cfg)
+    both = prompts(cfg)
+    instruction = both.instruction
     builder = vla.sample_builder(False)
-    dm = TrackDataModule(store, builder, track, None, 2, tracks, on_empty="skip", val_fraction=0.0)
+    view = TrackView(tracks, on_empty="skip")
+    dm = TrackDataModule(store, builder, both, None, 2, view, val_fraction=0.0)
     dm.setup()
     kept = dm.train_set
     assert len(kept) == store.num_frames - kept.empty_frames
@@ -182,7 +184,7 @@ def test_track_and_paired_datasets_share_the_sample_code(oracle_store):
     assert not np.array_equal(sample["pixel_values"], plain["pixel_values"])  # overlaid
     np.testing.assert_array_equal(sample["actions"], plain["actions"])
     assert len(sample["input_ids"]) > len(plain["input_ids"])  # the track prompt is longer
-    paired = PairedDataModule(store, builder, instruction, track, None, 2, tracks, on_empty="skip", val_fraction=0.0)
+    paired = PairedDataModule(store, builder, both, None, 2, view, val_fraction=0.0)
     paired.setup()
     pair = paired.train_set[0]
     np.testing.assert_array_equal(pair["plain"]["input_ids"], plain["input_ids"])

@@ -54,13 +54,13 @@ def test_demos_write_seeded_successful_episodes_and_resume(mw_store, capsys):
 
 @pytest.mark.slow
 def test_a_demonstration_regenerates_exactly_from_its_seed(mw_store):
-    from vista_exp.envs import make_env, make_expert
+    from vista_exp.envs import METAWORLD, make_env
     from vista_exp.envs.rollout import noop_mask, run_expert_episode
 
     store = EpisodeStore(mw_store)
     a = store.attrs(0)
-    with make_env("metaworld_mt10", a["task"], image_size=32) as env:
-        traj = run_expert_episode(env, make_expert(env), seed=a["seed"])
+    with make_env(METAWORLD, "metaworld_mt10", a["task"], image_size=32) as env:
+        traj = run_expert_episode(env, env.expert(), seed=a["seed"])
     actions = np.stack(traj.actions)
     keep = ~noop_mask(actions)
     np.testing.assert_array_equal(actions[keep], store.actions(0))
@@ -111,7 +111,7 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
         "reach-v3_blind.mp4",
     ]
     bad = clis.run(
-        [str(BIN / "vista-eval"), f"policy={mw_policy}", "eval.suite=libero_spatial", f"hydra.run.dir={tmp_path / 'eval2'}"],
+        [str(BIN / "vista-eval"), f"policy={mw_policy}", "eval=libero", "eval.suite=libero_spatial", f"hydra.run.dir={tmp_path / 'eval2'}"],
         capture_output=True,
         text=True,
         env=env,

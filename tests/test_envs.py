@@ -7,7 +7,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from vista_exp.envs import make_env, make_expert, task_names  # noqa: E402
+from vista_exp.envs import LIBERO, METAWORLD, make_env, task_names  # noqa: E402
 from vista_exp.envs.rollout import noop_mask, run_expert_episode  # noqa: E402
 from vista_exp.errors import VistaError  # noqa: E402
 from vista_exp.eval.runner import (  # noqa: E402
@@ -24,7 +24,7 @@ MW_TASKS = ["reach-v3", "drawer-close-v3", "button-press-topdown-v3", "window-op
 
 @pytest.mark.slow
 def test_metaworld_adapter_resets_steps_renders_deterministically():
-    with make_env("metaworld_mt10", "drawer-open-v3", image_size=48) as env:
+    with make_env(METAWORLD, "metaworld_mt10", "drawer-open-v3", image_size=48) as env:
         assert env.action_dim == 4 and env.instruction == "open the drawer"
         a = env.reset(seed=3)
         assert a["image"].shape == (48, 48, 3) and a["image"].dtype == np.uint8 and a["state"].shape == (39,)
@@ -40,7 +40,7 @@ def test_metaworld_seed_whose_first_draw_the_task_rejects_resets_with_its_redraw
     """reach-v3 rejects object and goal closer than 0.15 and draws again inside reset_model: seed 2000000006's
     first draw is 0.137 apart. Handed that vector frozen, the reset looped forever (an evaluation hung)."""
     seed = 2000000006
-    with make_env("metaworld_mt10", "reach-v3", image_size=32) as env:
+    with make_env(METAWORLD, "metaworld_mt10", "reach-v3", image_size=32) as env:
         space = env._env._random_reset_space
         first = np.random.default_rng(seed).uniform(space.low, space.high, size=space.low.size)
         assert np.linalg.norm(first[:2] - first[3:5]) < 0.15  # the case this test is about
@@ -58,16 +58,17 @@ def test_metaworld_seed_whose_first_draw_the_task_rejects_resets_with_its_redraw
 @pytest.mark.slow
 @pytest.mark.parametrize("task", MW_TASKS)
 def test_metaworld_expert_solves_a_seeded_episode(task):
-    with make_env("metaworld_mt10", task, image_size=32) as env:
-        traj = run_expert_episode(env, make_expert(env), seed=11)
+    with make_env(METAWORLD, "metaworld_mt10", task, image_size=32) as env:
+        traj = run_expert_episode(env, env.expert(), seed=11)
         assert traj.success and traj.steps < env.max_steps
 
 
 @pytest.mark.slow
 def test_evaluation_loop_with_rhc_reaches_success_on_metaworld(tmp_path):
-    with make_env("metaworld_mt10", "drawer-close-v3", image_size=32) as env:
+    with make_env(METAWORLD, "metaworld_mt10", "drawer-close-v3", image_size=32) as env:
         job = EvalJob(
             policy="expert",
+            env=METAWORLD,
             suite="metaworld_mt10",
             task="drawer-close-v3",
             seeds=(10**9, 10**9 + 1),
@@ -90,8 +91,8 @@ def test_evaluation_loop_with_rhc_reaches_success_on_metaworld(tmp_path):
 
 @pytest.mark.slow
 def test_libero_adapter_and_planner_on_spatial():
-    task = task_names("libero_spatial")[0]
-    with make_env("libero_spatial", task, image_size=48) as env:
+    task = task_names(LIBERO, "libero_spatial")[0]
+    with make_env(LIBERO, "libero_spatial", task, image_size=48) as env:
         assert env.action_dim == 7 and env.max_steps == 220 and "black bowl" in env.instruction
         init = env.init_states()
         assert init.shape[0] == 50
@@ -99,39 +100,39 @@ def test_libero_adapter_and_planner_on_spatial():
         assert obs["image"].shape == (48, 48, 3) and obs["image"].dtype == np.uint8
         obs, success, done, _ = env.step(np.zeros(7))
         assert not done
-        traj = run_expert_episode(env, make_expert(env), seed=0, cameras=())  # the planner acts on state, unrendered
+        traj = run_expert_episode(env, env.expert(), seed=0, cameras=())  # the planner acts on state, unrendered
         assert traj.success
 
 
 @pytest.mark.slow
 def test_libero_planner_takes_a_bowl_out_of_a_drawer():
-    task = task_names("libero_spatial")[4]
+    task = task_names(LIBERO, "libero_spatial")[4]
     assert "drawer" in task
-    with make_env("libero_spatial", task, image_size=32) as env:
-        assert run_expert_episode(env, make_expert(env), seed=0, cameras=()).success
+    with make_env(LIBERO, "libero_spatial", task, image_size=32) as env:
+        assert run_expert_episode(env, env.expert(), seed=0, cameras=()).success
 
 
 @pytest.mark.slow
 def test_libero_planner_on_object():
-    task = task_names("libero_object")[1]  # the cream cheese: a flat box, grasped across its narrow side
-    with make_env("libero_object", task, image_size=32) as env:
+    task = task_names(LIBERO, "libero_object")[1]  # the cream cheese: a flat box, grasped across its narrow side
+    with make_env(LIBERO, "libero_object", task, image_size=32) as env:
         assert env.max_steps == 280 and "basket" in env.instruction
         lo, hi = env.object_aabb("cream_cheese_1")
         assert (hi > lo).all()
-        assert run_expert_episode(env, make_expert(env), seed=0, cameras=()).success
+        assert run_expert_episode(env, env.expert(), seed=0, cameras=()).success
 
 
 def test_unknown_suite_and_task_are_clear_errors():
     with pytest.raises(VistaError, match="unknown suite"):
-        make_env("metaworld_mt11", "reach-v3")
+        make_env(METAWORLD, "metaworld_mt11", "reach-v3")
     with pytest.raises(VistaError, match="unknown task"):
-        make_env("metaworld_mt10", "fly-v3")
+        make_env(METAWORLD, "metaworld_mt10", "fly-v3")
 
 
 def test_bad_render_backend_names_the_choices(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "directx")
     with pytest.raises(VistaError, match="osmesa"):
-        make_env("metaworld_mt10", "reach-v3")
+        make_env(METAWORLD, "metaworld_mt10", "reach-v3")
 
 
 def test_noop_rule_and_openvla_gripper():
@@ -155,8 +156,9 @@ def test_skipping_unobserved_renders_changes_no_frame_and_no_state(suite):
     with RHC 8-4 looks) and every state equal those of a run that renders each step."""
 
     def play(lazy: bool):
-        task = task_names(suite)[0]
-        env = make_env(suite, task, image_size=48, **({"seed": 0} if suite.startswith("libero") else {}))
+        adapter = LIBERO if suite.startswith("libero") else METAWORLD
+        task = task_names(adapter, suite)[0]
+        env = make_env(adapter, suite, task, image_size=48, **({"seed": 0} if suite.startswith("libero") else {}))
         env.reset(init_state=env.init_states()[0]) if suite.startswith("libero") else env.reset(seed=3)
         rng, seen = np.random.default_rng(0), []
         for k in range(12):

@@ -200,14 +200,14 @@ def test_libero_replay_keeps_a_successful_demo_and_drops_a_perturbed_one(tmp_pat
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from vista_exp.data.importers.libero_hdf5 import Replay
-    from vista_exp.envs import make_env, make_expert
+    from vista_exp.envs import LIBERO, make_env
 
-    with make_env("libero_spatial", 0, image_size=32, seed=0) as env:  # record a demonstration the way LIBERO stores it
+    with make_env(LIBERO, "libero_spatial", 0, image_size=32, seed=0) as env:  # record a demonstration the way LIBERO stores it
         obs = env.reset(seed=0)
         states, images, actions = [env.sim_state()], [], []
         for _ in range(10):  # the settling steps the replay takes too
             obs, _, _, _ = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
-        expert = make_expert(env)
+        expert = env.expert()
         expert.reset()
         success = False
         while not success and len(actions) < env.max_steps:

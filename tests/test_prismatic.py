@@ -360,7 +360,7 @@ def test_memory_estimate_counts_the_adapter_exactly_and_the_activations_closely(
     dm.setup()
     vla.train()
     batch = collate([dm.train_set[i] for i in range(4)], vla.tokenizer.pad_id)
-    e = estimate(plain, "sft", 4, batch["input_ids"].shape[1], cfg.model.lora, torch.float32)
+    e = estimate(plain, 1, 4, batch["input_ids"].shape[1], cfg.model.lora, torch.float32)
     adapter = sum(p.numel() for n, p in vla.backbone.named_parameters() if "lora_" in n) * 4
     assert e.adapter == adapter and e.parameters == sum(p.numel() for p in plain.parameters()) * 4
     assert e.gradients == adapter and e.optimizer == 2 * adapter
@@ -420,3 +420,39 @@ def test_a_snapshot_loads_in_bfloat16_too(snapshot):
     logits = forward_logits(model.float(), tok.image_id)  # the bf16 weights, computed in float32 for comparison
     reference = forward_logits(load_released(snapshot, tok.image_id), tok.image_id)
     assert torch.isfinite(logits).all() and (logits - reference).abs().max() < 0.05 * reference.abs().max()
+
+
+def test_a_policy_finds_its_released_base_where_it_moved_and_refuses_another(snapshot, store_path, tmp_path):
+    """policy.json names its released base snapshot relative to the policy folder, with the snapshot's
+    fingerprint: the pair moved together still loads; the snapshot moved alone is found by model.path
+    (base_path); another snapshot in its place is refused."""
+    import shutil
+
+    from conftest import compose_named
+
+    from vista_exp.errors import VistaError
+    from vista_exp.models import load_policy
+    from vista_exp.train import run as train
+
+    hub = tmp_path / "a" / "hub"
+    shutil.copytree(snapshot, hub / "snap")
+    overrides = ["profile=smoke", "model=prismatic_tiny", f"model.path={hub / 'snap'}", f"data.path={store_path}"]
+    train(compose_named("config", *overrides, "logger=csv", "trainer.progress_bar=none", f"output_dir={tmp_path / 'a' / 'run'}"))
+    meta = json.loads((tmp_path / "a" / "run" / "policy" / "policy.json").read_text())
+    assert meta["model"]["path"] == "../../hub/snap" and len(meta["base_fingerprint"]) == 64
+    image = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
+    first = load_policy(tmp_path / "a" / "run" / "policy").act([image], ["pick up the cube"])
+    shutil.move(tmp_path / "a", tmp_path / "b")  # the policy and its snapshot moved together
+    policy = tmp_path / "b" / "run" / "policy"
+    np.testing.assert_array_equal(load_policy(policy).act([image], ["pick up the cube"]), first)
+    shutil.move(tmp_path / "b" / "hub" / "snap", tmp_path / "elsewhere")  # the snapshot alone
+    with pytest.raises(VistaError, match="not there") as err:
+        load_policy(policy)
+    assert "model.path=" in err.value.fix
+    np.testing.assert_array_equal(load_policy(policy, base_path=tmp_path / "elsewhere").act([image], ["pick up the cube"]), first)
+    other = tmp_path / "other"
+    shutil.copytree(tmp_path / "elsewhere", other)
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**config, "note": "another release"}))
+    with pytest.raises(VistaError, match="is not the one"):
+        load_policy(policy, base_path=other)

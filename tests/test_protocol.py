@@ -26,11 +26,28 @@ class StillPolicy:
 
 @pytest.mark.slow
 def test_the_policy_gets_the_whole_libero_budget_after_the_wait():
-    from vista_exp.envs import make_env
+    from vista_exp.envs import LIBERO, make_env
     from vista_exp.eval.runner import EvalJob, env_options, rollout_episodes
 
-    job = EvalJob("", "libero_spatial", "", (0,), True, 32, 8, 220, 10, (0.0,) * 6 + (-1.0,), "env", False, None, 1, env_seed=0)
-    with make_env("libero_spatial", 0, image_size=32, **env_options(job)) as env:  # task 0, by LIBERO's id
+    job = EvalJob(
+        policy="",
+        env=LIBERO,
+        suite="libero_spatial",
+        task="",
+        seeds=(0,),
+        init_states=True,
+        render_size=32,
+        execute_horizon=8,
+        max_steps=220,
+        wait_steps=10,
+        wait_action=(0.0,) * 6 + (-1.0,),
+        gripper="env",
+        blind=False,
+        video_dir=None,
+        threads=1,
+        env_seed=0,
+    )
+    with make_env(LIBERO, "libero_spatial", 0, image_size=32, **env_options(job)) as env:  # task 0, by LIBERO's id
         [result] = rollout_episodes(env, StillPolicy(), job)
     assert not result.success and result.steps == 220  # 210 when the wait ate into the budget
 
@@ -113,14 +130,14 @@ def test_centre_crop_at_evaluation_exactly_when_trained_with_augmentation(crop):
 
 
 def test_tasks_by_libero_id_or_name():
-    from vista_exp.envs import resolve_tasks, task_names
+    from vista_exp.envs import LIBERO, METAWORLD, resolve_tasks, task_names
 
-    names = task_names("libero_spatial")
-    assert resolve_tasks("libero_spatial", [0, 3]) == [names[0], names[3]]
-    assert resolve_tasks("libero_spatial", ["9", names[1]]) == [names[9], names[1]]
-    assert resolve_tasks("metaworld_mt10", [1]) == [task_names("metaworld_mt10")[1]]
+    names = task_names(LIBERO, "libero_spatial")
+    assert resolve_tasks(LIBERO, "libero_spatial", [0, 3]) == [names[0], names[3]]
+    assert resolve_tasks(LIBERO, "libero_spatial", ["9", names[1]]) == [names[9], names[1]]
+    assert resolve_tasks(METAWORLD, "metaworld_mt10", [1]) == [task_names(METAWORLD, "metaworld_mt10")[1]]
     with pytest.raises(VistaError, match=r"unknown task\(s\) \['10'\] for libero_spatial"):
-        resolve_tasks("libero_spatial", [10])
+        resolve_tasks(LIBERO, "libero_spatial", [10])
 
 
 def test_openvla_1step_uses_openvlas_own_prompt():

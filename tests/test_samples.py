@@ -93,7 +93,7 @@ def test_augmentation_is_seeded_and_keeps_shape():
 
 def test_augmented_dataset_is_deterministic_under_seed(tiny):
     vla, dm = tiny
-    ds = FrameDataset(dm.store, dm.train_episodes, vla.sample_builder(augment=True), dm.prompt, dm.camera)
+    ds = FrameDataset(dm.store, dm.train_episodes, vla.sample_builder(augment=True), dm.prompts.instruction, dm.camera)
     torch.manual_seed(0)
     x = ds[2]["pixel_values"]
     torch.manual_seed(0)

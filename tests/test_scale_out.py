@@ -96,8 +96,8 @@ def check_every_launcher_and_profile(trainer):
     from omegaconf import OmegaConf
 
     from vista_exp.distributed import world_size
+    from vista_exp.planning import stage_plan
     from vista_exp.strategies import STRATEGIES
-    from vista_exp.train import stage_plan
 
     for launcher in LAUNCHERS:
         for profile in PROFILES:
@@ -130,7 +130,7 @@ def test_the_paper_profile_is_the_appendix_per_suite():
 
 
 def test_the_paper_profile_gives_calvin_its_appendix_rows_in_epochs():
-    from vista_exp.train import stage_steps
+    from vista_exp.planning import stage_steps
 
     cfg = compose_job("profile=paper", "data=calvin_abc")
     assert cfg.stage0.max_steps == 200000 and cfg.data.batch_size == 128
@@ -211,7 +211,7 @@ def test_every_trainable_parameter_gets_a_gradient_in_every_stage(store_path, tm
         if key != "stage0":  # what setup_stage does with a parent policy, on the model in memory
             vla.new_adapter(cfg[key].lora)
             vla.train()
-            dm, module = build_datamodule(cfg, cfg[key], vla, dm.store), build_module(cfg, cfg[key], vla)
+            dm, module = build_datamodule(cfg, cfg[key], vla, dm.store), build_module(cfg[key], vla)
         data, stage = dm, module
         data.setup()
         stage.zero_grad(set_to_none=True)

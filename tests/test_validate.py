@@ -54,7 +54,7 @@ BAD = {  # override -> what the message must say
     "trainer.max_steps=0": "trainer.max_steps=0 must be a whole number >= 1",
     "stage1.pairing=nearest": "stage1.pairing='nearest' must be one of neighbour, other_episode",
     "stage0.schedule=linear": "stage0.schedule='linear' must be one of constant, cosine",
-    "stage1.batch_size=15": "Stage 1 batch size 15 is odd",
+    "stage1.batch_size=15": "stage1: the track_dpo batch size 15 is odd",
     "eval.execute_horizon=9": "eval.execute_horizon=9 must be at most the chunk length horizon=8",
     "eval.execute_horizon=0": "eval.execute_horizon=0 must be a whole number >= 1",
     "eval.episodes_per_task=0": "eval.episodes_per_task=0 must be a whole number >= 1",

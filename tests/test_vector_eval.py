@@ -25,11 +25,13 @@ COMPARED = ("task", "seed", "blind", "success", "steps", "actions", "vc")
 
 
 def job(suite: str, task: str, seeds, policy="expert", **kw):
+    from vista_exp.envs import LIBERO, METAWORLD
     from vista_exp.eval.runner import EvalJob
 
     libero = suite.startswith("libero")
     defaults = dict(
         policy=policy,
+        env=LIBERO if libero else METAWORLD,
         suite=suite,
         task=task,
         seeds=tuple(seeds),
@@ -56,7 +58,7 @@ def sequential(jobs, policy):
 
     out = []
     for j in jobs:
-        with make_env(j.suite, j.task, image_size=j.render_size, **env_options(j)) as env:
+        with make_env(j.env, j.suite, j.task, image_size=j.render_size, **env_options(j)) as env:
             out += rollout_episodes(env, ExpertChunkPolicy(env, 8) if policy == "expert" else policy, j)
     return out
 
@@ -127,9 +129,9 @@ def test_the_vectorised_runner_plays_the_experts_metaworld_episodes_exactly():
 
 @pytest.mark.slow
 def test_the_vectorised_runner_plays_the_experts_libero_episodes_exactly():
-    from vista_exp.envs import task_names
+    from vista_exp.envs import LIBERO, task_names
 
-    jobs = [job("libero_spatial", t, [0, 1, 2]) for t in task_names("libero_spatial")[:2]]
+    jobs = [job("libero_spatial", t, [0, 1, 2]) for t in task_names(LIBERO, "libero_spatial")[:2]]
     assert len(same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))) == 6
 
 
@@ -151,14 +153,14 @@ def test_an_oft_policy_runs_vectorised_with_one_batched_pass(mw_policies):
     the episodes are compared in their chunks, not their digests)."""
     import numpy as np
 
-    from vista_exp.envs import make_env
+    from vista_exp.envs import METAWORLD, make_env
     from vista_exp.models import load_policy
 
     policies = mw_policies
     policy = load_policy(policies["oft"])
     images = []
     for task in MW:
-        with make_env("metaworld_mt10", task, image_size=32) as env:
+        with make_env(METAWORLD, "metaworld_mt10", task, image_size=32) as env:
             images.append(env.reset(seed=10**9)["image"])
     instructions = ["reach the red goal", "close the drawer"]
     batched = policy.act(images, instructions)

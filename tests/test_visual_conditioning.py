@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from vista_exp.eval.visual_conditioning import (
-    VisualConditioningMetric,
+from vista_exp.models.visual_conditioning import (
     alpha_bar,
     diffusion_noise,
     visual_conditioning,
     visual_conditioning_stepwise,
 )
+from vista_exp.stages.visual_conditioning import VisualConditioningMetric
 
 
 def prompt_batch(vla, dm, picks=(0, 5, 11)):
@@ -48,7 +48,7 @@ def test_vc_is_zero_for_a_model_that_ignores_the_image_and_positive_otherwise(ti
 
 @pytest.mark.parametrize("support", ["full", "action_bins"])
 def test_one_pass_teacher_forcing_equals_stepwise_recomputation(tiny, support):
-    from vista_exp.eval.visual_conditioning import sample_prefix
+    from vista_exp.models.visual_conditioning import sample_prefix
 
     vla, dm = tiny
     vla.eval()
@@ -86,7 +86,7 @@ def test_rhc_records_vc_at_every_query(tiny):
 def test_vc_measured_in_the_chunks_decoding_loop_equals_the_teacher_forced_pass(tiny):
     """act_and_measure reads VC off the chunks' own decoding loop (a clean and a noised twin per measured row):
     the same chunks as act(), and the VC of the teacher-forced pass on the same noise and the same prefix."""
-    from vista_exp.eval.visual_conditioning import diffusion_noise, sample_prefix
+    from vista_exp.models.visual_conditioning import diffusion_noise, sample_prefix
 
     vla, dm = tiny
     vla.eval()
@@ -121,7 +121,7 @@ def test_token_kl_is_the_papers_direction_clean_against_distorted():
     """Eq. 2: KL(pi(.|o) || pi(.|o')), the clean distribution first; by hand for p = [1/4, 3/4], q = [1/2, 1/2]."""
     import math
 
-    from vista_exp.eval.visual_conditioning import token_kl
+    from vista_exp.models.visual_conditioning import token_kl
 
     clean = torch.tensor([[0.0, math.log(3.0)]])
     noisy = torch.zeros(1, 2)

@@ -2,6 +2,7 @@
 # (one episode per language-annotated window, at most 64 frames). Evaluation: eval=calvin (chains in scene D).
 name: calvin_abc                # dataset name (used in run names, reports and profile=paper's CALVIN schedule)
 suite: null                     # no vista-demos suite: CALVIN's data is imported, its evaluation is eval=calvin's chains
+env: null                       # no simulator adapter for episodes (eval=calvin names its chain adapter)
 tasks: null                     # every annotated task
 render_size: 200                # CALVIN's static camera is 200 x 200 (the store records it)
 path: ${paths.data_root}/calvin_abc   # episode store folder (vista-import calvin's OUT)

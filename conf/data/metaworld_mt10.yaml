@@ -1,6 +1,7 @@
 # Meta-World MT10 with scripted-expert demonstrations (vista-demos data=metaworld_mt10).
 name: metaworld_mt10            # dataset name (used in run names and reports)
 suite: metaworld_mt10           # simulator suite for demonstrations and evaluation
+env: vista_exp.envs.metaworld_env.MetaWorldEnv # the simulator adapter that plays data.suite (a SimEnv subclass)
 tasks: null                     # list of task names; null = every task of the suite
 render_size: 128                # rendered image side in pixels
 path: ${paths.data_root}/metaworld_mt10_${data.render_size}px   # episode store folder

@@ -1,6 +1,7 @@
 # Generated episodes (vista-synthetic): tests and the offline demo only, never a benchmark.
 name: synthetic                 # dataset name (used in run names and reports)
 suite: null                     # simulator suite (none: generated offline)
+env: null                       # simulator adapter (none: generated offline)
 tasks: null                     # tasks of the suite (none)
 render_size: null               # rendered image side in pixels (set by vista-synthetic --image-size)
 path: ${paths.data_root}/synthetic   # episode store folder

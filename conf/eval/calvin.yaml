@@ -1,7 +1,7 @@
 # CALVIN's long-horizon evaluation (ABC->D: the D validation scene) through calvin_env: 1000 chains of 5
 # subtasks, 360 steps each, judged by CALVIN's task oracle. Needs calvin_env (see experiments/calvin_table).
 protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.py)
-simulator: calvin               # calvin_env behind the chain protocol (envs/calvin_adapter.py)
+env: vista_exp.envs.calvin_adapter.CalvinChainEnv # the chain adapter: calvin_env behind the chain protocol (envs/calvin_adapter.py)
 dataset_path: ???               # the extracted CALVIN dataset (e.g. ~/datasets/task_ABC_D): its validation/ scene
 chains: 1000                    # chains played (CALVIN: 1000)
 chains_drawn: 1000              # the fixed set drawn; eval.chains plays its first N (CALVIN: a prefix of its 1000)

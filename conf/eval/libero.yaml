@@ -1,5 +1,6 @@
 # LIBERO, OpenVLA's protocol: the suite's fixed initial states in order, 10 wait steps, the suite's step limit.
 suite: null                     # null = the suite the policy was trained on
+env: vista_exp.envs.libero_env.LiberoEnv # the simulator adapter (a SimEnv subclass) that plays the suite
 tasks: null                     # list of tasks; null = every task of the suite
 episodes_per_task: 50           # episodes per task (initial states 0..49)
 execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")

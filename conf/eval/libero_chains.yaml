@@ -1,7 +1,7 @@
 # Long-horizon chains on a LIBERO-90 scene, CALVIN's protocol: subtasks one after another without a reset,
 # each judged by its own BDDL goal; success at 1..chain_length in a row and the average length.
 protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.py), not independent episodes
-simulator: libero               # libero: a LIBERO-90 scene (envs/libero_chains.py); calvin: calvin_env (eval=calvin)
+env: vista_exp.envs.libero_chains.LiberoChainEnv # the chain adapter: a LIBERO-90 scene (envs/libero_chains.py)
 suite: libero_90                # the scenes' suite
 scene: LIVING_ROOM_SCENE2       # the scene whose tasks are chained (LIVING_ROOM_SCENE2: five pick-and-place tasks)
 chains: 50                      # chains played (chain k starts from the scene's fixed initial state k mod 50)

@@ -1,5 +1,6 @@
 # Meta-World: fresh random resets from seeds held out from demonstration generation, 500 steps.
 suite: null                     # null = the suite the policy was trained on
+env: vista_exp.envs.metaworld_env.MetaWorldEnv # the simulator adapter (a SimEnv subclass) that plays the suite
 tasks: null                     # list of tasks; null = the policy's training tasks
 episodes_per_task: 10           # episodes per task
 execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")

@@ -3,7 +3,8 @@ defaults:                       # this file first, then the adapter from model/l
   - _self_
   - lora: all_linear            # OpenVLA's LoRA: r = 32, alpha = 16, every linear layer of the VLA
 
-name: prismatic                 # backbone builder in vista_exp.models.backbones
+name: prismatic                 # the backbone family (reports and the snapshot checks name it)
+builder: vista_exp.models.backbones.build_prismatic   # the function that builds it: (model config, tokenizer) -> (model, BackboneSpec)
 path: null                      # required: the local snapshot folder, openvla/openvla-7b or a fine-tuned release (e.g. openvla-7b-finetuned-libero-spatial)
 dtype: auto                     # bfloat16 with CUDA (as OpenVLA trains), float32 on a CPU
 image_size: 224                 # both towers take 224 px (the checkpoint's image_sizes)

@@ -5,7 +5,8 @@ defaults:                       # this file first, then the optional adapter fro
   - _self_
   - lora: all_linear            # OpenVLA's LoRA: r = 32, alpha = 16, every linear layer of the VLA
 
-name: prismatic                 # backbone builder in vista_exp.models.backbones
+name: prismatic                 # the backbone family (reports and the snapshot checks name it)
+builder: vista_exp.models.backbones.build_prismatic   # the function that builds it: (model config, tokenizer) -> (model, BackboneSpec)
 path: null                      # random weights from the sizes below (never a snapshot: that is model=openvla_7b)
 dtype: auto                     # weight dtype: auto = bfloat16 with CUDA (as OpenVLA trains), float32 on a CPU
 image_size: 224                 # both towers take 224 px: 16 x 16 patches of 14 px

@@ -4,7 +4,8 @@ defaults:                       # this file first, then the optional adapter fro
   - _self_
   - lora: null                  # null = full fine-tuning (a random backbone); all_linear / lm_only = LoRA
 
-name: prismatic                 # backbone builder in vista_exp.models.backbones
+name: prismatic                 # the backbone family (reports and the snapshot checks name it)
+builder: vista_exp.models.backbones.build_prismatic   # the function that builds it: (model config, tokenizer) -> (model, BackboneSpec)
 path: null                      # a snapshot folder in OpenVLA's released layout; null = random weights from the sizes below
 dtype: float32                  # weight dtype when loading a snapshot (auto = bfloat16 with CUDA, float32 without)
 image_size: 32                  # input side in pixels; a multiple of both towers' patch size

@@ -3,7 +3,8 @@ defaults:                       # this file first, then the optional adapter fro
   - _self_
   - lora: null                  # null = full fine-tuning (random backbone); all_linear = the paper's LoRA (r=32) on every linear layer; lm_only = on the LM
 
-name: tiny                      # backbone builder in vista_exp.models.backbones
+name: tiny                      # the backbone family (reports and the snapshot checks name it)
+builder: vista_exp.models.backbones.build_tiny   # the function that builds it: (model config, tokenizer) -> (model, BackboneSpec)
 image_size: 64                  # input side in pixels; must be a multiple of vision.patch_size
 gradient_checkpointing: false   # recompute each block's activations in the backward (less memory, ~1/3 more compute)
 attn_implementation: sdpa       # attention kernel; "eager" is about 8x slower on CPU

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
+from vista_exp import CONF_DIR
 from vista_exp.errors import VistaError, environment_error, exit_with
-
-CONF_DIR = Path(os.environ.get("VISTA_CONF", Path(__file__).resolve().parents[2] / "conf"))
 
 
 def hydra_command(config_name: str, run: Callable[[DictConfig], object], command: str) -> Callable[[], None]:

@@ -34,6 +34,7 @@ SEEDS_PER_BLOCK = 1_000
 
 @dataclass(frozen=True)
 class Block:
+    env: str  # the simulator adapter's class path (data.env)
     suite: str
     task: str
     task_index: int
@@ -54,13 +55,13 @@ class Block:
 
 def generate_block(job: Block) -> dict:
     """Worker: fill one shard with successful expert episodes; returns attempt/success counts."""
-    from vista_exp.envs import make_env, make_expert
+    from vista_exp.envs import make_env
     from vista_exp.envs.oracle import OracleRecorder
 
-    env = make_env(job.suite, job.task, image_size=job.render_size)
+    env = make_env(job.env, job.suite, job.task, image_size=job.render_size)
     recorder = OracleRecorder(env) if job.oracle else None
     try:
-        expert = make_expert(env)
+        expert = env.expert()
         episodes, attempts, dropped = [], 0, 0
         while len(episodes) < job.n_episodes and attempts < job.max_attempts:
             seed = job.seed_start + attempts
@@ -105,8 +106,8 @@ def generate_block(job: Block) -> dict:
 def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
     from vista_exp.envs import resolve_tasks, task_names
 
-    all_tasks = task_names(cfg.data.suite)
-    tasks = resolve_tasks(cfg.data.suite, cfg.data.tasks)
+    all_tasks = task_names(str(cfg.data.env), cfg.data.suite)
+    tasks = resolve_tasks(str(cfg.data.env), cfg.data.suite, cfg.data.tasks)
     d = cfg.demos
     existing = {p.stem for p in root.glob("*.hdf5")}
     jobs, skipped = [], []
@@ -115,6 +116,7 @@ def plan_blocks(cfg: DictConfig, root: Path) -> tuple[list[Block], list[str]]:
         for b in range(-(-int(d.per_task) // int(d.block))):
             n = min(int(d.block), int(d.per_task) - b * int(d.block))
             job = Block(
+                str(cfg.data.env),
                 cfg.data.suite,
                 task,
                 k,
@@ -149,11 +151,13 @@ def report_table(rows: list[dict]) -> str:
 
 
 def run(cfg: DictConfig) -> Path:
-    if not cfg.data.get("suite"):
-        raise VistaError(f"data={cfg.data.name} has no simulator suite", "use a simulator dataset, e.g. data=metaworld_mt10")
+    if not cfg.data.get("suite") or not cfg.data.get("env"):
+        raise VistaError(
+            f"data={cfg.data.name} has no simulator (data.env, data.suite)", "use a simulator dataset, e.g. data=metaworld_mt10"
+        )
     from vista_exp.envs import env_class
 
-    action_dim = env_class(cfg.data.suite).action_dim
+    action_dim = env_class(str(cfg.data.env)).action_dim
     if action_dim != int(cfg.data.action_dim):
         raise VistaError(
             f"{cfg.data.suite} has {action_dim}-dimensional actions but data.action_dim={cfg.data.action_dim}",

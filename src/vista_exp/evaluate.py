@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.cli import hydra_command
-from vista_exp.envs import env_class
+from vista_exp.envs import env_class, resolve_tasks
 from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
 from vista_exp.fileio import atomic_path, write_json
+from vista_exp.planning import eval_device, parse_shard, render_size
 
 
 def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
@@ -27,8 +28,13 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
         )
 
 
+def base_path(cfg: DictConfig) -> str | None:
+    """model.path: where a policy's released base snapshot is now (vista-run: the one it trained from)."""
+    path = OmegaConf.select(cfg, "model.path")
+    return None if path is None else str(path)
+
+
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
-    from vista_exp.envs import resolve_tasks
     from vista_exp.models.policy import policy_info
 
     policy_dir = Path(str(cfg.policy))
@@ -40,10 +46,13 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
         raise VistaError(
             "the policy was not trained on simulator data and eval.suite is not set", "set eval.suite=<suite> (e.g. metaworld_mt10)"
         )
+    env = str(e.env)
+    simulator = env_class(env)
+    simulator.check_suite(suite)
     trained_tasks = info.get("tasks") if suite == info.get("suite") else None
-    tasks = resolve_tasks(suite, e.tasks or trained_tasks)
+    tasks = resolve_tasks(env, suite, e.tasks or trained_tasks)
     render = render_size(info, e.render_size)
-    env_dim = env_class(suite).action_dim
+    env_dim = simulator.action_dim
     stats_dim = len(meta["normalizer"]["mask"])
     check_policy_matches(info, int(meta["action_dim"]), suite, env_dim, stats_dim)
     if len(e.wait_action) != env_dim:
@@ -54,7 +63,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     video_dir = str(Path(cfg.output_dir) / "videos") if e.video else None
     seeds = tuple(int(e.seed_base) + i for i in range(int(e.episodes_per_task)))
     protocol = {
-        "policy_steps": int(e.max_steps or env_class(suite).default_max_steps(suite)),
+        "policy_steps": int(e.max_steps or simulator.default_max_steps(suite)),
         "wait_steps": int(e.wait_steps),
         "wait_action": [float(x) for x in e.wait_action],
         "init_states": bool(e.init_states),
@@ -67,32 +76,35 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     }
     jobs = [
         EvalJob(
-            str(policy_dir),
-            suite,
-            t,
-            seeds,
-            protocol["init_states"],
-            render,
-            int(e.execute_horizon),
-            protocol["policy_steps"],
-            protocol["wait_steps"],
-            tuple(protocol["wait_action"]),
-            gripper,
-            blind,
-            video_dir,
-            int(e.threads),
-            bool(e.get("record_vc", False)),
-            protocol["fast_render"],
-            protocol["center_crop"],
-            protocol["env_seed"],
-            meta.get("unnorm_key"),
-            bool(e.get("video_failures", False)) and bool(e.video),
+            policy=str(policy_dir),
+            env=env,
+            suite=suite,
+            task=t,
+            seeds=seeds,
+            init_states=protocol["init_states"],
+            render_size=render,
+            execute_horizon=int(e.execute_horizon),
+            max_steps=protocol["policy_steps"],
+            wait_steps=protocol["wait_steps"],
+            wait_action=tuple(protocol["wait_action"]),
+            gripper=gripper,
+            blind=blind,
+            video_dir=video_dir,
+            threads=int(e.threads),
+            record_vc=bool(e.get("record_vc", False)),
+            fast_render=protocol["fast_render"],
+            center_crop=protocol["center_crop"],
+            env_seed=protocol["env_seed"],
+            unnorm_key=meta.get("unnorm_key"),
+            video_failures=bool(e.get("video_failures", False)) and bool(e.video),
+            base_path=base_path(cfg),
         )
         for blind in ([False, True] if e.blind_baseline else [False])
         for t in tasks
     ]
-    jobs = take_shard(jobs, e.get("shard"), env_class(suite).episodes_independent)
+    jobs = take_shard(jobs, e.get("shard"), simulator.episodes_independent)
     return jobs, {
+        "env": env,
         "suite": suite,
         "tasks": tasks,
         "render_size": render,
@@ -100,19 +112,6 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
         "horizon": meta["horizon"],
         "protocol": protocol,
     }
-
-
-def parse_shard(spec) -> tuple[int, int] | None:
-    """eval.shard "i/n" -> (i, n), 0 <= i < n; None = every episode."""
-    if spec in (None, ""):
-        return None
-    try:
-        i, n = (int(x) for x in str(spec).split("/"))
-    except ValueError:
-        raise VistaError(f"eval.shard={spec!r} is not i/n", "write the shard as i/n, e.g. eval.shard=0/4 (shards 0..3 of 4)") from None
-    if not 0 <= i < n:
-        raise VistaError(f"eval.shard={spec} has no shard {i} among {n}", f"use 0/{n} .. {n - 1}/{n}")
-    return i, n
 
 
 def take_shard(jobs: list[EvalJob], spec, independent: bool) -> list[EvalJob]:
@@ -134,18 +133,6 @@ def take_shard(jobs: list[EvalJob], spec, independent: bool) -> list[EvalJob]:
     return [j for j in kept if j.seeds]
 
 
-def render_size(info: dict, requested) -> int:
-    """The image size to render at: the training store's (recorded with the policy). eval.render_size may only
-    confirm it; a policy saved without it falls back to eval.render_size or 128."""
-    trained = info.get("render_size")
-    if requested and trained and int(requested) != int(trained):
-        raise VistaError(
-            f"eval.render_size={requested} but the policy was trained on {trained}-px frames",
-            f"drop eval.render_size (the policy's {trained} px is used), or train on a {requested}-px store",
-        )
-    return int(trained or requested or 128)
-
-
 def settings_key(jobs: list[EvalJob], setup: dict) -> str:
     """What decides the episodes (the policy, the protocol, the plan), not how fast they are run: episodes in
     an episodes file written under another key are not resumed."""
@@ -153,7 +140,8 @@ def settings_key(jobs: list[EvalJob], setup: dict) -> str:
     import json
     from dataclasses import asdict
 
-    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir", "video_failures")} for j in jobs]
+    # where the base snapshot lies is not which one it is (load_policy checks its fingerprint)
+    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir", "video_failures", "base_path")} for j in jobs]
     return hashlib.sha256(json.dumps([plan, setup["protocol"]], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -165,7 +153,7 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
 
     e = cfg.eval
     log = EpisodesFile(out / "episodes.jsonl", settings_key(jobs, setup))
-    done = log.resume(jobs, independent=env_class(setup["suite"]).episodes_independent)
+    done = log.resume(jobs, independent=env_class(setup["env"]).episodes_independent)
     remaining = sum(len(j.seeds) for j in jobs) - len(done)
     if done:
         print(f"evaluation: resumed after {len(done)} finished episode(s) in {out / 'episodes.jsonl'}, {remaining} to play")
@@ -175,7 +163,7 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
         from vista_exp.eval.vector import VectorRunner
         from vista_exp.models import load_policy
 
-        policy = load_policy(jobs[0].policy, device=eval_device(str(e.device)), unnorm_key=jobs[0].unnorm_key)
+        policy = load_policy(jobs[0].policy, device=eval_device(str(e.device)), unnorm_key=jobs[0].unnorm_key, base_path=jobs[0].base_path)
         bar = tqdm(total=remaining, desc="evaluation", unit="ep")
         wins = [0, 0]
 
@@ -198,17 +186,8 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
 
 def jobs_unsharded(cfg: DictConfig) -> list[EvalJob]:
     """The whole plan, whatever eval.shard says: its settings key names what shards of one evaluation share."""
-    from omegaconf import OmegaConf
-
     whole = OmegaConf.merge(cfg, {"eval": {"shard": None}})
     return plan(whole)[0]
-
-
-def eval_device(name: str) -> str:
-    """eval.device: auto = cuda when available (the policy runs once, in the evaluating process)."""
-    import torch
-
-    return ("cuda" if torch.cuda.is_available() else "cpu") if name == "auto" else name
 
 
 def run(cfg: DictConfig) -> dict:

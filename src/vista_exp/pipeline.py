@@ -34,14 +34,9 @@ from vista_exp.distributed import RankChannel, devices_per_node, launched_extern
 from vista_exp.errors import DiskFull, VistaError
 from vista_exp.fileio import read_json, remove_path, write_json
 from vista_exp.locks import shared_lock
-from vista_exp.train import (
-    NEEDS_PARENT,
-    NEEDS_TRACKS,
-    stage_head,
-    stage_plan,
-    stage_steps,
-    train_stage,
-)
+from vista_exp.planning import stage_head, stage_plan, stage_steps
+from vista_exp.snapshots import snapshot_fingerprint
+from vista_exp.train import train_stage
 
 MARKER = "COMPLETE"
 # bumped whenever the same record would train different weights (2: global batches cut by data/batching.py;
@@ -71,7 +66,7 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
     stage = cfg[key]
     model = {k: v for k, v in _plain(cfg.model).items() if k not in NOT_WEIGHTS["model"]}
     if cfg.model.get("path"):  # a released checkpoint: its weights are named by where they came from, not where they are
-        model["checkpoint"] = checkpoint_fingerprint(Path(str(cfg.model.path)))
+        model["checkpoint"] = snapshot_fingerprint(Path(str(cfg.model.path)))
     record = {
         "version": ARTIFACT_VERSION,
         # checkpoint_every decides how often the stage is saved on the way, not its weights
@@ -89,24 +84,10 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
         "batch": stage_plan(cfg, stage).record(),
         "parent": parent_hash,
     }
-    if stage.name in NEEDS_TRACKS:
+    if stage.needs_tracks:
         record["tracks"] = {k: v for k, v in _plain(cfg.tracks).items() if k not in NOT_WEIGHTS["tracks"]}
         record["tracker"] = _plain(cfg.tracker)
-    if stage.name == "distill":
-        record["distill_loss"] = cfg.distill_loss.name
     return record
-
-
-def checkpoint_fingerprint(folder: Path) -> str:
-    """A released snapshot's identity: its config and the names and sizes of its weight files (hashing 15 GB
-    of weights for every run would cost minutes)."""
-    h = hashlib.sha256()
-    for path in sorted(folder.glob("*")):
-        if path.is_file() and (path.suffix in (".safetensors", ".json", ".model") or path.name.endswith(".index.json")):
-            h.update(f"{path.name}:{path.stat().st_size}".encode())
-            if path.suffix == ".json":
-                h.update(path.read_bytes())
-    return h.hexdigest()
 
 
 def record_hash(record: dict) -> str:
@@ -253,7 +234,7 @@ def check_stages(cfg: DictConfig) -> list[str]:
     for i, key in enumerate(keys):
         if key not in cfg or not isinstance(cfg[key], DictConfig) or "name" not in cfg[key]:
             raise VistaError(f"pipeline.stages names {key!r}, which is not a stage in the config", "use stage0, stage1, stage2")
-        needs = cfg[key].name in NEEDS_PARENT
+        needs = bool(cfg[key].get("needs_parent"))
         if needs and i == 0:
             raise VistaError(
                 f"{key} ({cfg[key].name}) starts from a previous stage's policy but comes first in pipeline.stages",
@@ -312,7 +293,7 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
     from vista_exp.data.datamodule import open_store
 
     zero = ranks is None or ranks.is_zero
-    if zero and any(cfg[k].name in NEEDS_TRACKS for k in keys):
+    if zero and any(cfg[k].needs_tracks for k in keys):
         ensure_tracks(cfg)  # before rank 0's first decision, which the other ranks wait for
     fingerprint = open_store(cfg.data).fingerprint()
     parent, parent_hash, steps = None, None, []
@@ -331,13 +312,14 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
             "experiment": cfg.run_name,
             "horizon": int(cfg.horizon),
             "head": stage_head(cfg, cfg[keys[-1]]).name,
-            "gamma": float(cfg.stage2.gamma) if "stage2" in keys else None,
-            "distill_loss": cfg.distill_loss.name if "stage2" in keys else None,
+            # the study's axes, read from the stages that have them (the distillation stage's module)
+            "gamma": next((float(cfg[k].module.gamma) for k in keys if "gamma" in cfg[k].module), None),
+            "distill_loss": next((str(cfg[k].module.distill) for k in keys if "distill" in cfg[k].module), None),
             "execute_horizon": int(cfg.eval.execute_horizon),
             "data": cfg.data.name,
             # what a multi-seed study groups and pairs runs by (vista-report's study tables)
             "seed": int(cfg.seed),
-            "tracker": cfg.tracker.name if any(cfg[k].name in NEEDS_TRACKS for k in keys) else None,
+            "tracker": cfg.tracker.name if any(cfg[k].needs_tracks for k in keys) else None,
             "stage1_lora": lora_label(cfg.stage1.lora) if "stage1" in keys else None,
         },
     }

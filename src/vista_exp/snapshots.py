@@ -73,3 +73,17 @@ def _has_norm_stats(config: Path) -> bool:
         return bool(json.loads(config.read_text()).get("norm_stats"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
         return False
+
+
+def snapshot_fingerprint(folder: Path) -> str:
+    """A released snapshot's identity: its config and the names and sizes of its weight files (hashing 15 GB
+    of weights for every run would cost minutes)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for path in sorted(folder.glob("*")):
+        if path.is_file() and (path.suffix in (".safetensors", ".json", ".model") or path.name.endswith(".index.json")):
+            h.update(f"{path.name}:{path.stat().st_size}".encode())
+            if path.suffix == ".json":
+                h.update(path.read_bytes())
+    return h.hexdigest()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import time
@@ -12,22 +11,24 @@ from typing import NoReturn
 
 import lightning as L
 import torch
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.actions import Normalizer
 from vista_exp.cli import hydra_command
-from vista_exp.data.datamodule import InstructionDataModule, open_store
+from vista_exp.data.datamodule import StagePrompts, TrackView, open_store
 from vista_exp.data.prompts import PromptTemplate
-from vista_exp.distributed import BatchPlan, devices_per_node, plan_batch, rank_from_env, world_size
+from vista_exp.distributed import BatchPlan, devices_per_node, rank_from_env
 from vista_exp.errors import VistaError
 from vista_exp.fileio import remove_path, write_json
 from vista_exp.models import build_tokenizer, build_vla, save_policy
-from vista_exp.stages import SFTModule
+from vista_exp.planning import stage_head, stage_module_class, stage_plan, stage_steps
+from vista_exp.stages.base import StageModule
 
 
-def prompts(cfg: DictConfig) -> tuple[PromptTemplate, PromptTemplate]:
+def prompts(cfg: DictConfig) -> StagePrompts:
     """(instruction, track) templates; both are in the vocabulary from Stage 0 on."""
-    return (
+    return StagePrompts(
         PromptTemplate(str(cfg.prompt.instruction), str(cfg.prompt.wrapper)),
         PromptTemplate(str(cfg.prompt.track), str(cfg.prompt.wrapper)),
     )
@@ -101,59 +102,6 @@ def fit_profiler(name: str | None, out: Path):
     return {"simple": SimpleProfiler, "advanced": AdvancedProfiler}[name](dirpath=str(out), filename="profile")
 
 
-STAGES = ("sft", "co_sft", "track_dpo", "distill")
-NEEDS_PARENT = ("track_dpo", "distill")
-NEEDS_TRACKS = ("co_sft", "track_dpo", "distill")
-
-
-def stage_head(cfg: DictConfig, stage: DictConfig) -> DictConfig:
-    """The head a stage trains: its own `head` key, or the run's head group when null."""
-    from vista_exp.cli import CONF_DIR
-
-    name = stage.get("head") or cfg.head.name
-    if name == cfg.head.name:
-        return cfg.head
-    path = CONF_DIR / "head" / f"{name}.yaml"
-    if not path.exists():
-        raise VistaError(f"{stage.name} asks for head {name!r}, which is not in conf/head/", "use head discrete or oft")
-    return OmegaConf.load(path)
-
-
-def stage_steps(cfg: DictConfig, stage: DictConfig, samples: int | None = None) -> int:
-    """Optimizer steps: stage.epochs passes over the stage's `samples` training samples at its global batch
-    (rounded up), where set; else stage.max_steps, or trainer.max_steps. Then times stage.steps_scale."""
-    if stage.get("epochs"):
-        if samples is None:
-            raise ValueError("stage.epochs needs the size of the stage's training set")
-        steps = math.ceil(float(stage.epochs) * int(samples) / stage_batch_size(cfg, stage))
-    else:
-        steps = int(stage.max_steps or cfg.trainer.max_steps)
-    return int(round(steps * float(stage.get("steps_scale", 1.0))))
-
-
-def stage_batch_size(cfg: DictConfig, stage: DictConfig) -> int:
-    """The stage's global batch (all devices and accumulated passes of one optimizer step together)."""
-    return int(stage.batch_size or cfg.data.batch_size)
-
-
-def stage_plan(cfg: DictConfig, stage: DictConfig) -> BatchPlan:
-    """How the stage's global batch splits over trainer.devices x trainer.num_nodes and accumulated passes."""
-    batch = stage_batch_size(cfg, stage)
-    pairs = stage.name == "track_dpo"
-    if pairs and batch % 2:
-        raise VistaError(
-            f"Stage 1 batch size {batch} is odd; in-batch pairing needs an even batch",
-            f"set stage1.batch_size (or data.batch_size) to an even number, e.g. {batch + 1}",
-        )
-    return plan_batch(
-        batch,
-        world_size(cfg.trainer),
-        cfg.data.get("max_per_device_batch"),
-        even=pairs,
-        what=f"the {stage.name} batch (stage.batch_size or data.batch_size)",
-    )
-
-
 def open_tracks(cfg: DictConfig, store):
     from vista_exp.tracking.store import TrackStore
 
@@ -161,64 +109,50 @@ def open_tracks(cfg: DictConfig, store):
 
 
 def build_datamodule(cfg: DictConfig, stage: DictConfig, vla, store):
-    """The DataModule a stage trains on: instruction, track, paired or mixed samples over one split."""
-    from vista_exp.data.datamodule import (
-        CoSFTDataModule,
-        PairedDataModule,
-        TrackDataModule,
-    )
-
-    instruction, track = prompts(cfg)
-    builder = vla.sample_builder(bool(cfg.data.augment))
+    """The DataModule the stage's YAML names (stage.datamodule._target_), over one split of the store."""
     d = cfg.data
     plan = stage_plan(cfg, stage)
-    common = {
-        "num_workers": d.num_workers,
-        "val_fraction": d.val_fraction,
-        "seed": cfg.seed,
-        "val_batch_size": d.val_batch_size or plan.per_device,
-        "plan": plan,
-        "rank": rank_from_env(devices_per_node(cfg.trainer)),
-    }
-    batch = plan.global_batch
-    if stage.name == "sft":
-        return InstructionDataModule(store, builder, instruction, d.camera, batch, **common)
-    tracks = open_tracks(cfg, store)
-    draw = {"on_empty": cfg.tracks.on_empty, "line_width": cfg.tracks.line_width, "arrow_tip": cfg.tracks.arrow_tip}
-    if stage.name == "track_dpo":
-        return TrackDataModule(store, builder, track, d.camera, batch, tracks, **draw, **common)
-    if stage.name == "distill":
-        return PairedDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
-    return CoSFTDataModule(store, builder, instruction, track, d.camera, batch, tracks, **draw, **common)
+    view = None
+    if stage.needs_tracks:
+        t = cfg.tracks
+        view = TrackView(open_tracks(cfg, store), str(t.on_empty), int(t.line_width), float(t.arrow_tip))
+    make = instantiate(stage.datamodule, _partial_=True)
+    return make(
+        store,
+        vla.sample_builder(bool(d.augment)),
+        prompts(cfg),
+        d.camera,
+        plan.global_batch,
+        view,
+        num_workers=d.num_workers,
+        val_fraction=d.val_fraction,
+        seed=cfg.seed,
+        val_batch_size=d.val_batch_size or plan.per_device,
+        plan=plan,
+        rank=rank_from_env(devices_per_node(cfg.trainer)),
+    )
 
 
-def build_module(cfg: DictConfig, stage: DictConfig, vla):
-    from vista_exp.stages import DistillModule, TrackDPOModule
-
-    sched = {"schedule": stage.schedule, "warmup_steps": stage.warmup_steps, "min_lr_ratio": stage.min_lr_ratio}
-    if stage.name in ("sft", "co_sft"):
-        return SFTModule(vla, stage.lr, stage.weight_decay, stage.val_decode, **sched)
-    if stage.name == "track_dpo":
-        return TrackDPOModule(vla, stage.lr, stage.beta, str(stage.pairing), bool(stage.prefix_sharing), stage.weight_decay, **sched)
-    return DistillModule(vla, stage.lr, float(stage.gamma), str(cfg.distill_loss.name), stage.weight_decay, **sched)
+def build_module(stage: DictConfig, vla) -> StageModule:
+    """The LightningModule the stage's YAML names (stage.module._target_), built with the VLA and its keys."""
+    return instantiate(stage.module, _partial_=True)(vla)
 
 
 def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = None):
     """(vla, datamodule, module) for one stage; everything that can fail on bad input fails here."""
     from vista_exp.models.policy import load_policy
 
-    if stage.name not in STAGES:
-        raise VistaError(f"unknown stage {stage.name!r}", f"use one of: {', '.join(STAGES)}")
+    module_class = stage_module_class(stage)
     store = open_store(cfg.data)
     store_render(cfg.data, store)  # a render size that contradicts the store fails here, before any training
     head = stage_head(cfg, stage)
-    if stage.name == "track_dpo" and head.name != "discrete":
+    if module_class.heads is not None and head.name not in module_class.heads:
         raise VistaError(
-            f"Stage 1 scores action-token likelihoods, so it needs the discrete head, not {head.name}",
-            "set stage1.head=discrete (the OFT head is for Stage 0 baselines and the Stage 2 student)",
+            f"stage {stage.name} ({module_class.__name__}) trains the {' or '.join(module_class.heads)} head, not {head.name}",
+            f"set the stage's head to {module_class.heads[0]} (e.g. stage1.head={module_class.heads[0]})",
         )
     parent = parent or stage.get("parent")
-    if stage.name in NEEDS_PARENT:
+    if stage.needs_parent:
         if not parent:
             raise VistaError(
                 f"stage {stage.name} starts from the previous stage's policy, and none was given",
@@ -230,7 +164,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
                 f"stage {stage.name} needs the previous stage's policy at '{parent}', and there is none",
                 "train the previous stage first (`vista-run` does it) or fix stage.parent",
             )
-        vla = load_policy(parent)
+        vla = load_policy(parent, base_path=cfg.model.get("path"))
         vla.new_adapter(stage.lora)
         if head.name != vla.head_name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
             vla.set_head(head)
@@ -246,7 +180,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     fsdp = str(cfg.trainer.get("strategy") or "auto") == "fsdp"
     set_gradient_checkpointing(vla, bool(cfg.model.get("gradient_checkpointing")) and not fsdp)
     dm = build_datamodule(cfg, stage, vla, store)
-    return vla, dm, build_module(cfg, stage, vla)
+    return vla, dm, build_module(stage, vla)
 
 
 def setup(cfg: DictConfig):
@@ -257,16 +191,13 @@ def setup(cfg: DictConfig):
 def vc_callbacks(cfg: DictConfig, stage: DictConfig, vla, dm) -> list:
     """The visual-conditioning callback on a fixed set of frames in the stage's own view (Figure 4A: Stages 0
     and 2 on plain images, Stage 1 on track images); none for the OFT head, which has no token distribution."""
-    from vista_exp.eval.visual_conditioning import (
-        VisualConditioningCallback,
-        fixed_frames,
-    )
+    from vista_exp.stages.visual_conditioning import VisualConditioningCallback, fixed_frames
 
     if not cfg.vc.enabled or vla.head_name != "discrete":
         return []
     dm.setup()
     dataset = dm.val_set if dm.val_set is not None else dm.train_set
-    view = "track" if stage.name == "track_dpo" else "plain"
+    view = str(stage.vc_view)
     return [
         VisualConditioningCallback(
             fixed_frames(dataset, int(cfg.vc.frames)), view, cfg.vc.every_n_val, cfg.vc.seed, cfg.vc.greedy, str(cfg.vc.support)
@@ -279,11 +210,11 @@ def task_list(data: DictConfig) -> list[str] | None:
     if not data.get("tasks"):
         return None
     tasks = OmegaConf.to_container(data.tasks)
-    if not data.get("suite"):
+    if not data.get("suite") or not data.get("env"):
         return [str(t) for t in tasks]
     from vista_exp.envs import resolve_tasks
 
-    return resolve_tasks(str(data.suite), tasks)
+    return resolve_tasks(str(data.env), str(data.suite), tasks)
 
 
 def store_render(data: DictConfig, store) -> dict:
@@ -304,6 +235,7 @@ def data_info(cfg: DictConfig, store) -> dict:
     whether training augmented them (then evaluation centre-crops), the gripper convention."""
     return {
         "name": cfg.data.name,
+        "env": cfg.data.get("env"),
         "suite": cfg.data.get("suite"),
         "tasks": task_list(cfg.data),
         **store_render(cfg.data, store),
@@ -313,7 +245,7 @@ def data_info(cfg: DictConfig, store) -> dict:
     }
 
 
-def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
+def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModule) -> None:
     """Print the stage's memory estimate per device and refuse a run that cannot fit the device (models/memory.py)."""
     import psutil
 
@@ -322,13 +254,13 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm) -> None:
     dm.setup()
     sample = dm.train_set[0]
     sample = sample if "input_ids" in sample else sample["plain"]
-    lora = stage.get("lora") if stage.name in NEEDS_PARENT else cfg.model.get("lora")
+    lora = stage.get("lora") if stage.needs_parent else cfg.model.get("lora")
     base = vla.llava
     weights = next(base.parameters()).dtype
     precision = str(cfg.trainer.precision)
     activations = torch.bfloat16 if "bf16" in precision else torch.float16 if "16" in precision else weights
     per_device = stage_plan(cfg, stage).per_device
-    e = estimate(base, stage.name, per_device, len(sample["input_ids"]), lora, weights, activations)
+    e = estimate(base, module.trained_passes, per_device, len(sample["input_ids"]), lora, weights, activations)
     if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
         where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
     else:
@@ -379,7 +311,7 @@ def train_stage(
     from vista_exp.workers import Terminated, sigterm_interrupts
 
     vla, dm, module = setup_stage(cfg, stage, parent)
-    check_memory(cfg, stage, vla, dm)
+    check_memory(cfg, stage, vla, dm, module)
     plan = stage_plan(cfg, stage)
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation, str(stage.name))
     trainer = build_trainer(
@@ -441,7 +373,7 @@ def save_stage(cfg, stage, out: Path, trainer, module, vla, dm, parent, checkpoi
 
     if checkpoints.kill_at == (trainer.global_step, "policy"):
         kill_self()
-    lora = stage.get("lora") if stage.name in NEEDS_PARENT else None
+    lora = stage.get("lora") if stage.needs_parent else None
     with full_weights(trainer, module):
         if trainer.is_global_zero:
             check_finite(vla, stage)

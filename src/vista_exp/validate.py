@@ -127,8 +127,15 @@ STAGE = {
     "steps_scale": real(0, low_open=True, optional=True),
     "head": choice("discrete", "oft", optional=True),
     "checkpoint_every": integer(1, optional=True),
+    "needs_parent": flag(),
+    "needs_tracks": flag(),
+    "paired_batch": flag(),
+    "vc_view": choice("plain", "track"),
+    # the keys of one kind of stage, wherever a stage has them
+    "beta": POSITIVE,
+    "pairing": choice("neighbour", "other_episode"),
+    "gamma": real(0),
 }
-STAGE_KIND = {"track_dpo": {"beta": POSITIVE, "pairing": choice("neighbour", "other_episode")}, "distill": {"gamma": real(0)}}
 VC = {"every_n_val": COUNT, "frames": COUNT, "support": choice("full", "action_bins"), "greedy": flag()}
 TRACKS = {
     "grid": COUNT,
@@ -176,7 +183,6 @@ CHAINS = {
     "chain_length": COUNT,
     "steps_per_subtask": COUNT,
     "chains_seed": integer(0),
-    "simulator": choice("libero", "calvin"),
 }
 DEMOS = {
     "per_task": COUNT,
@@ -242,7 +248,7 @@ def validate(cfg: DictConfig, command: str) -> None:
             stage = cfg.get(key)
             if isinstance(stage, DictConfig):
                 problems.section(cfg, key, STAGE)
-                problems.section(cfg, key, STAGE_KIND.get(str(stage.get("name")), {}))
+                _check_stage_classes(key, stage, problems)
         if command == "run":
             problems.section(cfg, "pipeline", PIPELINE)
             _check_not_vista_train_keys(problems)
@@ -309,9 +315,21 @@ def _check_not_vista_train_keys(problems: Problems) -> None:
             )
 
 
+def _check_stage_classes(key: str, stage: DictConfig, problems: Problems) -> None:
+    """The stage's LightningModule and DataModule are named, and the module imports (planning.stage_module_class)."""
+    from vista_exp.planning import stage_module_class
+
+    if not OmegaConf.select(stage, "datamodule._target_"):
+        problems.add(f"{key}.datamodule._target_ is not set: name the stage's LightningDataModule class (data/datamodule.py)")
+    try:
+        stage_module_class(stage)
+    except VistaError as err:
+        problems.add(f"{key}: {err.problem} ({err.fix})")
+
+
 def _check_batches(cfg: DictConfig, stages: list[str], problems: Problems) -> None:
     """Each stage's batch plan (Stage 1's even batch, a global batch that splits over the devices)."""
-    from vista_exp.train import stage_plan
+    from vista_exp.planning import stage_plan
 
     for key in stages:
         stage = cfg.get(key)
@@ -338,26 +356,35 @@ def _check_eval(cfg: DictConfig, problems: Problems) -> None:
     if ev.get("protocol") == "chains" and not ev.get("chains_file") and int(ev.chains) > int(ev.chains_drawn):
         problems.add(f"eval.chains={ev.chains} plays the first chains of a draw of eval.chains_drawn={ev.chains_drawn}: at most that many")
     if ev.get("shard"):
-        from vista_exp.evaluate import parse_shard
+        from vista_exp.planning import parse_shard
 
         try:
             parse_shard(ev.shard)
         except VistaError as err:
             problems.add(f"eval.shard: {err.problem}")
+    if ev.get("protocol") == "chains" or not ev.get("env"):
+        return
     suite = ev.get("suite") or (cfg.data.get("suite") if "data" in cfg else None)
     if suite and ev.get("tasks"):
-        _check_suite_tasks(str(suite), ev.tasks, "eval.tasks", problems)
+        _check_suite_tasks(str(ev.env), str(suite), ev.tasks, "eval.tasks", problems)
     elif ev.get("suite"):
-        _check_suite_tasks(str(suite), None, "eval.suite", problems)
+        _check_suite_tasks(str(ev.env), str(suite), None, "eval.suite", problems)
+    elif suite:  # the training data's suite: the eval group must name the simulator that plays it
+        from vista_exp.envs import env_class
+
+        try:
+            env_class(str(ev.env)).check_suite(str(suite))
+        except VistaError as err:
+            problems.add(f"eval.env: {err.problem} ({err.fix})")
 
 
 def _check_tasks(cfg: DictConfig, problems: Problems) -> None:
     data = cfg.get("data")
-    if isinstance(data, DictConfig) and data.get("suite"):
-        _check_suite_tasks(str(data.suite), data.get("tasks"), "data.tasks", problems)
+    if isinstance(data, DictConfig) and data.get("suite") and data.get("env"):
+        _check_suite_tasks(str(data.env), str(data.suite), data.get("tasks"), "data.tasks", problems)
 
 
-def _check_suite_tasks(suite: str, tasks, key: str, problems: Problems) -> None:
+def _check_suite_tasks(env: str, suite: str, tasks, key: str, problems: Problems) -> None:
     from vista_exp.envs import resolve_tasks
 
     if tasks is not None and not isinstance(tasks, ListConfig):
@@ -365,7 +392,7 @@ def _check_suite_tasks(suite: str, tasks, key: str, problems: Problems) -> None:
         return
 
     try:
-        resolve_tasks(suite, OmegaConf.to_container(tasks) if isinstance(tasks, ListConfig) else tasks)
+        resolve_tasks(env, suite, OmegaConf.to_container(tasks) if isinstance(tasks, ListConfig) else tasks)
     except VistaError as err:
         problems.add(f"{key}: {err.problem} ({err.fix})")
     except ImportError as err:  # the suite's simulator is not installed: the command itself says how to install it

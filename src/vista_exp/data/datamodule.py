@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import lightning as L
 import numpy as np
@@ -53,20 +55,40 @@ def prompt_from_cfg(cfg: DictConfig) -> PromptTemplate:
     return PromptTemplate(template=str(cfg.template), wrapper=str(cfg.wrapper))
 
 
+class StagePrompts(NamedTuple):
+    """The two prompt templates a stage's samples are built with (both are in the vocabulary from Stage 0 on)."""
+
+    instruction: PromptTemplate
+    track: PromptTemplate
+
+
+@dataclass(frozen=True)
+class TrackView:
+    """The overlaid view: the episodes' track store and how tracks are drawn (tracks.* of the config)."""
+
+    tracks: object  # a tracking.store.TrackStore over the same episode store
+    on_empty: str = "keep"  # a frame without tracks: keep it (plain overlay) or skip it
+    line_width: int = 2
+    arrow_tip: float = 0.3
+
+
 class InstructionDataModule(L.LightningDataModule):
     """Instruction-following samples (plain frame + instruction prompt), split by episode.
 
-    batch_size: the global batch. plan/rank: how it splits over devices and accumulated passes
-    (distributed.plan_batch; None = one device, one pass) and which device this process is: each training
-    batch this process loads holds plan.per_device samples (data/batching.py)."""
+    Every stage's DataModule takes these arguments (a stage's YAML names the class: stage.datamodule._target_):
+    store, the sample builder, prompts (both templates), camera, batch_size (the global batch), track_view
+    (None for a stage that reads no tracks) and the loader keys. plan/rank: how the global batch splits over
+    devices and accumulated passes (distributed.plan_batch; None = one device, one pass) and which device this
+    process is: each training batch this process loads holds plan.per_device samples (data/batching.py)."""
 
     def __init__(
         self,
         store: EpisodeStore,
         builder: SampleBuilder,
-        prompt: PromptTemplate,
+        prompts: StagePrompts,
         camera: str | None,
         batch_size: int,
+        track_view: TrackView | None = None,
         num_workers: int = 0,
         val_fraction: float = 0.1,
         seed: int = 0,
@@ -75,7 +97,7 @@ class InstructionDataModule(L.LightningDataModule):
         rank: int = 0,
     ):
         super().__init__()
-        self.store, self.builder, self.prompt, self.camera = store, builder, prompt, camera
+        self.store, self.builder, self.prompts, self.camera, self.track_view = store, builder, prompts, camera, track_view
         self.batch_size, self.num_workers = int(batch_size), int(num_workers)
         self.plan = plan or BatchPlan(self.batch_size, 1, self.batch_size, 1)
         if self.plan.global_batch != self.batch_size:
@@ -87,7 +109,7 @@ class InstructionDataModule(L.LightningDataModule):
         self.collate = Collator(builder.tokenizer.pad_id)
 
     def make_dataset(self, episodes: list[int]) -> Dataset:
-        return FrameDataset(self.store, episodes, self.builder, self.prompt, self.camera)
+        return FrameDataset(self.store, episodes, self.builder, self.prompts.instruction, self.camera)
 
     def setup(self, stage: str | None = None) -> None:
         if getattr(self, "train_set", None) is not None:  # built once (the VC callback needs it before fit)
@@ -149,25 +171,12 @@ class InstructionDataModule(L.LightningDataModule):
 class TrackDataModule(InstructionDataModule):
     """Track-following samples (overlaid frame + track prompt) over the same episode split."""
 
-    def __init__(
-        self,
-        store: EpisodeStore,
-        builder: SampleBuilder,
-        prompt: PromptTemplate,
-        camera: str | None,
-        batch_size: int,
-        tracks,
-        on_empty: str = "keep",
-        line_width: int = 2,
-        arrow_tip: float = 0.3,
-        **kw,
-    ):
-        super().__init__(store, builder, prompt, camera, batch_size, **kw)
-        self.tracks, self.on_empty, self.line_width, self.arrow_tip = tracks, on_empty, line_width, arrow_tip
-
     def make_dataset(self, episodes: list[int]) -> Dataset:
+        view = self.track_view
+        if view is None:
+            raise ValueError(f"{type(self).__name__} reads tracks: build it with a track_view")
         return TrackFrameDataset(
-            self.store, episodes, self.builder, self.prompt, self.tracks, self.camera, self.on_empty, self.line_width, self.arrow_tip
+            self.store, episodes, self.builder, self.prompts.track, view.tracks, self.camera, view.on_empty, view.line_width, view.arrow_tip
         )
 
     def val_order(self) -> list[int]:
@@ -180,22 +189,8 @@ class TrackDataModule(InstructionDataModule):
 class PairedDataModule(TrackDataModule):
     """Batches {"plain": instruction samples, "track": track samples} of the same frames (Stage 2)."""
 
-    def __init__(
-        self,
-        store: EpisodeStore,
-        builder: SampleBuilder,
-        instruction: PromptTemplate,
-        track: PromptTemplate,
-        camera: str | None,
-        batch_size: int,
-        tracks,
-        **kw,
-    ):
-        super().__init__(store, builder, track, camera, batch_size, tracks, **kw)
-        self.instruction = instruction
-
     def make_dataset(self, episodes: list[int]) -> Dataset:
-        plain = FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera)
+        plain = FrameDataset(self.store, episodes, self.builder, self.prompts.instruction, self.camera)
         return PairedFrameDataset(plain, super().make_dataset(episodes))
 
 
@@ -204,6 +199,6 @@ class CoSFTDataModule(PairedDataModule):
 
     def make_dataset(self, episodes: list[int]) -> Dataset:
         track = TrackDataModule.make_dataset(self, episodes)
-        mixed = ConcatDataset([FrameDataset(self.store, episodes, self.builder, self.instruction, self.camera), track])
+        mixed = ConcatDataset([FrameDataset(self.store, episodes, self.builder, self.prompts.instruction, self.camera), track])
         mixed.empty_frames = track.empty_frames
         return mixed

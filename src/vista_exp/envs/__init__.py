@@ -1,46 +1,44 @@
-"""Simulator adapters behind one interface (see base.py) and their scripted experts."""
+"""Simulator adapters behind one interface (base.SimEnv) and their scripted experts.
+
+A config names its simulator by the adapter's class path: data.env (demonstrations, training's task list) and
+eval.env (evaluation). A new simulator is a SimEnv subclass plus the data and eval files that name it; nothing
+here lists the adapters."""
 
 from __future__ import annotations
 
 from vista_exp.envs.base import SimEnv
 from vista_exp.errors import VistaError
 
-LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+# the adapters this package ships (the class paths conf/data/*.yaml and conf/eval/*.yaml name)
+METAWORLD = "vista_exp.envs.metaworld_env.MetaWorldEnv"
+LIBERO = "vista_exp.envs.libero_env.LiberoEnv"
 
 
-def unknown_suite(suite: str) -> VistaError:
-    from vista_exp.envs import metaworld_env
+def env_class(path: str) -> type[SimEnv]:
+    """The adapter class a config names (its action_dim, suites and step limits are class attributes: no
+    simulator is started)."""
+    from hydra.utils import get_class
 
-    return VistaError(f"unknown suite {suite!r}", f"use one of: {', '.join([*metaworld_env.SUITES, *LIBERO_SUITES])}")
-
-
-def env_class(suite: str) -> type[SimEnv]:
-    """The adapter class for a suite (its `action_dim` is a class attribute: no simulator is started)."""
-    from vista_exp.envs import metaworld_env
-
-    if suite in metaworld_env.SUITES:
-        return metaworld_env.MetaWorldEnv
-    if suite in LIBERO_SUITES:
-        from vista_exp.envs import libero_env
-
-        return libero_env.LiberoEnv
-    raise unknown_suite(suite)
+    try:
+        cls = get_class(str(path))
+    except Exception as err:
+        raise VistaError(
+            f"the simulator adapter {path!r} cannot be imported ({err})",
+            f"name a SimEnv subclass by its class path, e.g. env={METAWORLD}",
+        ) from None
+    if not (isinstance(cls, type) and issubclass(cls, SimEnv)):
+        raise VistaError(f"{path} is not a simulator adapter", "subclass vista_exp.envs.base.SimEnv")
+    return cls
 
 
-def make_env(suite: str, task: str | int, image_size: int = 128, **kw) -> SimEnv:
-    """An environment for `task` of `suite` (a name, or its index in the suite as LIBERO numbers them)
-    rendering [image_size, image_size, 3] images."""
-    return env_class(suite)(suite, resolve_tasks(suite, [task])[0], image_size=image_size, **kw)
+def make_env(env: str, suite: str, task: str | int, image_size: int = 128, **kw) -> SimEnv:
+    """An environment of adapter `env` for `task` of `suite` (a name, or its index in the suite as LIBERO numbers
+    them) rendering [image_size, image_size, 3] images; kw: the adapter's own options."""
+    return env_class(env)(suite, resolve_tasks(env, suite, [task])[0], image_size=image_size, **kw)
 
 
-def task_names(suite: str) -> list[str]:
-    from vista_exp.envs import metaworld_env
-
-    if env_class(suite) is metaworld_env.MetaWorldEnv:
-        return list(metaworld_env.SUITES[suite])
-    from vista_exp.envs import libero_env
-
-    return libero_env.task_names(suite)
+def task_names(env: str, suite: str) -> list[str]:
+    return env_class(env).task_names(suite)
 
 
 def task_name(names: list[str], task) -> str | None:
@@ -50,10 +48,10 @@ def task_name(names: list[str], task) -> str | None:
     return task if task in names else None
 
 
-def resolve_tasks(suite: str, tasks) -> list[str]:
+def resolve_tasks(env: str, suite: str, tasks) -> list[str]:
     """`tasks` (None or empty = every task of the suite) as names, checked against the suite's tasks.
     Each entry is a task name or the task's index in the suite (LIBERO's task ids: `data.tasks=[0,3]`)."""
-    names = task_names(suite)
+    names = task_names(env, suite)
     given = list(tasks) if tasks else names
     chosen = [task_name(names, t) for t in given]
     unknown = [str(t) for t, name in zip(given, chosen) if name is None]
@@ -65,15 +63,4 @@ def resolve_tasks(suite: str, tasks) -> list[str]:
     return chosen
 
 
-def make_expert(env: SimEnv):
-    """The scripted expert for env's task: callable obs -> action [action_dim], with reset()."""
-    from vista_exp.envs import metaworld_env
-
-    if isinstance(env, metaworld_env.MetaWorldEnv):
-        return metaworld_env.MetaWorldExpert(env)
-    from vista_exp.envs import libero_planner
-
-    return libero_planner.make_libero_expert(env)
-
-
-__all__ = ["SimEnv", "env_class", "make_env", "make_expert", "resolve_tasks", "task_names", "LIBERO_SUITES"]
+__all__ = ["LIBERO", "METAWORLD", "SimEnv", "env_class", "make_env", "resolve_tasks", "task_names"]

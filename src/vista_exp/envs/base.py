@@ -1,6 +1,9 @@
 """What every simulator adapter shares: the interface, the render backend, fast render settings.
 
-Interface (all suites):
+An adapter is a SimEnv subclass named by its class path in the config (data.env for demonstrations and
+training, eval.env for evaluation); nothing registers it. Interface (all suites):
+    cls(suite, task, image_size=..., **options); cls.suites, cls.task_names(suite), cls.default_max_steps(suite)
+    env.expert() -> the scripted expert of env's task (callable obs -> action [action_dim], with reset())
     env.reset(seed=None, init_state=None) -> obs
     env.step(action [action_dim], render=True) -> (obs, success: bool, done: bool, info: dict)
         render=False skips the camera images of this step (obs then has no image keys): rendering is most of a
@@ -78,8 +81,9 @@ def upright(frame: np.ndarray) -> np.ndarray:
 
 
 class SimEnv:
-    """Base class: subclasses set task, instruction, action_dim, max_steps and implement the rest."""
+    """Base class: subclasses set suites, task, instruction, action_dim, max_steps and implement the rest."""
 
+    suites: tuple[str, ...] = ()  # the suites this adapter plays (a suite is a named set of tasks)
     suite: str
     task: str
     instruction: str
@@ -93,9 +97,26 @@ class SimEnv:
     simulator_modules: tuple[str, ...] = ()
 
     @classmethod
+    def check_suite(cls, suite: str) -> None:
+        if suite not in cls.suites:
+            raise VistaError(
+                f"unknown suite {suite!r} for {cls.__name__}",
+                f"use one of its suites: {', '.join(cls.suites)} (or the eval/data group of the simulator that plays {suite})",
+            )
+
+    @classmethod
+    def task_names(cls, suite: str) -> list[str]:
+        """The suite's tasks in its own order (a task's index in it is its id: data.tasks=[0,3])."""
+        raise NotImplementedError
+
+    @classmethod
     def default_max_steps(cls, suite: str) -> int:
         """The suite's step limit per episode (the policy's budget under the evaluation protocol)."""
         raise NotImplementedError
+
+    def expert(self):
+        """The scripted expert of this env's task: callable obs -> action [action_dim], with reset()."""
+        raise VistaError(f"{type(self).__name__} has no scripted expert", "import demonstrations instead (vista-import)")
 
     def reset(self, seed: int | None = None, init_state=None) -> dict:
         """seed: seeds this reset (a fresh random scene); None keeps the environment's random stream going.

@@ -52,8 +52,16 @@ def calvin_action(action: np.ndarray) -> np.ndarray:
 class CalvinChainEnv:
     """CALVIN's D scene (the dataset's validation split) as a ChainEnv (eval/chains.py)."""
 
+    name = "calvin"  # how reports name the simulator
     action_dim = 7
     world = CALVIN_WORLD
+
+    @classmethod
+    def from_eval(cls, e, render_size: int) -> CalvinChainEnv:
+        """calvin_env on the dataset of an eval config (conf/eval/calvin.yaml)."""
+        from omegaconf import OmegaConf
+
+        return cls(None if OmegaConf.is_missing(e, "dataset_path") else e.dataset_path, image_size=render_size)
 
     def __init__(self, dataset_path, image_size: int | None = None):
         get_env, tasks = import_calvin()

@@ -33,9 +33,9 @@ def scene_of(task: str) -> str:
 
 def scene_tasks(scene: str) -> list[str]:
     """The scene's tasks, in LIBERO-90's order."""
-    from vista_exp.envs import task_names
+    from vista_exp.envs.libero_env import LiberoEnv
 
-    names = task_names(SUITE)
+    names = LiberoEnv.task_names(SUITE)
     tasks = [t for t in names if scene_of(t) == scene]
     if not tasks:
         scenes = sorted({scene_of(t) for t in names})
@@ -72,7 +72,20 @@ def scene_world(scene: str, problems: dict[str, dict] | None = None) -> ChainWor
 class LiberoChainEnv:
     """One LIBERO-90 scene behind the chain protocol (eval/chains.py ChainEnv)."""
 
+    name = "libero"  # how reports name the simulator
     action_dim = 7
+
+    @classmethod
+    def from_eval(cls, e, render_size: int) -> LiberoChainEnv:
+        """The scene of an eval config (conf/eval/libero_chains.yaml), rendering render_size-px frames."""
+        return cls(
+            str(e.scene),
+            image_size=render_size,
+            fast_render=bool(e.fast_render),
+            seed=e.env_seed,
+            wait_steps=int(e.wait_steps),
+            wait_action=tuple(float(x) for x in e.wait_action),
+        )
 
     def __init__(
         self,

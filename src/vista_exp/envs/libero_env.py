@@ -22,6 +22,7 @@ from vista_exp.envs.base import (
 )
 from vista_exp.errors import VistaError
 
+SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
 MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520, "libero_90": 400}
 WRIST = "robot0_eye_in_hand"
 
@@ -44,12 +45,8 @@ def _descends(model, body: int, ancestor: int) -> bool:
     return False
 
 
-def task_names(suite: str) -> list[str]:
-    b = _benchmark(suite)
-    return [b.get_task(i).name for i in range(b.n_tasks)]
-
-
 class LiberoEnv(SimEnv):
+    suites = SUITES
     action_dim = 7
     simulator_modules = ("mujoco", "robosuite", "libero.libero.benchmark", "libero.libero.envs")
 
@@ -66,6 +63,7 @@ class LiberoEnv(SimEnv):
         """seed: seeds the simulator once, at creation, as OpenVLA's evaluation does for each task (0); the
         first reset then rebuilds the scene from that seed, and later resets continue its random stream."""
         ensure_gl_backend()
+        self.check_suite(suite)
         bench = _benchmark(suite)
         names = [bench.get_task(i).name for i in range(bench.n_tasks)]
         if task not in names:
@@ -110,8 +108,19 @@ class LiberoEnv(SimEnv):
         self._render_images = True  # read by the camera sensors (see _lazy_cameras)
 
     @classmethod
+    def task_names(cls, suite: str) -> list[str]:
+        cls.check_suite(suite)
+        b = _benchmark(suite)
+        return [b.get_task(i).name for i in range(b.n_tasks)]
+
+    @classmethod
     def default_max_steps(cls, suite: str) -> int:
         return MAX_STEPS[suite]
+
+    def expert(self):
+        from vista_exp.envs.libero_planner import make_libero_expert
+
+        return make_libero_expert(self)
 
     def _apply_render_settings(self) -> None:
         """The scene flags of a context built from a fast_render_xml model (shadows and reflections off)."""

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vista_exp.envs.libero_env import LiberoEnv
 from vista_exp.errors import VistaError
 
 POS_SCALE = 0.05  # metres per unit action (robosuite OSC_POSE output_max)
@@ -56,7 +55,7 @@ class LiberoPickPlaceExpert:
 
     def __init__(
         self,
-        env: LiberoEnv,
+        env,  # a libero_env.LiberoEnv
         gain: float = 1.0,
         tol: float = 0.008,
         settle_steps: int = 5,
@@ -186,8 +185,7 @@ class LiberoPickPlaceExpert:
 
 
 def make_libero_expert(env) -> LiberoPickPlaceExpert:
-    if not isinstance(env, LiberoEnv):
-        raise VistaError(f"no scripted expert for {type(env).__name__}", "use a Meta-World or LIBERO environment")
+    """The pick-and-place planner for a libero_env.LiberoEnv (LiberoEnv.expert)."""
     if env.suite not in ("libero_spatial", "libero_object"):
         raise VistaError(
             f"no scripted expert for {env.suite} (its tasks are not all pick-and-place)",

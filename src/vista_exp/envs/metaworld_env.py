@@ -90,6 +90,7 @@ CAMERAS = ("corner", "corner2", "corner3", "corner4", "topview", "behindGripper"
 
 
 class MetaWorldEnv(SimEnv):
+    suites = tuple(SUITES)
     action_dim = 4
     episodes_independent = True  # every reset is seeded afresh (eval.seed_base + i): the history does not matter
     simulator_modules = ("mujoco", "metaworld.env_dict")
@@ -104,7 +105,7 @@ class MetaWorldEnv(SimEnv):
         max_steps: int = 500,
         fast_render: bool = True,
     ):
-        if task not in SUITES[suite]:
+        if task not in self.task_names(suite):
             raise VistaError(f"unknown task {task!r} for {suite}", f"use one of: {', '.join(SUITES[suite])}")
         for cam in (camera, *extra_cameras):
             if cam not in CAMERAS:
@@ -161,8 +162,16 @@ class MetaWorldEnv(SimEnv):
         return obs
 
     @classmethod
+    def task_names(cls, suite: str) -> list[str]:
+        cls.check_suite(suite)
+        return list(SUITES[suite])
+
+    @classmethod
     def default_max_steps(cls, suite: str) -> int:
         return 500
+
+    def expert(self) -> MetaWorldExpert:
+        return MetaWorldExpert(self)
 
     def reset(self, seed: int | None = None, init_state=None) -> dict:
         import metaworld

@@ -25,23 +25,20 @@ from vista_exp.fileio import append_jsonl, atomic_path, read_jsonl, write_json, 
 from vista_exp.snapshots import EXPERT
 
 
-def make_chain_env(e: DictConfig, render_size: int):
-    if e.simulator == "libero":
-        from vista_exp.envs.libero_chains import LiberoChainEnv
+def chain_env_class(e: DictConfig):
+    """The chain adapter an eval config names (eval.env: a class with from_eval(eval config, render size))."""
+    from hydra.utils import get_class
 
-        return LiberoChainEnv(
-            str(e.scene),
-            image_size=render_size,
-            fast_render=bool(e.fast_render),
-            seed=e.env_seed,
-            wait_steps=int(e.wait_steps),
-            wait_action=tuple(float(x) for x in e.wait_action),
-        )
-    if e.simulator == "calvin":
-        from vista_exp.envs.calvin_adapter import CalvinChainEnv
-
-        return CalvinChainEnv(None if OmegaConf.is_missing(e, "dataset_path") else e.dataset_path, image_size=render_size)
-    raise VistaError(f"eval.simulator={e.simulator!r} has no chain adapter", "use eval.simulator=libero or calvin")
+    try:
+        cls = get_class(str(e.env))
+    except Exception as err:
+        raise VistaError(
+            f"eval.env={e.env} cannot be imported ({err})",
+            "name a chain adapter, e.g. eval.env=vista_exp.envs.libero_chains.LiberoChainEnv",
+        ) from None
+    if not hasattr(cls, "from_eval"):
+        raise VistaError(f"eval.env={e.env} is not a chain adapter (it has no from_eval)", "use eval=libero_chains or eval=calvin")
+    return cls
 
 
 def plan_chains(e: DictConfig, world) -> list[Chain]:
@@ -106,14 +103,15 @@ def run_chain_eval(cfg: DictConfig) -> dict:
     if expert:
         policy, render = EXPERT, int(e.render_size or 128)
     else:
-        from vista_exp.evaluate import eval_device, render_size
         from vista_exp.models import load_policy
         from vista_exp.models.policy import policy_info
+        from vista_exp.planning import eval_device, render_size
 
         info = policy_info(Path(str(cfg.policy))).get("data", {})
         render = render_size(info, e.render_size)
-        policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)))
-    env = make_chain_env(e, render)
+        base = OmegaConf.select(cfg, "model.path")
+        policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)), base_path=None if base is None else str(base))
+    env = chain_env_class(e).from_eval(e, render)
     try:
         env.render = not expert  # the planner reads the simulator's state, not images
         chains = plan_chains(e, env.world)
@@ -153,7 +151,7 @@ def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out:
             per_task[task][1] += 1
     report = {
         "protocol": "chains",
-        "simulator": str(cfg.eval.simulator),
+        "simulator": chain_env_class(cfg.eval).name,
         "scene": cfg.eval.get("scene"),
         "policy": str(cfg.policy),
         "horizon": horizon,
@@ -176,7 +174,7 @@ def write_results(cfg: DictConfig, results: list[ChainResult], length: int, out:
         + f" | {scores.average_length:.2f} [{scores.interval[0]:.2f}, {scores.interval[1]:.2f}] |"
     )
     table = (
-        f"## Chains ({cfg.eval.simulator}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
+        f"## Chains ({report['simulator']}{', ' + str(cfg.eval.scene) if cfg.eval.get('scene') else ''}): {scores.chains} chains "
         f"of {length}, {cfg.eval.steps_per_subtask} steps per subtask\n\nsuccess (%) at 1..{length} subtasks in a row, and the "
         f"average length [bootstrap 95% interval]\n\n{header}\n|---|" + "---:|" * (length + 1) + f"\n{row}\n"
     )

@@ -29,6 +29,7 @@ class EvalSlotEnv(gym.Env):
     def __init__(
         self,
         slot: int,
+        env: str,
         suite: str,
         render_size: int,
         env_options: dict,
@@ -49,10 +50,11 @@ class EvalSlotEnv(gym.Env):
             # Ctrl-C reaches the whole process group: the runner handles it and terminates the slots (vector.py), so
             # a slot that raised KeyboardInterrupt itself would only add gymnasium's error report to the terminal
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        self.slot, self.suite, self.render_size, self.env_options = slot, suite, int(render_size), dict(env_options)
+        self.slot, self.env_path, self.suite = slot, env, suite
+        self.render_size, self.env_options = int(render_size), dict(env_options)
         self.init_states, self.env_seed = bool(init_states), env_seed
         self.wait_steps, self.wait_action = int(wait_steps), np.asarray(wait_action)
-        dim = env_class(suite).action_dim
+        dim = env_class(env).action_dim
         self.observation_space = gym.spaces.Dict({"image": gym.spaces.Box(0, 255, (self.render_size, self.render_size, 3), np.uint8)})
         self.action_space = gym.spaces.Box(-np.inf, np.inf, (dim + 1,), np.float64)  # the action, then the observe flag
         self.env, self.task, self.init, self.obs, self.active, self.expert = None, None, None, None, False, None
@@ -83,7 +85,7 @@ class EvalSlotEnv(gym.Env):
 
             if self.env is not None:
                 self.env.close()
-            self.env = make_env(self.suite, task, image_size=self.render_size, **self.env_options)
+            self.env = make_env(self.env_path, self.suite, task, image_size=self.render_size, **self.env_options)
             self.task = task
             self.init = self.env.init_states() if self.init_states else None
         # a fixed initial state keeps the simulator's own random stream (seeded once, at creation, with env_seed)
@@ -102,9 +104,7 @@ class EvalSlotEnv(gym.Env):
         if not wanted[self.slot]:
             return None
         if self.expert is None:
-            from vista_exp.envs import make_expert
-
-            self.expert = make_expert(self.env)
+            self.expert = self.env.expert()
             self.expert.reset()
         action = np.asarray(self.expert({}), np.float32)
         return np.repeat(action[None], horizon, axis=0)

@@ -17,9 +17,12 @@ from vista_exp.errors import VistaError
 from vista_exp.workers import map_in_workers
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EvalJob:
+    """One task's episodes under one protocol (evaluate.plan builds them; every field by name)."""
+
     policy: str
+    env: str  # the simulator adapter's class path (eval.env)
     suite: str
     task: str
     seeds: tuple[int, ...]  # one reset seed per episode (Meta-World); LIBERO uses init-state indices
@@ -39,6 +42,7 @@ class EvalJob:
     env_seed: int | None = None  # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
     unnorm_key: str | None = None  # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
     video_failures: bool = False  # also write a video of every failed episode (every frame of every episode is rendered)
+    base_path: str | None = None  # where the released snapshot the policy was trained from is now (model.path)
 
 
 @dataclass
@@ -198,8 +202,8 @@ def run_job(job: EvalJob) -> list[EpisodeResult]:
     from vista_exp.models import load_policy
 
     torch.set_num_threads(job.threads)
-    policy = load_policy(job.policy, unnorm_key=job.unnorm_key)
-    env = make_env(job.suite, job.task, image_size=job.render_size, **env_options(job))
+    policy = load_policy(job.policy, unnorm_key=job.unnorm_key, base_path=job.base_path)
+    env = make_env(job.env, job.suite, job.task, image_size=job.render_size, **env_options(job))
     try:
         return rollout_episodes(env, policy, job)
     finally:
@@ -279,9 +283,7 @@ class ExpertChunkPolicy:
     """
 
     def __init__(self, env, horizon: int = 8):
-        from vista_exp.envs import make_expert
-
-        self.expert, self.horizon = make_expert(env), horizon
+        self.expert, self.horizon = env.expert(), horizon
 
     def reset(self) -> None:
         """A new episode: the expert plans afresh (RecedingHorizonPolicy.reset calls this)."""

@@ -67,6 +67,7 @@ def make_vector_env(job: EvalJob, num_envs: int, start_method: str | None = None
         functools.partial(
             EvalSlotEnv,
             i,
+            job.env,
             job.suite,
             job.render_size,
             env_options(job),
@@ -84,12 +85,12 @@ def make_vector_env(job: EvalJob, num_envs: int, start_method: str | None = None
     # spawn does (Meta-World: 1.35 CPU-s per slot spawned, 0.67 forked); without re-importing the command's __main__
     with main_module_hidden():
         return gym.vector.AsyncVectorEnv(
-            make, context=start_method or simulator_context(job.suite), autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True
+            make, context=start_method or simulator_context(job.env), autoreset_mode=gym.vector.AutoresetMode.DISABLED, daemon=True
         )
 
 
-def simulator_context(suite: str) -> str:
-    """The multiprocessing start method for simulator slots: a forkserver preloading the suite's simulator
+def simulator_context(env: str) -> str:
+    """The multiprocessing start method for simulator slots: a forkserver preloading the adapter's simulator
     modules (the rendering backend is fixed first: the server's mujoco import reads MUJOCO_GL). The preload list
     takes effect when the server starts, at the first evaluation of the process; later ones fork from it."""
     import multiprocessing as mp
@@ -98,7 +99,7 @@ def simulator_context(suite: str) -> str:
     from vista_exp.envs.base import ensure_gl_backend
 
     ensure_gl_backend()
-    mp.set_forkserver_preload(["numpy", "gymnasium", "vista_exp.eval.gym_env", *env_class(suite).simulator_modules])
+    mp.set_forkserver_preload(["numpy", "gymnasium", "vista_exp.eval.gym_env", *env_class(env).simulator_modules])
     return "forkserver"
 
 
@@ -122,6 +123,7 @@ def check_jobs(jobs: list[EvalJob]) -> None:
     keys = {
         (
             j.policy,
+            j.env,
             j.suite,
             j.render_size,
             j.execute_horizon,
@@ -159,7 +161,7 @@ class VectorRunner:
         self.horizon = horizon
         from vista_exp.envs import env_class
 
-        self.independent = env_class(job.suite).episodes_independent
+        self.independent = env_class(job.env).episodes_independent
 
     def queues(self, done: set[tuple[bool, str, int]] = frozenset()) -> deque:
         """One queue of pending seeds per job (variant, task), in a fixed order; `done` (blind, task, seed) skipped.

@@ -159,9 +159,21 @@ def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGene
     return model, BackboneSpec(size, patches, DINO_MEAN + SIGLIP_MEAN, DINO_STD + SIGLIP_STD, resize="bicubic")
 
 
+def build_tiny(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
+    """model=tiny: a random Llava from the config's sizes, over the tokenizer's vocabulary."""
+    return build_tiny_llava(cfg, tokenizer.vocab_size, tokenizer.pad_id, tokenizer.bos_id, tokenizer.eos_id, tokenizer.image_id)
+
+
 def build_backbone(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
-    if cfg.name == "tiny":
-        return build_tiny_llava(cfg, tokenizer.vocab_size, tokenizer.pad_id, tokenizer.bos_id, tokenizer.eos_id, tokenizer.image_id)
-    if cfg.name == "prismatic":
-        return build_prismatic(cfg, tokenizer)
-    raise VistaError(f"unknown backbone model.name={cfg.name!r}", "use model=tiny, prismatic_tiny or openvla_7b")
+    """The backbone the model config names: model.builder, a function (model config, tokenizer) -> (a
+    Llava-style model, its BackboneSpec), e.g. vista_exp.models.backbones.build_prismatic."""
+    from hydra.utils import get_method
+
+    try:
+        builder = get_method(str(cfg.builder))
+    except Exception as err:
+        raise VistaError(
+            f"model.builder={cfg.get('builder')} cannot be imported ({err})",
+            "name a backbone builder function, e.g. model.builder=vista_exp.models.backbones.build_prismatic",
+        ) from None
+    return builder(cfg, tokenizer)

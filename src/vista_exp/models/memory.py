@@ -94,14 +94,17 @@ def activation_bytes(
     return total * batch * passes
 
 
-# trained forward passes per step, as the stages make them (the frozen reference / teacher keep nothing)
-STAGE_PASSES = {"sft": 1, "co_sft": 1, "track_dpo": 2, "distill": 1}
-
-
 def estimate(
-    model: nn.Module, stage: str, batch: int, seq_len: int, lora_cfg, weight_dtype: torch.dtype, activation_dtype: torch.dtype | None = None
+    model: nn.Module,
+    passes: int,
+    batch: int,
+    seq_len: int,
+    lora_cfg,
+    weight_dtype: torch.dtype,
+    activation_dtype: torch.dtype | None = None,
 ) -> MemoryEstimate:
-    """The memory one device needs to train `stage` on `model` (a meta-device model is enough): batch sequences
+    """The memory one device needs to train `model` (a meta-device model is enough) in a stage that makes `passes`
+    trained forward passes per step (StageModule.trained_passes; a frozen reference or teacher keeps nothing): batch sequences
     of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same)."""
     weight_bytes = torch.tensor([], dtype=weight_dtype).element_size()
     act_bytes = torch.tensor([], dtype=activation_dtype or weight_dtype).element_size()
@@ -114,7 +117,7 @@ def estimate(
         adapter=n_train * 4 if lora else 0,
         gradients=n_train * 4,
         optimizer=2 * n_train * 4,
-        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, STAGE_PASSES[stage]),
+        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, passes),
     )
 
 

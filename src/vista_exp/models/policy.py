@@ -24,6 +24,7 @@ from vista_exp.models.backbones import build_backbone
 from vista_exp.models.lora import apply_lora, merge_adapter
 from vista_exp.models.text_tokenizer import WordTokenizer
 from vista_exp.models.vla import VLA, unused_for_head
+from vista_exp.snapshots import snapshot_fingerprint
 
 FORMAT = "vista-policy"
 
@@ -95,6 +96,12 @@ def save_policy(
     parent/adapter: a later stage stores only its adapter; loading rebuilds the parent policy, merges its
     adapter and adds this one (so no stage stores a second copy of the weights)."""
     folder = Path(folder)
+    model = OmegaConf.to_container(model_cfg, resolve=True)
+    base = None
+    if model.get("path"):  # a released snapshot: where it is, relative to this folder, and which one it is
+        snapshot = Path(str(model["path"])).resolve()
+        model["path"] = os.path.relpath(snapshot, folder.resolve())
+        base = snapshot_fingerprint(snapshot)
     with atomic_path(folder, is_dir=True) as tmp:
         save_file(trained_state(vla), str(tmp / "model.safetensors"))
         vla.tokenizer.save(tmp)
@@ -106,7 +113,8 @@ def save_policy(
                 "version": 1,
                 "horizon": vla.horizon,
                 "action_dim": vla.action_dim,
-                "model": OmegaConf.to_container(model_cfg, resolve=True),
+                "model": model,
+                "base_fingerprint": base,
                 "head": OmegaConf.to_container(head_cfg, resolve=True),
                 "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper, "cleaning": vla.prompt.cleaning},
                 "data": data or {},
@@ -162,6 +170,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
         "unnorm_key": key,
         "model": {
             "name": "prismatic",
+            "builder": "vista_exp.models.backbones.build_prismatic",
             "path": str(path),
             "dtype": "auto",
             "image_size": int((config.get("image_sizes") or [224])[0]),
@@ -211,9 +220,30 @@ def load_snapshot_policy(path: Path, unnorm_key: str | None = None, suite: str |
 
 
 def parent_folder(path: Path, meta: dict) -> Path | None:
-    """The folder of the policy this one is an adapter on: stored relative to `path` (absolute in older policies)."""
+    """The folder of the policy this one is an adapter on (stored relative to `path`)."""
     parent = meta.get("parent")
-    return None if not parent else Path(parent) if Path(parent).is_absolute() else (path / parent).resolve()
+    return None if not parent else (path / parent).resolve()
+
+
+def base_snapshot(path: Path, meta: dict, base_path: str | Path | None) -> Path | None:
+    """The released snapshot a policy was trained from: base_path (where it is now) or where policy.json says,
+    relative to the policy folder; its fingerprint must be the recorded one. None for a policy built from scratch."""
+    stored = meta["model"].get("path")
+    if not stored:
+        return None
+    base = Path(base_path).expanduser().resolve() if base_path else (path / stored).resolve()
+    if not base.is_dir():
+        raise VistaError(
+            f"the policy at '{path}' was trained from the released snapshot at '{base}', which is not there",
+            "pass where that snapshot is now: model.path=<snapshot folder> (vista-eval model.path=...)",
+        )
+    found = snapshot_fingerprint(base)
+    if meta.get("base_fingerprint") and found != meta["base_fingerprint"]:
+        raise VistaError(
+            f"the snapshot at '{base}' is not the one the policy at '{path}' was trained from (its config or weight files differ)",
+            "point model.path at the snapshot the policy was trained on",
+        )
+    return base
 
 
 def read_weights(file: Path) -> dict[str, torch.Tensor]:
@@ -231,13 +261,15 @@ def load_policy(
     unnorm_key: str | None = None,
     suite: str | None = None,
     merged: bool = True,
+    base_path: str | Path | None = None,
     _chain: tuple[Path, ...] = (),
 ) -> VLA:
     """Restore a policy saved by `save_policy` (or a released OpenVLA snapshot), in eval mode.
 
     merged: fold a LoRA policy's adapter into its weights (as the next stage's start does anyway). The function is
     the same up to float rounding, and each adapted linear layer then costs one matmul instead of three: 1.64-1.75x
-    faster decoding of the cpu profile's Stage 2 policies (benchmarks/adapter_merge.py). False keeps the peft adapter (to inspect it)."""
+    faster decoding of the cpu profile's Stage 2 policies (benchmarks/adapter_merge.py). False keeps the peft adapter (to inspect it).
+    base_path: where the released snapshot the policy was trained from is now, if it moved (model.path)."""
     path = Path(path)
     if path.resolve() in _chain:
         raise VistaError(
@@ -262,12 +294,15 @@ def load_policy(
                 f"the policy at '{path}' is an adapter on '{parent}', which is gone",
                 "keep the artifact store the pipeline wrote (or retrain the earlier stages)",
             )
-        vla = load_policy(parent, merged=False, _chain=(*_chain, path.resolve()))  # new_adapter merges it
+        vla = load_policy(parent, merged=False, base_path=base_path, _chain=(*_chain, path.resolve()))  # new_adapter merges it
         vla.new_adapter(OmegaConf.create(meta["adapter"]))
         if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
             vla.set_head(OmegaConf.create(meta["head"]))
     else:
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
+        base = base_snapshot(path, meta, base_path)
+        if base is not None:
+            model_cfg.path = str(base)
         vla = build_vla(
             model_cfg,
             head_cfg,
@@ -278,7 +313,9 @@ def load_policy(
         )
     state = read_weights(path / "model.safetensors")
     expected = set(trained_state(vla))
-    if vla.head_name != "discrete":  # OFT policies saved before the unused lm_head was frozen stored its untrained adapter
+    if vla.head_name != "discrete":
+        # an OFT student's lm_head never runs: its adapter there is saved untrained with the stage (it was
+        # trainable when the student's adapter was added) and is not rebuilt at load
         state = {k: v for k, v in state.items() if k in expected or ".lm_head." not in k}
     if set(state) != expected:
         raise VistaError(

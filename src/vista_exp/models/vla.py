@@ -31,7 +31,9 @@ from vista_exp.actions import ActionTokenizer, Normalizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import IGNORE, SampleBuilder, collate
 from vista_exp.models.backbones import BackboneSpec
+from vista_exp.models.draws import per_row
 from vista_exp.models.heads import OFTActionHead
+from vista_exp.models.visual_conditioning import chunks_and_vc
 
 HEADS = ("discrete", "oft")
 PLACEHOLDERS = ("zero", "learned")
@@ -50,17 +52,6 @@ class ActionOutput:
 def position_ids(attention_mask: torch.Tensor) -> torch.Tensor:
     """Positions that restart at 0 after left padding: [B, L]."""
     return (attention_mask.long().cumsum(-1) - 1).clamp(min=0)
-
-
-def per_row(draw, shape, generator, device=None, dtype=None) -> torch.Tensor:
-    """draw(shape) from `generator`, or, given one generator per row (a list), each row [shape[1:]] from its own:
-    a row's numbers then do not depend on which other rows share its batch (a batched evaluation draws what
-    one environment alone would)."""
-    if not isinstance(generator, (list, tuple)):
-        return draw(shape, generator=generator, device=device, dtype=dtype)
-    if len(generator) != shape[0]:
-        raise ValueError(f"{len(generator)} generators for {shape[0]} rows")
-    return torch.stack([draw(tuple(shape[1:]), generator=g, dtype=dtype) for g in generator]).to(device)
 
 
 def unused_for_head(head: str) -> tuple[str, ...]:
@@ -316,7 +307,7 @@ class VLA(nn.Module):
         return self.token_logprob_sum(hidden[:, -(m + 2) : -2], batch["input_ids"][:, -(m + 1) : -1])
 
     # ----- decoding
-    def _next_token(self, logits: torch.Tensor, generator, temperature: float | None = None, support: str | None = None) -> torch.Tensor:
+    def next_token(self, logits: torch.Tensor, generator, temperature: float | None = None, support: str | None = None) -> torch.Tensor:
         """logits [B, V] -> ids [B]; greedy unless temperature > 0 (default: the policy's temperature and support)."""
         temperature = self.temperature if temperature is None else temperature
         support = self.decode_support if support is None else support
@@ -330,7 +321,7 @@ class VLA(nn.Module):
             logits = logits / temperature - torch.log(-torch.log(u))
         return logits.argmax(-1) + offset
 
-    def _decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
+    def decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Autoregressive decoding of M tokens with the KV cache: ids [R, M], `pick(logits [R, V]) -> ids [R]`.
 
         batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values [B, 3, S, S].
@@ -371,7 +362,7 @@ class VLA(nn.Module):
     @torch.no_grad()
     def predict_tokens(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
         """The policy's action tokens [B, M] for a prompt-only batch (its temperature and decode support)."""
-        return self._decode(batch, lambda logits: self._next_token(logits, generator))
+        return self.decode(batch, lambda logits: self.next_token(logits, generator))
 
     def tokens_to_actions(self, ids: torch.Tensor, normalized: bool = False) -> torch.Tensor:
         """ids [B, M] -> actions [B, H, D] (un-normalized unless `normalized`)."""
@@ -417,9 +408,7 @@ class VLA(nn.Module):
         self, images: list[np.ndarray], instructions: list[str], rows: list[int], generators: list
     ) -> tuple[np.ndarray, torch.Tensor]:
         """act(), plus the visual conditioning [len(rows), M] of the observations `rows` (one seeded generator
-        each), measured in the chunks' own decoding loop (eval/visual_conditioning.chunks_and_vc)."""
-        from vista_exp.eval.visual_conditioning import chunks_and_vc
-
+        each), measured in the chunks' own decoding loop (models/visual_conditioning.chunks_and_vc)."""
         if not rows:
             return self.act(images, instructions), torch.zeros(0, self.n_action_tokens)
         ids, vc = chunks_and_vc(self, self.prompt_batch(images, instructions), rows, list(generators))

@@ -28,6 +28,13 @@ def previous_stage(vla: VLA):
 
 
 class StageModule(L.LightningModule):
+    """A stage's LightningModule. A stage's YAML names its subclass (module._target_) and passes its keys."""
+
+    # trained forward passes per step, for the memory estimate (models/memory.py: frozen passes keep nothing)
+    trained_passes = 1
+    # the heads this stage can train; None = any
+    heads: tuple[str, ...] | None = None
+
     def __init__(
         self, vla: VLA, lr: float, weight_decay: float = 0.0, schedule: str = "constant", warmup_steps: int = 0, min_lr_ratio: float = 0.1
     ):

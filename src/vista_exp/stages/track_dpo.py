@@ -58,6 +58,9 @@ def shared_prefix_inputs(
 
 
 class TrackDPOModule(StageModule):
+    trained_passes = 2  # chosen and rejected (one pass with prefix sharing, twice the activations)
+    heads = ("discrete",)  # DPO scores action-token likelihoods
+
     def __init__(
         self,
         vla: VLA,

@@ -93,10 +93,10 @@ def open_libero_file(path: Path) -> h5py.File:
 
 def find_suite(task: str, path: Path) -> str:
     """The LIBERO suite that has a task named `task` (LIBERO names each file after its task)."""
-    from vista_exp.envs import LIBERO_SUITES, task_names
+    from vista_exp.envs.libero_env import LiberoEnv
 
-    for suite in LIBERO_SUITES:
-        if task in task_names(suite):
+    for suite in LiberoEnv.suites:
+        if task in LiberoEnv.task_names(suite):
             return suite
     raise VistaError(
         f"'{path.name}' names task {task!r}, which no LIBERO suite has",
@@ -156,10 +156,10 @@ def read_libero_hdf5(
                 for key in keys:
                     yield file_episode(f["data"][key], task, language, wrist)
                 continue
-            from vista_exp.envs import make_env
+            from vista_exp.envs import LIBERO, make_env
 
             env = make_env(
-                replay.suite or find_suite(task, path), task, image_size=replay.image_size, wrist=wrist, fast_render=False, seed=0
+                LIBERO, replay.suite or find_suite(task, path), task, image_size=replay.image_size, wrist=wrist, fast_render=False, seed=0
             )  # OpenVLA: LIBERO's render settings, seeded once per task
             try:
                 for key in keys:

@@ -10,23 +10,21 @@ distributions come from one batched teacher-forced pass over [prompt, a_1 .. a_M
 image side by side), with logits only at the M positions: never one pass per position. `support="action_bins"`
 renormalizes both over the 256 bin tokens.
 
-In rollouts (`chunks_and_vc`) the measurement rides along the chunks' own decoding loop instead: each measured
+In rollouts (`chunks_and_vc`, behind VLA.act_and_measure) the measurement rides along the chunks' own decoding loop instead: each measured
 observation decodes twice more, with the clean image (drawing the prefix) and with the noised one (fed the same
 draws), so the two distributions at step tau are read from that loop's logits and no teacher-forced pass runs.
+
+The functions take the VLA and use only its public interface (hidden_states, llava.lm_head, predict_tokens,
+decode, next_token); the metric and the training callback that log it are in stages/visual_conditioning.py.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import lightning as L
 import torch
 import torch.nn.functional as F
-from torchmetrics import Metric
 
 from vista_exp.errors import VistaError
-from vista_exp.fileio import write_json
-from vista_exp.models.vla import per_row
+from vista_exp.models.draws import per_row
 
 SUPPORTS = ("full", "action_bins")
 
@@ -148,10 +146,10 @@ def chunks_and_vc(
     def pick(logits: torch.Tensor) -> torch.Tensor:
         clean, noised = logits[b : b + r], logits[b + r :]
         kls.append(token_kl(vla, clean, noised, support))
-        drawn = vla._next_token(clean, list(generators), temperature=1.0, support="action_bins")
-        return torch.cat([vla._next_token(logits[:b], None), drawn, drawn])
+        drawn = vla.next_token(clean, list(generators), temperature=1.0, support="action_bins")
+        return torch.cat([vla.next_token(logits[:b], None), drawn, drawn])
 
-    tokens = vla._decode(prefill, pick, order)
+    tokens = vla.decode(prefill, pick, order)
     return tokens[:b], torch.stack(kls, 1)
 
 
@@ -170,101 +168,3 @@ def visual_conditioning_stepwise(
         ]
         out.append(token_kl(vla, *logits, support))
     return torch.stack(out, 1)
-
-
-class VisualConditioningMetric(Metric):
-    """Mean VC per action-token position over the frames it is updated with: compute() -> [M]."""
-
-    full_state_update = False
-
-    def __init__(self, n_tokens: int, **kwargs):
-        super().__init__(**kwargs)
-        self.add_state("total", default=torch.zeros(n_tokens, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("count", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
-
-    def update(self, vc: torch.Tensor) -> None:
-        """vc [B, M]."""
-        self.total += vc.double().sum(0)
-        self.count += vc.shape[0]
-
-    def compute(self) -> torch.Tensor:
-        return (self.total / self.count.clamp(min=1)).float()
-
-
-def fixed_frames(dataset, n_frames: int) -> dict:
-    """A prompt-only batch of n evenly spaced frames of a stage's dataset, each in that stage's view
-    (plain + instruction prompt, or overlay + track prompt; the plain view of a paired dataset)."""
-    from torch.utils.data import ConcatDataset
-
-    from vista_exp.data.samples import PairedFrameDataset, collate
-
-    if isinstance(dataset, PairedFrameDataset):
-        dataset = dataset.plain
-    if isinstance(dataset, ConcatDataset):
-        dataset = dataset.datasets[0]
-    picks = torch.linspace(0, len(dataset) - 1, min(n_frames, len(dataset))).round().long().tolist()
-    samples = []
-    for i in picks:
-        e, t = (int(x) for x in dataset.index[i])
-        image, prompt = dataset.view(e, t)
-        samples.append(dataset.builder.prompt_only(image, dataset.store.attrs(e)["language"], prompt))
-    return collate(samples, dataset.builder.tokenizer.pad_id)
-
-
-class VisualConditioningCallback(L.Callback):
-    """Logs the VC curve on a fixed set of frames every `every_n_val` validations and writes every curve to
-    <stage folder>/visual_conditioning.json at the end of training (the per-stage plot reads it)."""
-
-    def __init__(self, frames: dict, view: str, every_n_val: int = 1, seed: int = 0, greedy: bool = False, support: str = "full"):
-        self.frames, self.view, self.every = frames, view, max(1, int(every_n_val))
-        self.seed, self.greedy, self.support = int(seed), bool(greedy), support
-        self.checks, self.curves = 0, []
-
-    def measure(self, pl_module) -> torch.Tensor:
-        vla = pl_module.vla
-        device = next(vla.parameters()).device
-        batch = {k: v.to(device) for k, v in self.frames.items()}
-        generator = torch.Generator(device=device).manual_seed(self.seed)  # the same draws at every check
-        metric = VisualConditioningMetric(vla.n_action_tokens).to(device)
-        was_training = vla.training
-        vla.eval()
-        metric.update(visual_conditioning(vla, batch, generator, self.greedy, self.support))
-        vla.train(was_training)
-        return metric.compute().cpu()
-
-    def state_dict(self) -> dict:
-        """Kept in a stage's mid-stage checkpoints, so a resumed stage's curve keeps its earlier points."""
-        return {"checks": self.checks, "curves": self.curves}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.checks, self.curves = int(state["checks"]), list(state["curves"])
-
-    def on_validation_epoch_end(self, trainer, pl_module) -> None:
-        if trainer.sanity_checking:
-            return
-        self.checks += 1
-        if self.checks % self.every:
-            return
-        curve = self.measure(pl_module)
-        self.curves.append({"step": int(trainer.global_step), "vc": curve.tolist()})
-        d = pl_module.vla.action_dim
-        pl_module.log_dict(
-            {"vc/mean": curve.mean().item(), "vc/first_action": curve[:d].mean().item(), "vc/last_action": curve[-d:].mean().item()}
-        )
-
-    def on_fit_end(self, trainer, pl_module) -> None:
-        if not self.curves or self.curves[-1]["step"] != trainer.global_step:
-            self.curves.append({"step": int(trainer.global_step), "vc": self.measure(pl_module).tolist()})
-        if not trainer.is_global_zero:  # every rank measures the same frames; one writes
-            return
-        write_json(
-            Path(trainer.default_root_dir) / "visual_conditioning.json",
-            {
-                "view": self.view,
-                "frames": int(self.frames["input_ids"].shape[0]),
-                "support": self.support,
-                "greedy": self.greedy,
-                "action_dim": pl_module.vla.action_dim,
-                "curves": self.curves,
-            },
-        )

@@ -1,0 +1,80 @@
+"""Plug-ins from configs alone: a stage and a simulator that live in tests/plugins/ (their code on PYTHONPATH,
+their YAML on Hydra's search path) run through vista-demos and vista-run, with no file under src/ naming them."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import clis
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PLUGINS = ROOT / "tests" / "plugins"
+
+
+def plugin_env() -> dict:
+    path = os.pathsep.join(p for p in (str(PLUGINS), os.environ.get("PYTHONPATH", "")) if p)
+    return {**os.environ, "PYTHONPATH": path}
+
+
+def test_nothing_under_src_names_the_plugins():
+    for path in (ROOT / "src").rglob("*"):
+        if path.suffix in (".py", ".yaml", ".json"):
+            text = path.read_text()
+            assert "toy_plugins" not in text and "toy_reach" not in text and "smoothed_sft" not in text, path
+
+
+@pytest.mark.slow
+def test_a_stage_and_a_simulator_from_outside_src_run_through_vista_demos_and_vista_run(tmp_path):
+    search = f"hydra.searchpath=[file://{PLUGINS / 'conf'}]"
+    store = tmp_path / "store"
+    demos = clis.run(
+        [
+            "vista-demos",
+            search,
+            "data=toy_reach",
+            f"data.path={store}",
+            "demos.per_task=6",
+            "demos.workers=1",
+            f"hydra.run.dir={tmp_path / 'demos'}",
+        ],
+        capture_output=True,
+        text=True,
+        env=plugin_env(),
+        timeout=600,
+    )
+    assert demos.returncode == 0, demos.stderr[-3000:]
+    run = tmp_path / "run"
+    proc = clis.run(
+        [
+            "vista-run",
+            search,
+            "profile=smoke",
+            "data=toy_reach",
+            f"data.path={store}",
+            "stage@stage1=smoothed_sft",
+            "pipeline.stages=[stage0,stage1]",
+            "eval=toy_reach",
+            "eval.episodes_per_task=2",
+            "eval.num_envs=2",
+            "logger=csv",
+            "trainer.progress_bar=none",
+            f"pipeline.artifacts={tmp_path / 'artifacts'}",
+            f"hydra.run.dir={run}",
+        ],
+        capture_output=True,
+        text=True,
+        env=plugin_env(),
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pipeline = json.loads((run / "pipeline.json").read_text())
+    assert [s["name"] for s in pipeline["stages"]] == ["sft", "smoothed_sft"] and all(s["trained"] for s in pipeline["stages"])
+    summary = json.loads((Path(pipeline["stages"][1]["artifact"]) / "train_summary.json").read_text())
+    assert summary["stage"] == "smoothed_sft"
+    results = json.loads((run / "results.json").read_text())
+    episodes = results["episodes"]
+    assert sorted((e["task"], e["seed"]) for e in episodes) == [(t, 10**9 + i) for t in ("reach-left", "reach-right") for i in range(2)]
+    assert results["suite"] == "toy_reach" and all(e["steps"] <= 16 for e in episodes)
