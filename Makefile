@@ -1,7 +1,7 @@
 # vista-exp: `make help` lists the targets.
 TORCH ?= torch==2.13.0
 PYTHON ?= python3
-EXTRAS ?= test,plot,sim,import,cluster
+EXTRAS ?= test,plot,sim,import,cluster,docs
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1-8)
@@ -25,7 +25,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install lint test coverage demo study libero-spatial libero-table bench faults mutants clean
+.PHONY: help install lint docs test coverage demo study libero-spatial libero-table bench faults mutants clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -42,6 +42,9 @@ install: $(STAMP) ## create .venv (if missing) and install torch, then the packa
 lint: $(STAMP) ## ruff: the lint rules and the formatting of pyproject.toml's [tool.ruff] (CI runs it before the tests)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+docs: $(STAMP) ## the documentation site from docs/ into site/ (mkdocs.yml; --strict: a broken link or a page left out of the nav fails)
+	$(BIN)/mkdocs build --strict
 
 test: $(STAMP) ## run the whole test suite (slow tests included); the 15 slowest are listed at the end
 	$(BIN)/python -m pytest --durations=15

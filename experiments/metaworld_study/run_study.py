@@ -25,7 +25,6 @@ from filelock import FileLock
 from vista_exp.fileio import atomic_path, read_json, write_json
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
 BIN = Path(sys.executable).parent
 
 # The tasks where vision matters (README: the pilot). Blind success at most a quarter of the policy's and
@@ -92,10 +91,10 @@ def section(markdown: str, heading: str) -> str | None:
     return body.strip() + "\n"
 
 
-def publish(out: Path, dest: Path = HERE / "results", readmes: tuple[Path, ...] = (HERE / "README.md", ROOT / "README.md")) -> None:
+def publish(out: Path, dest: Path = HERE / "results", readmes: tuple[Path, ...] = (HERE / "README.md",)) -> None:
     """Copy the generated report, figures and time split into `dest` and put the generated tables into each
-    README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time; the
-    main README carries the verdicts only): the committed numbers are the code's, never typed in."""
+    README between its `<!-- NAME:start -->` / `<!-- NAME:end -->` markers (verdicts, comparisons, time; a
+    README with only some of the markers gets those): the committed numbers are the code's, never typed in."""
     import shutil
 
     report = out / "runs" / "report.md"
