@@ -8,9 +8,9 @@ STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1
 DEMO_DIR ?= outputs/demo
 LIBERO_DIR ?= outputs/libero_spatial
 STUDY_DIR ?= outputs/study
-# the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (README): 10 demonstrations and
-# 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks; 10 LIBERO simulators, about 2.3 GiB
-# each, ran out of memory on 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
+# the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (docs/running.md): 10 demonstrations
+# and 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks: a LIBERO simulator holds about
+# 2.3 GiB, so 10 do not fit 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
 LIBERO_DEMOS ?= $(if $(filter cpu,$(PROFILE)),10,20)
 LIBERO_EPISODES ?= $(if $(filter cpu,$(PROFILE)),4,50)
 # with CUDA the single-GPU profile, without it the CPU profile; PROFILE=paper applies the appendix's settings

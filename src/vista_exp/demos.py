@@ -173,7 +173,7 @@ def run(cfg: DictConfig) -> Path:
         fast_render=True,
         gripper="env",
     )
-    try:
+    with before.undone_unless(lambda: bool(EpisodeStore.shard_paths(root))):  # finished shards stay: a re-run resumes
         jobs, skipped = plan_blocks(cfg, root)
         total = sum(j.n_episodes for j in jobs)
         print(f"{len(skipped)} shard(s) already written, {len(jobs)} to generate ({total} episodes) into {root}")
@@ -182,10 +182,6 @@ def run(cfg: DictConfig) -> Path:
             for row in map_in_workers(generate_block, jobs, int(cfg.demos.workers), "demonstration block", [root]):
                 rows.append(row)
                 bar.update(row["kept"])
-    except BaseException:
-        if not EpisodeStore.shard_paths(root):  # a store this run created and could not fill: it goes
-            before.undo()
-        raise  # finished shards stay: a re-run resumes from them
     stats = finalize_store(root)
     table = report_table(rows)
     if rows:

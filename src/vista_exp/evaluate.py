@@ -69,7 +69,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
         "init_states": bool(e.init_states),
         "env_seed": None if e.get("env_seed") is None else int(e.env_seed),
         "render_size": render,
-        # frames as the training store's were rendered; stores from before this was recorded: our fast default
+        # frames as the training store's were rendered (train.store_render: fast unless the store says otherwise)
         "fast_render": bool(info.get("fast_render", True)),
         "center_crop": bool(info.get("augment", False)),
         "gripper": gripper,

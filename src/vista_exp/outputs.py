@@ -16,7 +16,9 @@ by its meta.json (`claim_folder`): a folder without it is the user's, and is ref
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,6 +70,17 @@ class Snapshot:
             return False
         rel = path.relative_to(self.root)
         return len(rel.parts) <= DEPTH and rel.as_posix() not in self.entries
+
+    @contextlib.contextmanager
+    def undone_unless(self, kept: Callable[[], bool]) -> Iterator[None]:
+        """Around filling an output this command created: if the filling fails before kept() (any finished
+        part written), what appeared since the snapshot goes; finished parts stay for a re-run to resume from."""
+        try:
+            yield
+        except BaseException:
+            if not kept():
+                self.undo()
+            raise
 
     def undo(self, rel: str = "") -> list[Path]:
         """Remove what appeared at root/rel since the snapshot; returns what was removed."""

@@ -226,7 +226,7 @@ def store_render(data: DictConfig, store) -> dict:
             f"data.render_size={data.render_size} but the store at '{store.root}' holds {size}-px frames",
             f"set data.render_size={size} (or null), or point data.path at a {data.render_size}-px store",
         )
-    # stores written before this was recorded were rendered by vista-demos, whose default is fast rendering
+    # a store that does not say (vista-synthetic's: no simulator drew it) counts as vista-demos' fast rendering
     return {"render_size": size, "fast_render": bool(store.meta.get("fast_render", True))}
 
 

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from vista_exp.errors import VistaError
 from vista_exp.eval.chains import Chain, ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
-from vista_exp.fileio import append_jsonl, atomic_path, read_jsonl, write_json, write_jsonl
+from vista_exp.eval.episodes import ResultLog
+from vista_exp.fileio import atomic_path, write_json
 from vista_exp.snapshots import EXPERT
 
 
@@ -47,30 +47,19 @@ def plan_chains(e: DictConfig, world) -> list[Chain]:
     return evaluation_chains(world, n=int(e.chains), drawn=int(e.chains_drawn), length=int(e.chain_length), seed=int(e.chains_seed))
 
 
-class ChainsFile:
+class ChainsFile(ResultLog):
     """chains.jsonl: one line per finished chain under the evaluation's settings key; resumable."""
 
     def __init__(self, path: Path, settings: str):
-        self.path, self.settings = path, settings
+        super().__init__(path, settings, "chains")
 
     def resume(self) -> dict[int, ChainResult]:
         done = {}
-        for row in read_jsonl(self.path):
-            if row.get("settings") != self.settings:
-                raise VistaError(
-                    f"'{self.path}' holds chains of another evaluation (other policy or settings)",
-                    "evaluate into another folder (hydra.run.dir=...), or remove that file",
-                )
+        for row in self.read():
             done[int(row["number"])] = ChainResult(int(row["number"]), tuple(row["tasks"]), tuple(row["successes"]), tuple(row["steps"]))
         if self.path.exists():
-            write_jsonl(self.path, (self._row(r) for r in done.values()))  # drop a cut last line
+            self.rewrite(done.values())  # drop a cut last line
         return done
-
-    def _row(self, result: ChainResult) -> dict:
-        return {"settings": self.settings, **asdict(result)}
-
-    def append(self, result: ChainResult) -> None:
-        append_jsonl(self.path, self._row(result))
 
 
 def controller_for(policy, env, execute_horizon: int):

@@ -1,8 +1,9 @@
-"""The episodes file: one JSON line per finished episode, appended and flushed as it finishes.
+"""The evaluation logs: one JSON line per finished episode (episodes.jsonl) or chain (chains.jsonl), appended
+and flushed as it finishes.
 
 A killed evaluation keeps every episode it finished; a re-run reads them back (`resume`) and plays only the
 rest. Each line carries the settings key of the evaluation that wrote it; lines of other settings are never
-mixed in (a file holding only those is an error that says so). Where episodes depend on what the simulator
+mixed in (a file holding them is an error that says so). Where episodes depend on what the simulator
 played before them (LIBERO: one simulator per task, its state carried from episode to episode), a task
 that was cut off midway is played again from its first episode, so the results equal an uninterrupted run's.
 """
@@ -10,6 +11,7 @@ that was cut off midway is played again from its first episode, so the results e
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import asdict
 from pathlib import Path
 
@@ -22,23 +24,41 @@ def key_of(blind: bool, task: str, seed: int) -> tuple[bool, str, int]:
     return bool(blind), str(task), int(seed)
 
 
-class EpisodesFile:
+class ResultLog:
+    """A JSON-lines file of one evaluation's finished results, each line under its settings key."""
+
+    def __init__(self, path: str | os.PathLike, settings: str, what: str):
+        self.path, self.settings, self.what = Path(path), settings, what
+
+    def read(self) -> list[dict]:
+        """The lines already there (a cut last line dropped); another evaluation's lines are an error."""
+        rows = read_jsonl(self.path)
+        if any(r.get("settings") != self.settings for r in rows):
+            raise VistaError(
+                f"'{self.path}' holds {self.what} of another evaluation (other policy or settings)",
+                "evaluate into another folder (hydra.run.dir=...), or remove that file",
+            )
+        return rows
+
+    def rewrite(self, results: Iterable) -> None:
+        """The file holds exactly these results (dataclasses) from now on."""
+        write_jsonl(self.path, ({"settings": self.settings, **asdict(r)} for r in results))
+
+    def append(self, result) -> None:
+        """Record one finished result: one line, flushed to disk before the next one counts on it."""
+        append_jsonl(self.path, {"settings": self.settings, **asdict(result)})
+
+
+class EpisodesFile(ResultLog):
     def __init__(self, path: str | os.PathLike, settings: str):
-        self.path, self.settings = Path(path), settings
+        super().__init__(path, settings, "episodes")
         self.rows: dict[tuple[bool, str, int], EpisodeResult] = {}
 
     def resume(self, jobs: list[EvalJob], independent: bool) -> set[tuple[bool, str, int]]:
         """The planned episodes already in the file (their results kept); rewrites the file with exactly them."""
-        rows = read_jsonl(self.path)
-        mine = [r for r in rows if r.get("settings") == self.settings]
-        if rows and not mine:
-            raise VistaError(
-                f"'{self.path}' holds episodes of another evaluation (other policy or settings)",
-                "evaluate into another folder (hydra.run.dir=...), or remove that file",
-            )
         planned = {key_of(j.blind, j.task, s): j for j in jobs for s in j.seeds}
         fields = set(EpisodeResult.__dataclass_fields__)
-        for r in mine:
+        for r in self.read():
             k = key_of(r["blind"], r["task"], r["seed"])
             if k in planned:
                 self.rows[k] = EpisodeResult(**{f: v for f, v in r.items() if f in fields})
@@ -48,16 +68,12 @@ class EpisodesFile:
                 if not all(k in self.rows for k in keys):
                     for k in keys:
                         self.rows.pop(k, None)
-        write_jsonl(self.path, (self._row(r) for r in self.rows.values()))
+        self.rewrite(self.rows.values())
         return set(self.rows)
 
-    def _row(self, result: EpisodeResult) -> dict:
-        return {"settings": self.settings, **asdict(result)}
-
     def append(self, result: EpisodeResult) -> None:
-        """Record a finished episode: one line, flushed to disk before the next episode counts on it."""
         self.rows[key_of(result.blind, result.task, result.seed)] = result
-        append_jsonl(self.path, self._row(result))
+        super().append(result)
 
     def results(self, jobs: list[EvalJob]) -> list[EpisodeResult]:
         """Every planned episode's result, in the fixed order (variant, task, seed)."""

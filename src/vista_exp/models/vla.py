@@ -96,8 +96,7 @@ class VLA(nn.Module):
             return
         if str(cfg.placeholder) not in PLACEHOLDERS:
             raise ValueError(f"head.placeholder must be one of {PLACEHOLDERS}, not {cfg.placeholder!r}")
-        # policies saved before the layout was a choice used the causal prefix
-        attention = str(cfg.get("attention", "causal_prefix"))
+        attention = str(cfg.attention)
         if attention not in OFT_ATTENTION:
             raise ValueError(f"head.attention must be one of {OFT_ATTENTION}, not {attention!r}")
         self.oft_attention = attention

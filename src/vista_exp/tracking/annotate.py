@@ -251,16 +251,16 @@ def run(cfg: DictConfig) -> dict:
     ]
     print(f"{len(store) - len(jobs)} episode(s) already annotated, {len(jobs)} to track into {root}")
     start = time.monotonic()
-    try:
+
+    def annotated() -> bool:
+        return any(episode_file(root, store.key(e)).exists() for e in range(len(store)))
+
+    with before.undone_unless(annotated):  # finished episodes stay: a re-run resumes from them
         with tqdm(
             total=sum(store.lengths[j.episode] for j in jobs), desc=f"tracking ({cfg.tracker.name})", unit="frame", disable=not jobs
         ) as bar:
             for row in map_in_workers(annotate_episode, jobs, int(cfg.tracks.workers), "tracking job", [root]):
                 bar.update(len(row["count"]))
-    except BaseException:
-        if not any(episode_file(root, store.key(e)).exists() for e in range(len(store))):
-            before.undo()  # a track store this run created and could not fill: it goes
-        raise  # finished episodes stay: a re-run resumes from them
     from vista_exp.tracking.store import TrackStore
 
     tracks = TrackStore(root, store)
