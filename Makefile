@@ -46,8 +46,10 @@ lint: $(STAMP) ## ruff: the lint rules and the formatting of pyproject.toml's [t
 docs: $(STAMP) ## the documentation site from docs/ into site/ (mkdocs.yml; --strict: a broken link or a page left out of the nav fails)
 	$(BIN)/mkdocs build --strict
 
-test: $(STAMP) ## run the whole test suite (slow tests included); the 15 slowest are listed at the end
-	$(BIN)/python -m pytest --durations=15
+# two pytest-xdist workers, one core and one torch thread each (tests/conftest.py), a test file per worker at a time
+# (its module fixtures are built once): 1.41x the serial suite on 2 cores (docs/tests.md)
+test: $(STAMP) ## run the whole test suite (slow tests included) on 2 workers; the 15 slowest are listed at the end
+	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
 
 coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses included (pyproject's [tool.coverage]); slower than make test
 	rm -rf .coverage-data && mkdir -p .coverage-data

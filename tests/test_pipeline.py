@@ -38,7 +38,12 @@ def demo_store(tmp_path_factory):
     return path
 
 
-def vista_run(store, artifacts, sweep_dir, *args):
+# the digests' commands run at one thread count whatever the suite runs at (pytest-xdist gives each worker one
+# core): the float summation order, and so the last bits of a continuous action or a VC value, follow it
+PINNED = {"VISTA_THREADS": "2", "OMP_NUM_THREADS": "2"}
+
+
+def vista_run(store, artifacts, sweep_dir, *args, env=None):
     cmd = [
         str(BIN / "vista-run"),
         "-m",
@@ -54,7 +59,7 @@ def vista_run(store, artifacts, sweep_dir, *args):
         f"hydra.sweep.dir={sweep_dir}",
         *args,
     ]
-    return clis.run(cmd, capture_output=True, text=True, timeout=900)
+    return clis.run(cmd, capture_output=True, text=True, timeout=900, env=env)
 
 
 @pytest.mark.slow
@@ -103,7 +108,8 @@ def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(dem
     from vista_exp.pipeline import trained_counts
 
     artifacts = tmp_path / "artifacts"
-    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "head=discrete,oft", "eval.execute_horizon=4")
+    pinned = {**os.environ, **PINNED}
+    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "head=discrete,oft", "eval.execute_horizon=4", env=pinned)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 2}
     heads = {}
@@ -129,6 +135,7 @@ def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(dem
         capture_output=True,
         text=True,
         timeout=600,
+        env=pinned,
     )
     assert vc.returncode == 0, vc.stderr[-3000:]
     digests = results_digests(artifacts, tmp_path / "sweep")

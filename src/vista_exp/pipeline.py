@@ -218,7 +218,8 @@ def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:
         with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the evaluation {folder.name}"):
             if not is_complete(folder):  # another job may have finished it while this one waited
                 # evaluated in place: its episodes file survives a kill, and the next run resumes it
-                evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "output_dir": str(folder)}))
+                model = {"path": cfg.model.get("path")}  # where the policy's released base is (not in the hash: its fingerprint is checked)
+                evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "model": model, "output_dir": str(folder)}))
                 (folder / MARKER).write_text(digest + "\n")
                 reused = False
     print(f"evaluation: {'reused ' if reused else ''}{folder}")
