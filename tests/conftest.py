@@ -89,19 +89,34 @@ def mw_store(tmp_path_factory) -> Path:
     return path
 
 
+# the trained fixtures' episodes are recorded (tests/fixtures/runner_episodes.json): they train at one thread
+# count however many pytest-xdist workers run, since the float sums' order follows it
+PINNED_THREADS = 2
+
+
+def train_pinned(cfg):
+    """vista-train's entry point in this process at cfg.threads, this process's own thread count restored after."""
+    from vista_exp.train import run as train
+
+    threads = torch.get_num_threads()
+    try:
+        return train(cfg)
+    finally:
+        torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def mw_policies(mw_store, tmp_path_factory) -> dict[str, Path]:
     """head -> a smoke Stage 0 policy folder trained on mw_store (vista-train's entry point, in this process):
     the one trained Meta-World policy per head that evaluation tests share."""
-    from vista_exp.train import run as train
-
     root = tmp_path_factory.mktemp("mw_policies")
     policies = {}
     for head in ("discrete", "oft"):
-        train(
+        train_pinned(
             compose_named(
                 "config",
                 "profile=smoke",
+                f"threads={PINNED_THREADS}",
                 "data=metaworld_mt10",
                 f"data.path={mw_store}",
                 f"data.tasks=[{','.join(MW_TASKS)}]",

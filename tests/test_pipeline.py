@@ -13,6 +13,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import clis
 from conftest import CONF  # noqa: E402
+from digests import same_as_recorded
 
 BIN = Path(sys.executable).parent
 
@@ -181,32 +182,6 @@ def episode_digests(log: Path) -> list[list]:
 NO_VC = hashlib.sha256(b"null").hexdigest()[:16]  # the digest of an episode recorded without VC
 
 
-def machine_kind() -> str:
-    """Floating-point results are exact on one kind of machine only: the CPU model and instruction-set flags (the
-    BLAS kernels are picked by them, and each sums in its own order) and torch's version."""
-    import platform
-
-    import torch
-
-    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    fields = {key.strip(): value.strip() for key, _, value in (line.partition(":") for line in info.splitlines())}
-    model = fields.get("model name", platform.processor())
-    flags = hashlib.sha256(" ".join(sorted(fields.get("flags", "").split())).encode()).hexdigest()[:8]
-    return f"{platform.machine()} {model} (flags {flags}) {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
-
-
 def same_numbers_as_recorded(found: dict) -> None:
-    """found against tests/fixtures/smoke_pipeline_digests.json for this machine kind; VISTA_RECORD_DIGESTS=1
-    records them (once, before a change that must not move any number)."""
-    from vista_exp.fileio import write_json
-
-    recorded = json.loads(RECORDED.read_text()) if RECORDED.exists() else {}
-    kind = machine_kind()
     assert found["weights"] and len(found["episodes"]) == 2
-    if os.environ.get("VISTA_RECORD_DIGESTS") == "1":
-        write_json(RECORDED, {**recorded, kind: found})
-        return
-    if kind not in recorded:
-        pytest.skip(f"no digests recorded for {kind!r} (VISTA_RECORD_DIGESTS=1 records them on a tree known to be right)")
-    # a kind recorded before a part was added is checked on the parts it has
-    assert {k: found[k] for k in recorded[kind]} == recorded[kind]
+    same_as_recorded(RECORDED, found)
