@@ -78,3 +78,31 @@ def test_a_stage_and_a_simulator_from_outside_src_run_through_vista_demos_and_vi
     episodes = results["episodes"]
     assert sorted((e["task"], e["seed"]) for e in episodes) == [(t, 10**9 + i) for t in ("reach-left", "reach-right") for i in range(2)]
     assert results["suite"] == "toy_reach" and all(e["steps"] <= 16 for e in episodes)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("stage1.module._target_=no.such.Module", "module._target_=no.such.Module cannot be imported"),
+        ("stage1.module._target_=os.path.join", "module._target_=os.path.join is not a StageModule subclass"),
+        ("eval.env=os.path", "eval.env: env=os.path is not a simulator adapter"),
+        ("model.builder=no.such.build", None),  # met when the model is built (below)
+    ],
+)
+def test_a_plugin_path_that_names_nothing_or_the_wrong_thing_is_one_message(override, message):
+    from test_validate import composed
+
+    from vista_exp.errors import VistaError
+    from vista_exp.validate import validate
+
+    cfg = composed("config", "profile=smoke", "data=metaworld_mt10", override)
+    if message is None:
+        from vista_exp.models.backbones import build_backbone
+
+        with pytest.raises(VistaError, match=r"model.builder=no.such.build cannot be imported") as err:
+            build_backbone(cfg.model, None)
+        assert "model.builder=vista_exp.models.backbones.build_prismatic" in err.value.fix
+        return
+    with pytest.raises(VistaError) as err:
+        validate(cfg, "run")
+    assert message in err.value.problem

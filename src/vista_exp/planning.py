@@ -62,8 +62,7 @@ def stage_plan(cfg: DictConfig, stage: DictConfig) -> BatchPlan:
 def stage_module_class(stage: DictConfig):
     """The stage's LightningModule class (a StageModule subclass), found before anything is built: a stage
     without one, or a name that does not import, fails here."""
-    from hydra.utils import get_class
-
+    from vista_exp.plugins import located, subclass_of
     from vista_exp.stages.base import StageModule
 
     target = OmegaConf.select(stage, "module._target_")
@@ -72,16 +71,7 @@ def stage_module_class(stage: DictConfig):
             f"stage {stage.get('name')!r} declares no module._target_ (its LightningModule)",
             "pick a stage of conf/stage/ (sft, co_sft, track_dpo, distill), or give yours a module: {_target_: ...}",
         )
-    try:
-        cls = get_class(str(target))
-    except Exception as err:
-        raise VistaError(
-            f"stage {stage.get('name')!r}: module._target_={target} cannot be imported ({err})",
-            "name an importable StageModule subclass, e.g. vista_exp.stages.SFTModule",
-        ) from None
-    if not (isinstance(cls, type) and issubclass(cls, StageModule)):
-        raise VistaError(f"module._target_={target} is not a StageModule", "subclass vista_exp.stages.base.StageModule")
-    return cls
+    return located(target, "module._target_", "a StageModule subclass", "vista_exp.stages.SFTModule", subclass_of(StageModule))
 
 
 def parse_shard(spec) -> tuple[int, int] | None:

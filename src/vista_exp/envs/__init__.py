@@ -17,18 +17,9 @@ LIBERO = "vista_exp.envs.libero_env.LiberoEnv"
 def env_class(path: str) -> type[SimEnv]:
     """The adapter class a config names (its action_dim, suites and step limits are class attributes: no
     simulator is started)."""
-    from hydra.utils import get_class
+    from vista_exp.plugins import located, subclass_of
 
-    try:
-        cls = get_class(str(path))
-    except Exception as err:
-        raise VistaError(
-            f"the simulator adapter {path!r} cannot be imported ({err})",
-            f"name a SimEnv subclass by its class path, e.g. env={METAWORLD}",
-        ) from None
-    if not (isinstance(cls, type) and issubclass(cls, SimEnv)):
-        raise VistaError(f"{path} is not a simulator adapter", "subclass vista_exp.envs.base.SimEnv")
-    return cls
+    return located(path, "env", "a simulator adapter (a SimEnv subclass)", METAWORLD, subclass_of(SimEnv))
 
 
 def make_env(env: str, suite: str, task: str | int, image_size: int = 128, **kw) -> SimEnv:

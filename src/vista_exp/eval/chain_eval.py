@@ -18,7 +18,6 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.errors import VistaError
 from vista_exp.eval.chains import Chain, ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
 from vista_exp.eval.episodes import ResultLog
 from vista_exp.fileio import atomic_path, write_json
@@ -27,18 +26,10 @@ from vista_exp.snapshots import EXPERT
 
 def chain_env_class(e: DictConfig):
     """The chain adapter an eval config names (eval.env: a class with from_eval(eval config, render size))."""
-    from hydra.utils import get_class
+    from vista_exp.plugins import located
 
-    try:
-        cls = get_class(str(e.env))
-    except Exception as err:
-        raise VistaError(
-            f"eval.env={e.env} cannot be imported ({err})",
-            "name a chain adapter, e.g. eval.env=vista_exp.envs.libero_chains.LiberoChainEnv",
-        ) from None
-    if not hasattr(cls, "from_eval"):
-        raise VistaError(f"eval.env={e.env} is not a chain adapter (it has no from_eval)", "use eval=libero_chains or eval=calvin")
-    return cls
+    example = "vista_exp.envs.libero_chains.LiberoChainEnv"
+    return located(e.env, "eval.env", "a chain adapter (a class with from_eval)", example, lambda cls: hasattr(cls, "from_eval"))
 
 
 def plan_chains(e: DictConfig, world) -> list[Chain]:

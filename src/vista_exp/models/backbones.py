@@ -167,13 +167,7 @@ def build_tiny(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneratio
 def build_backbone(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGeneration, BackboneSpec]:
     """The backbone the model config names: model.builder, a function (model config, tokenizer) -> (a
     Llava-style model, its BackboneSpec), e.g. vista_exp.models.backbones.build_prismatic."""
-    from hydra.utils import get_method
+    from vista_exp.plugins import located
 
-    try:
-        builder = get_method(str(cfg.builder))
-    except Exception as err:
-        raise VistaError(
-            f"model.builder={cfg.get('builder')} cannot be imported ({err})",
-            "name a backbone builder function, e.g. model.builder=vista_exp.models.backbones.build_prismatic",
-        ) from None
+    builder = located(cfg.builder, "model.builder", "a backbone builder function", "vista_exp.models.backbones.build_prismatic", callable)
     return builder(cfg, tokenizer)
