@@ -117,10 +117,10 @@ MUTANTS = (
     ),
     Mutant(
         "the artifact lock never taken",
-        "pipeline.py",
+        "artifacts.py",
         (
             (
-                'with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the artifact {folder.name}"):',
+                'with shared_lock(self.root / f".{name}.lock", self.lock_timeout, f"the {what} {name}"):',
                 "with open(os.devnull):",
             ),
         ),

@@ -131,7 +131,7 @@ def job_run_id() -> str:
 class RankChannel:
     """How rank 0 of a multi-process job tells the other ranks what it decided, through files in the job folder.
 
-    Every rank runs the same command. Rank 0 alone takes the artifact lock and decides, per stage, "train"
+    Every rank runs the same command. Rank 0 alone takes the artifact lock and decides, per stage, "build"
     or "reuse"; it writes the decision to <job>/.ranks/<run id>/<stage>.json before training, and the other
     ranks read it (they would otherwise race the lock against rank 0 and deadlock, or decide differently).
     After a training the other ranks wait for the artifact's completion marker, which rank 0 writes last
@@ -153,7 +153,7 @@ class RankChannel:
         return self.rank == 0
 
     def decide(self, key: str, decision: dict) -> None:
-        self.trained = self.trained or decision.get("action") == "train"
+        self.trained = self.trained or decision.get("action") == "build"
         write_json(self.folder / f"{key}.json", decision)
 
     def abort(self, reason: str) -> None:

@@ -8,17 +8,13 @@ track settings it reads, ARTIFACT_VERSION and its parent's hash. So in a sweep
     vista-run -m experiment=metaworld_vista stage2.gamma=0.01,0.1,1 distill_loss=cosine,l2 eval.execute_horizon=4,8
 
 Stage 0 and Stage 1 are trained once, Stage 2 once per (gamma, loss), and each of the 12 jobs only
-evaluates. An artifact is trained into a temporary folder whose completion marker is written last, then
-renamed; a lock that holds on shared filesystems (locks.py) makes a parallel job that needs the same
-artifact wait instead of training it twice. With several processes per job (DDP/FSDP) rank 0 alone takes
-the lock and decides; the others follow its decisions (distributed.RankChannel) and write nothing.
+evaluates. This module keeps the order of the stages and what decides each one's weights; the store that
+builds, locks, resumes and reuses artifacts (with the ranks of a multi-process job) is artifacts.py.
 Each job writes results.json (with `success_rate`) and pipeline.json into its own Hydra job folder.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import shutil
 import uuid
@@ -28,6 +24,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from vista_exp.artifacts import ArtifactStore, record_hash
 from vista_exp.checkpointing import UntrustedCheckpoint, checkpoint_path
 from vista_exp.cli import hydra_command
 from vista_exp.distributed import RankChannel, devices_per_node, launched_externally, rank_from_env, world_size
@@ -38,10 +35,7 @@ from vista_exp.planning import stage_head, stage_plan, stage_steps
 from vista_exp.snapshots import snapshot_fingerprint
 from vista_exp.train import train_stage
 
-MARKER = "COMPLETE"
-# bumped whenever the same record would train different weights (2: global batches cut by data/batching.py;
-# 3: each sample's augmentation seeded by its key, and the loader's worker seeds off the global random stream;
-# 4: each epoch in its own order with its own draws, where every epoch had repeated the first)
+# bumped whenever the same record would train different weights: an artifact of another version is never reused
 ARTIFACT_VERSION = 4
 # keys that do not change the weights: where things are, how fast they load, the validation batch
 NOT_WEIGHTS = {
@@ -90,14 +84,6 @@ def stage_record(cfg: DictConfig, key: str, parent_hash: str | None, data_finger
     return record
 
 
-def record_hash(record: dict) -> str:
-    return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def is_complete(folder: Path) -> bool:
-    return (folder / MARKER).exists()
-
-
 def ensure_stage(
     cfg: DictConfig,
     key: str,
@@ -106,41 +92,26 @@ def ensure_stage(
     ranks: RankChannel | None = None,
     data_fingerprint: str | None = None,
 ) -> tuple[Path, str, bool]:
-    """The artifact of stage `key`: reused if complete, else trained. Returns (folder, hash, trained).
-    ranks: the channel of a multi-process job (None = one process); only rank 0 locks, decides and writes."""
+    """The artifact of stage `key`: reused if complete, else trained (artifacts.ArtifactStore). Returns (folder,
+    hash, trained). ranks: the channel of a multi-process job (None = one process); only rank 0 writes."""
     record = stage_record(cfg, key, parent_hash, data_fingerprint)
     digest = record_hash(record)
-    root = Path(str(cfg.pipeline.artifacts))
-    folder = root / f"{key}-{cfg[key].name}-{digest[:12]}"
+    store = ArtifactStore(Path(str(cfg.pipeline.artifacts)), float(cfg.pipeline.lock_timeout))
+    name = f"{key}-{cfg[key].name}-{digest[:12]}"
     parent_policy = parent / "policy" if parent else None
-    if ranks is not None and not ranks.is_zero:
-        if ranks.decision(key)["action"] == "reuse":
-            return folder, digest, False
-        scratch = ranks.folder / f"rank{ranks.rank}-{key}"  # Lightning's root on this rank; rank 0 writes the files
-        # every rank resumes from rank 0's checkpoint
-        train_stage(cfg, cfg[key], scratch, parent=parent_policy, checkpoints_in=staging_folder(folder))
-        ranks.wait_for(lambda: is_complete(folder), f"artifact {folder.name}")
-        return folder, digest, True
-    if is_complete(folder):
-        decide(ranks, key, "reuse")
-        return folder, digest, False
-    with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the artifact {folder.name}"):
-        if is_complete(folder):  # another job finished it while this one waited
-            decide(ranks, key, "reuse")
-            return folder, digest, False
+
+    def may_train() -> None:
         if not cfg.pipeline.train:
             raise VistaError(
-                f"{key} ({cfg[key].name}) has no finished artifact {folder.name} in {root}, and pipeline.train=false",
+                f"{key} ({cfg[key].name}) has no finished artifact {name} in {store.root}, and pipeline.train=false",
                 "run the same command with pipeline.train=true (on a training machine) first, "
                 "or check that this job's settings match the ones that were trained",
             )
-        for stale in root.glob(f".{folder.name}.*.tmp"):  # a killed training's leftovers (the lock is ours)
-            shutil.rmtree(stale, ignore_errors=True)
-        decide(ranks, key, "train")
+
+    def train(staging: Path) -> None:
         L.seed_everything(cfg.seed, workers=True, verbose=False)
-        staging = staging_folder(folder)
         resuming = checkpoint_path(staging).exists()
-        print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {folder}")
+        print(f"{'resuming' if resuming else 'training'} {key} ({cfg[key].name}) into {store.root / name}")
         staging.mkdir(parents=True, exist_ok=True)
         try:
             summary = train_stage(cfg, cfg[key], staging, parent=parent_policy)
@@ -152,26 +123,15 @@ def ensure_stage(
             remove_path(staging)
             raise
         # a kill, SIGTERM or Ctrl-C above leaves the staging folder and its checkpoint for the next run
-        summary["policy"] = str(folder / "policy")  # where it will be once the folder is renamed
+        summary["policy"] = str(store.root / name / "policy")  # where it will be once the folder is renamed
         write_json(staging / "train_summary.json", summary)
         write_json(staging / "record.json", {"hash": digest, "record": record, "summary": summary})
-        (staging / MARKER).write_text(digest + "\n")  # written last: a folder without it is not an artifact
-        if folder.exists():  # an unfinished folder of an older version
-            remove_path(folder)
-        os.replace(staging, folder)
-        return folder, digest, True
 
+    def follow(staging: Path) -> None:  # a rank > 0 trains beside rank 0, resuming from rank 0's checkpoint
+        train_stage(cfg, cfg[key], ranks.folder / f"rank{ranks.rank}-{key}", parent=parent_policy, checkpoints_in=staging)
 
-def staging_folder(folder: Path) -> Path:
-    """Where the artifact `folder` is trained (hidden, named by the same hash): it keeps the stage's mid-stage
-    checkpoint when training stops, so the next run of the same settings resumes it; renamed onto `folder`
-    when complete."""
-    return folder.with_name(f".{folder.name}.staging")
-
-
-def decide(ranks: RankChannel | None, key: str, action: str) -> None:
-    if ranks is not None:
-        ranks.decide(key, {"action": action})
+    folder, trained = store.ensure(name, digest, train, "artifact", may_build=may_train, ranks=ranks, key=key, follow=follow)
+    return folder, digest, trained
 
 
 def lora_label(lora: DictConfig) -> str:
@@ -211,17 +171,15 @@ def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:
 
     settings = {k: v for k, v in _plain(cfg.eval).items() if k not in NOT_RESULTS}
     digest = record_hash({"version": ARTIFACT_VERSION, "policy": policy_hash, "eval": settings})
-    root = Path(str(cfg.pipeline.artifacts))
-    folder = root / f"eval-{digest[:12]}"
-    reused = True
-    if not is_complete(folder):
-        with shared_lock(root / f".{folder.name}.lock", float(cfg.pipeline.lock_timeout), f"the evaluation {folder.name}"):
-            if not is_complete(folder):  # another job may have finished it while this one waited
-                # evaluated in place: its episodes file survives a kill, and the next run resumes it
-                model = {"path": cfg.model.get("path")}  # where the policy's released base is (not in the hash: its fingerprint is checked)
-                evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "model": model, "output_dir": str(folder)}))
-                (folder / MARKER).write_text(digest + "\n")
-                reused = False
+    store = ArtifactStore(Path(str(cfg.pipeline.artifacts)), float(cfg.pipeline.lock_timeout))
+
+    def run_evaluation(folder: Path) -> None:
+        model = {"path": cfg.model.get("path")}  # where the policy's released base is (not in the hash: its fingerprint is checked)
+        evaluate(OmegaConf.create({"policy": policy, "eval": _plain(cfg.eval), "model": model, "output_dir": str(folder)}))
+
+    # evaluated in place: its episodes file survives a kill, and the next run resumes it
+    folder, ran = store.ensure(f"eval-{digest[:12]}", digest, run_evaluation, "evaluation", staged=False)
+    reused = not ran
     print(f"evaluation: {'reused ' if reused else ''}{folder}")
     report = read_json(folder / "results.json")
     report.update({"evaluation": str(folder), "evaluation_reused": reused})
@@ -338,17 +296,12 @@ def run_stages(cfg: DictConfig, keys: list[str], job: Path, ranks: RankChannel |
 
 def trained_counts(artifacts: str | os.PathLike) -> dict[str, int]:
     """How many artifacts of each stage key the store holds (each was trained exactly once)."""
-    counts: dict[str, int] = {}
-    for folder in Path(artifacts).iterdir():
-        if folder.is_dir() and is_complete(folder) and folder.name.startswith("stage"):
-            key = folder.name.split("-", 1)[0]
-            counts[key] = counts.get(key, 0) + 1
-    return counts
+    return ArtifactStore(artifacts, 0).count("stage")
 
 
 def evaluation_count(artifacts: str | os.PathLike) -> int:
     """How many finished evaluations the store holds (each was run exactly once)."""
-    return sum(1 for f in Path(artifacts).glob("eval-*") if is_complete(f))
+    return ArtifactStore(artifacts, 0).count("eval-").get("eval", 0)
 
 
 def artifact_record(folder: str | os.PathLike) -> dict:
