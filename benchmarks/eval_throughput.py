@@ -96,10 +96,6 @@ def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
             max_steps=steps,
             wait_steps=10 if libero else 0,
             wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
-            gripper="env",
-            blind=False,
-            video_dir=None,
-            threads=1,
             record_vc=vc,
             env_seed=0 if libero else None,
         )

@@ -43,10 +43,6 @@ def child(suite: str, method: str, num_envs: int) -> dict:
         max_steps=10,
         wait_steps=10 if libero else 0,
         wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
-        gripper="env",
-        blind=False,
-        video_dir=None,
-        threads=1,
         env_seed=0 if libero else None,
     )
     start = time.perf_counter()

@@ -41,10 +41,6 @@ def test_the_policy_gets_the_whole_libero_budget_after_the_wait():
         max_steps=220,
         wait_steps=10,
         wait_action=(0.0,) * 6 + (-1.0,),
-        gripper="env",
-        blind=False,
-        video_dir=None,
-        threads=1,
         env_seed=0,
     )
     with make_env(LIBERO, "libero_spatial", 0, image_size=32, **env_options(job)) as env:  # task 0, by LIBERO's id

@@ -41,10 +41,6 @@ def job(suite: str, task: str, seeds, policy="expert", **kw):
         max_steps=40 if libero else 120,
         wait_steps=10 if libero else 0,
         wait_action=(0, 0, 0, 0, 0, 0, -1.0) if libero else (0.0, 0.0, 0.0, -1.0),
-        gripper="env",
-        blind=False,
-        video_dir=None,
-        threads=1,
         env_seed=0 if libero else None,
     )
     defaults.update(kw)

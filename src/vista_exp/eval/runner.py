@@ -32,10 +32,10 @@ class EvalJob:
     max_steps: int  # the policy's step budget, counted after the wait (OpenVLA: the suite's limit)
     wait_steps: int
     wait_action: tuple[float, ...]
-    gripper: str  # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
-    blind: bool  # replace the image by a fixed blank frame (how much success comes from vision)
-    video_dir: str | None
-    threads: int
+    gripper: str = "env"  # "env": actions as the data stored them; "openvla": OpenVLA's LIBERO post-processing
+    blind: bool = False  # replace the image by a fixed blank frame (how much success comes from vision)
+    video_dir: str | None = None  # where rollout videos go; None = none
+    threads: int = 1  # torch threads of a per-process worker
     record_vc: bool = False  # visual conditioning [M] at every policy query (Figure 3's success/failure split)
     fast_render: bool = True  # no shadows / multisampling: as the training store's frames were rendered
     center_crop: bool = False  # OpenVLA's evaluation crop, for a policy trained with image augmentation
