@@ -4,8 +4,8 @@ import clis
 import numpy as np
 import pytest
 
+from vista_exp.envs.calvin_world import CALVIN_WORLD, INSTRUCTIONS
 from vista_exp.errors import VistaError
-from vista_exp.eval.calvin_world import CALVIN_WORLD, INSTRUCTIONS
 from vista_exp.eval.chains import (
     SHIPPED_DRAWS,
     chain_length,
@@ -53,7 +53,7 @@ def test_preconditions_and_effects():
 
 def test_the_shipped_1000_chains_are_the_draw_valid_and_spread_over_every_initial_scene():
     """src/vista_exp/eval/calvin_chains.json was written by
-    python -c "from vista_exp.eval.chains import sample_chains, write_chains; from vista_exp.eval.calvin_world import CALVIN_WORLD; write_chains(sample_chains(CALVIN_WORLD, 1000, 5, 0), 'src/vista_exp/eval/calvin_chains.json')"
+    python -c "from vista_exp.eval.chains import sample_chains, write_chains; from vista_exp.envs.calvin_world import CALVIN_WORLD; write_chains(sample_chains(CALVIN_WORLD, 1000, 5, 0), 'src/vista_exp/eval/calvin_chains.json')"
     Redrawn here for a sample of initial scenes: each scene's chains, drawn alone, sit exactly where the draw's
     final shuffle puts them."""
     chains = read_chains(SHIPPED_DRAWS[("calvin", 1000, 5, 0)], CALVIN_WORLD)

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from vista_exp.envs.calvin_scene import ORACLE_TASKS, scene_for_initial_condition
+from vista_exp.envs.calvin_world import CALVIN_WORLD, INSTRUCTIONS
+from vista_exp.envs.chains import Chain
 from vista_exp.errors import VistaError
-from vista_exp.eval.calvin_world import CALVIN_WORLD, INSTRUCTIONS
-from vista_exp.eval.chains import Chain
 
 INSTALL = (
     "install CALVIN's simulator from its source (it is not on PyPI): bash scripts/install_calvin.sh "
@@ -50,7 +50,7 @@ def calvin_action(action: np.ndarray) -> np.ndarray:
 
 
 class CalvinChainEnv:
-    """CALVIN's D scene (the dataset's validation split) as a ChainEnv (eval/chains.py)."""
+    """CALVIN's D scene (the dataset's validation split) as a ChainEnv (envs/chains.py)."""
 
     name = "calvin"  # how reports name the simulator
     action_dim = 7

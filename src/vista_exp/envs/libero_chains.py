@@ -17,8 +17,8 @@ import re
 
 import numpy as np
 
+from vista_exp.envs.chains import Chain, ChainWorld, Transition
 from vista_exp.errors import VistaError
-from vista_exp.eval.chains import Chain, ChainWorld, Transition
 
 SUITE = "libero_90"
 
@@ -70,7 +70,7 @@ def scene_world(scene: str, problems: dict[str, dict] | None = None) -> ChainWor
 
 
 class LiberoChainEnv:
-    """One LIBERO-90 scene behind the chain protocol (eval/chains.py ChainEnv)."""
+    """One LIBERO-90 scene behind the chain protocol (envs/chains.py ChainEnv)."""
 
     name = "libero"  # how reports name the simulator
     action_dim = 7

@@ -18,7 +18,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.eval.chains import Chain, ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
+from vista_exp.envs.chains import Chain
+from vista_exp.eval.chains import ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
 from vista_exp.eval.episodes import ResultLog
 from vista_exp.fileio import atomic_path, write_json
 from vista_exp.snapshots import EXPERT

@@ -18,79 +18,15 @@ own draw of its 1000 evaluation chains; another seed draws another set the same 
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
+from vista_exp.envs.chains import Chain, ChainEnv, ChainWorld, State
 from vista_exp.errors import VistaError
 from vista_exp.fileio import read_json, write_json
-
-State = dict  # scene variable -> value (str or int)
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One way a task can apply: every variable in `condition` has that value (or one of a tuple of values);
-    afterwards the variables in `effect` have those values."""
-
-    condition: Mapping[str, object]
-    effect: Mapping[str, object]
-
-    def applies(self, state: State) -> bool:
-        for key, wanted in self.condition.items():
-            if isinstance(wanted, tuple):
-                if state[key] not in wanted:
-                    return False
-            elif state[key] != wanted:
-                return False
-        return True
-
-    def apply(self, state: State) -> State:
-        return {**state, **self.effect}
-
-
-@dataclass(frozen=True)
-class ChainWorld:
-    """tasks: name -> its transitions (in order); categories: name -> category (a chain's tasks differ in
-    category); domain: variable -> its possible initial values (in order); keep(values) filters the initial
-    assignments (values in the domain's order); name: see SHIPPED_DRAWS."""
-
-    tasks: Mapping[str, tuple[Transition, ...]]
-    categories: Mapping[str, int]
-    domain: Mapping[str, tuple]
-    keep: Callable[[tuple], bool]
-    name: str = ""  # names the world's shipped draws (SHIPPED_DRAWS)
-
-    def initial_states(self) -> list[State]:
-        """Every kept assignment, in itertools.product order over the domain."""
-        names = list(self.domain)
-        return [dict(zip(names, values)) for values in itertools.product(*self.domain.values()) if self.keep(values)]
-
-    def next_states(self, state: State, task: str) -> list[State]:
-        return [t.apply(state) for t in self.tasks[task] if t.applies(state)]
-
-    def is_valid(self, state: State, chain: Sequence[str]) -> bool:
-        """Each task applies in exactly one way to the state the previous one left, and the categories differ."""
-        if len({self.categories[t] for t in chain}) != len(chain):  # the cheap test first
-            return False
-        for task in chain:
-            following = self.next_states(state, task)
-            if len(following) != 1:
-                return False
-            state = following[0]
-        return True
-
-
-@dataclass(frozen=True)
-class Chain:
-    """An initial scene state and the subtasks to play from it."""
-
-    initial_state: State
-    tasks: tuple[str, ...]
 
 
 def split_sizes(n: int, parts: int) -> list[int]:
@@ -222,27 +158,6 @@ def chain_scores(lengths: Sequence[int], length: int = 5, resamples: int = 10_00
 
 
 # ----- playing chains
-
-
-class ChainEnv(Protocol):
-    """A simulator behind the chain protocol (LIBERO scenes: envs/libero_chains.py; CALVIN: envs/calvin_adapter.py).
-
-    start(chain, number) resets the scene to the chain's initial state and returns the image [S, S, 3] uint8;
-    begin(task) marks a subtask's start (what the oracle compares against); step(action [D], render) -> image
-    (None when render is false: nobody looks at that frame);
-    achieved(task): the oracle, from the subtask's start and the scene now; instruction(task): its sentence."""
-
-    action_dim: int
-
-    def start(self, chain: Chain, number: int) -> np.ndarray: ...
-
-    def begin(self, task: str) -> None: ...
-
-    def step(self, action: np.ndarray, render: bool = True) -> np.ndarray | None: ...
-
-    def achieved(self, task: str) -> bool: ...
-
-    def instruction(self, task: str) -> str: ...
 
 
 @dataclass(frozen=True)

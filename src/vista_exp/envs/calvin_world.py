@@ -1,4 +1,4 @@
-"""CALVIN's symbolic play-table world, for sampling its evaluation chains (eval/chains.py).
+"""CALVIN's symbolic play-table world (an envs/chains.py ChainWorld), for sampling its evaluation chains.
 
 Scene variables: led, lightbulb (0/1), slider (the sliding door: right/left), drawer (closed/open), where
 each block is (table, slider_right, slider_left, drawer, grasped, stacked_top, stacked_bottom) and whether
@@ -9,7 +9,7 @@ seeded draw picks tasks by position. INSTRUCTIONS is CALVIN's validation annotat
 
 from __future__ import annotations
 
-from vista_exp.eval.chains import ChainWorld, Transition
+from vista_exp.envs.chains import ChainWorld, Transition
 
 BLOCKS = ("red", "blue", "pink")
 IN_SLIDER = ("slider_right", "slider_left")
