@@ -26,50 +26,35 @@ def test_nothing_under_src_names_the_plugins():
             assert "toy_plugins" not in text and "toy_reach" not in text and "smoothed_sft" not in text, path
 
 
-@pytest.mark.slow
-def test_a_stage_and_a_simulator_from_outside_src_run_through_vista_demos_and_vista_run(tmp_path):
-    search = f"hydra.searchpath=[file://{PLUGINS / 'conf'}]"
-    store = tmp_path / "store"
-    demos = clis.run(
-        [
-            "vista-demos",
-            search,
-            "data=toy_reach",
-            f"data.path={store}",
-            "demos.per_task=6",
-            "demos.workers=1",
-            f"hydra.run.dir={tmp_path / 'demos'}",
-        ],
-        capture_output=True,
-        text=True,
-        env=plugin_env(),
-        timeout=600,
-    )
-    assert demos.returncode == 0, demos.stderr[-3000:]
-    run = tmp_path / "run"
+def run_with_plugins(command: str, *args: str) -> None:
+    """One of the project's commands with tests/plugins/conf on Hydra's search path and the plug-ins importable."""
     proc = clis.run(
-        [
-            "vista-run",
-            search,
-            "profile=smoke",
-            "data=toy_reach",
-            f"data.path={store}",
-            "stage@stage1=smoothed_sft",
-            "pipeline.stages=[stage0,stage1]",
-            "eval=toy_reach",
-            "eval.episodes_per_task=2",
-            "eval.num_envs=2",
-            "logger=csv",
-            "trainer.progress_bar=none",
-            f"pipeline.artifacts={tmp_path / 'artifacts'}",
-            f"hydra.run.dir={run}",
-        ],
-        capture_output=True,
-        text=True,
-        env=plugin_env(),
-        timeout=900,
+        [command, f"hydra.searchpath=[file://{PLUGINS / 'conf'}]", *args], capture_output=True, text=True, env=plugin_env(), timeout=900
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_a_stage_and_a_simulator_from_outside_src_run_through_vista_demos_and_vista_run(tmp_path):
+    store, run = tmp_path / "store", tmp_path / "run"
+    run_with_plugins(
+        "vista-demos", "data=toy_reach", f"data.path={store}", "demos.per_task=6", "demos.workers=1", f"hydra.run.dir={tmp_path / 'demos'}"
+    )
+    run_with_plugins(
+        "vista-run",
+        "profile=smoke",
+        "data=toy_reach",
+        f"data.path={store}",
+        "stage@stage1=smoothed_sft",
+        "pipeline.stages=[stage0,stage1]",
+        "eval=toy_reach",
+        "eval.episodes_per_task=2",
+        "eval.num_envs=2",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        f"pipeline.artifacts={tmp_path / 'artifacts'}",
+        f"hydra.run.dir={run}",
+    )
     pipeline = json.loads((run / "pipeline.json").read_text())
     assert [s["name"] for s in pipeline["stages"]] == ["sft", "smoothed_sft"] and all(s["trained"] for s in pipeline["stages"])
     summary = json.loads((Path(pipeline["stages"][1]["artifact"]) / "train_summary.json").read_text())
