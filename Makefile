@@ -51,12 +51,14 @@ docs: $(STAMP) ## the documentation site from docs/ into site/ (mkdocs.yml; --st
 test: $(STAMP) ## run the whole test suite (slow tests included) on 2 workers; the 15 slowest are listed at the end
 	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
 
+# the report comes even when a test fails (coverage's own tracebacks and signal handling fail a few); the exit code is the tests'
 coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses included (pyproject's [tool.coverage]); slower than make test
 	rm -rf .coverage-data && mkdir -p .coverage-data
-	$(BIN)/python -m coverage run -m pytest -q
-	$(BIN)/python -m coverage combine -q
-	$(BIN)/python -m coverage report --format=total | sed 's/^/line coverage of src\/vista_exp (%): /'
-	$(BIN)/python -m coverage report --skip-covered --sort=cover | tail -25
+	$(BIN)/python -m coverage run -m pytest -q; status=$$?; \
+	$(BIN)/python -m coverage combine -q; \
+	$(BIN)/python -m coverage report --format=total | sed 's/^/line coverage of src\/vista_exp (%): /'; \
+	$(BIN)/python -m coverage report --skip-covered --sort=cover | tail -25; \
+	exit $$status
 
 demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~40 min: training-bound)
 	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
