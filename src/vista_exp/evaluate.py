@@ -11,7 +11,7 @@ from vista_exp.envs import env_class, resolve_tasks
 from vista_exp.errors import VistaError
 from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
 from vista_exp.fileio import atomic_path, write_json
-from vista_exp.planning import eval_device, parse_shard, render_size
+from vista_exp.planning import base_path, eval_device, parse_shard, render_size
 
 
 def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim: int, stats_dim: int) -> None:
@@ -28,12 +28,6 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
         )
 
 
-def base_path(cfg: DictConfig) -> str | None:
-    """model.path: where a policy's released base snapshot is now (vista-run: the one it trained from)."""
-    path = OmegaConf.select(cfg, "model.path")
-    return None if path is None else str(path)
-
-
 def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     from vista_exp.models.policy import policy_info
 
@@ -48,7 +42,6 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
         )
     env = str(e.env)
     simulator = env_class(env)
-    simulator.check_suite(suite)
     trained_tasks = info.get("tasks") if suite == info.get("suite") else None
     tasks = resolve_tasks(env, suite, e.tasks or trained_tasks)
     render = render_size(info, e.render_size)

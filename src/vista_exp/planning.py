@@ -99,6 +99,13 @@ def render_size(info: dict, requested) -> int:
     return int(trained or requested or 128)
 
 
+def base_path(cfg: DictConfig) -> str | None:
+    """model.path: where a policy's released base snapshot is now (vista-run: the one it trained from); None =
+    where the policy's policy.json says."""
+    path = OmegaConf.select(cfg, "model.path")
+    return None if path is None else str(path)
+
+
 def eval_device(name: str) -> str:
     """eval.device: auto = cuda when available (the policy runs once, in the evaluating process)."""
     import torch  # here: validate and vista-report read this module without needing torch

@@ -86,12 +86,11 @@ def run_chain_eval(cfg: DictConfig) -> dict:
     else:
         from vista_exp.models import load_policy
         from vista_exp.models.policy import policy_info
-        from vista_exp.planning import eval_device, render_size
+        from vista_exp.planning import base_path, eval_device, render_size
 
         info = policy_info(Path(str(cfg.policy))).get("data", {})
         render = render_size(info, e.render_size)
-        base = OmegaConf.select(cfg, "model.path")
-        policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)), base_path=None if base is None else str(base))
+        policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)), base_path=base_path(cfg))
     env = chain_env_class(e).from_eval(e, render)
     try:
         env.render = not expert  # the planner reads the simulator's state, not images
