@@ -1,11 +1,11 @@
 # The documentation site: `make docs` builds it into site/ with --strict (a broken link or a page outside the nav fails)
-site_name: vista-exp
-docs_dir: docs
-site_dir: site
-strict: true
-theme:
-  name: material
-nav:
+site_name: vista-exp            # the site's title
+docs_dir: docs                  # the Markdown pages
+site_dir: site                  # where the built site goes (git-ignored)
+strict: true                    # any warning fails the build
+theme:                          # how the site looks
+  name: material                # mkdocs-material (pinned in pyproject's docs extra)
+nav:                            # the pages, in the order the sidebar lists them
   - Home: index.md
   - Running the benchmarks: running.md
   - Simulators and evaluation: simulators.md
@@ -23,11 +23,11 @@ nav:
   - Benchmarks: benchmarks.md
   - Tests: tests.md
   - Extending: extending.md
-validation:
-  nav:
-    omitted_files: warn
-    not_found: warn
-  links:
-    not_found: warn
-    anchors: warn
-    unrecognized_links: warn
+validation:                     # what counts as a warning (so, under strict, an error)
+  nav:                          # the nav against the pages
+    omitted_files: warn         # a page left out of the nav
+    not_found: warn             # a nav entry naming no page
+  links:                        # links inside the pages
+    not_found: warn             # a link to no page
+    anchors: warn               # a link to no heading
+    unrecognized_links: warn    # a link mkdocs cannot resolve
