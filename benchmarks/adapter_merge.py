@@ -1,7 +1,7 @@
 """Evaluation-time cost of a LoRA stage's adapter: a Stage 2-like policy (the cpu profile's tiny Stage 0 with a
 trained-looking all-linear r = 32 adapter on top) decoding action chunks with the peft adapter active, against
 the same policy with the adapter folded into its weights (what `load_policy` does for evaluation).
-Batch 8 is the vectorised runner's width on Meta-World; batch 1 the per-process runner's.
+Batch 8 is the vectorised runner's width on Meta-World; batch 1 one simulator's (eval.num_envs=1).
 Usage: python benchmarks/adapter_merge.py [--size 64] [--calls 5]
 """
 

@@ -1,7 +1,7 @@
-"""Episodes per minute: the vectorised runner (simulator subprocesses, one batched policy) against the
-per-process runner (eval.num_envs=0: eval.workers processes, a policy copy each, batch of one), same
-policy, same seeds, same cores, on Meta-World and LIBERO-Spatial, with and without visual conditioning;
-and the policy's share of the wall time in each.
+"""Episodes per minute: the runner's simulator subprocesses with one batched policy against OpenVLA's way of
+evaluating (one simulator, a batch-1 policy, every frame rendered, episodes in sequence: eval.num_envs=1 with
+every frame rendered), same policy, same seeds, same cores, on Meta-World and LIBERO-Spatial, with and without
+visual conditioning; and the policy's share of the wall time in each.
 
 The policies are the cpu profile's tiny model trained for a few steps (speed does not depend on how well it
 acts; every episode runs its whole step budget). Usage: MUJOCO_GL=egl python benchmarks/eval_throughput.py
@@ -75,7 +75,7 @@ def _cfg(out, data):
 
 def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
     from vista_exp.envs import LIBERO, METAWORLD, task_names
-    from vista_exp.eval.runner import EvalJob
+    from vista_exp.eval.protocol import EvalJob
 
     libero = suite == "libero_spatial"
     # LIBERO's slots each play one task's episodes in order (its episodes depend on the simulator's history):
@@ -103,18 +103,9 @@ def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
     ]
 
 
-def per_process(jobs) -> tuple[float, float, int]:
-    from vista_exp.eval.runner import run_jobs
-
-    start = time.perf_counter()
-    rows = list(run_jobs(jobs, workers=2, progress=False))
-    wall = time.perf_counter() - start
-    policy = sum(r.policy_seconds for r in rows) / max(1e-9, sum(r.policy_seconds + r.sim_seconds for r in rows))
-    return wall, policy, len(rows)
-
-
 def vectorised(jobs, num_envs: int, render_every_step: bool = False) -> tuple[float, float, int]:
-    from vista_exp.eval.vector import VectorRunner
+    """(wall seconds, the policy's share of it, episodes); num_envs 1: one simulator in this process."""
+    from vista_exp.eval.runner import VectorRunner
     from vista_exp.models import load_policy
 
     torch.set_num_threads(2)
@@ -136,7 +127,7 @@ def main() -> None:
         type=int,
         nargs="+",
         default=[8, 16],
-        help="Meta-World simulator widths, each timed against the same per-process run (LIBERO: one slot per task)",
+        help="Meta-World simulator widths, each timed against the same one-simulator run (LIBERO: one slot per task)",
     )
     parser.add_argument("--suites", nargs="+", default=["metaworld_mt10", "libero_spatial"], choices=["metaworld_mt10", "libero_spatial"])
     args = parser.parse_args()
@@ -146,7 +137,7 @@ def main() -> None:
         name = "metaworld" if suite == "metaworld_mt10" else "libero"
         for vc in (False, True):
             jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
-            base_wall, base_policy, n = per_process(jobs)
+            base_wall, base_policy, n = vectorised(jobs, 1, render_every_step=True)
             for width in args.num_envs if suite == "metaworld_mt10" else [len(jobs)]:
                 every_wall, _, k = vectorised(jobs, width, render_every_step=True)
                 vec_wall, vec_policy, m = vectorised(jobs, width)
@@ -166,12 +157,12 @@ def main() -> None:
                 f"--steps {args.steps} --num-envs {widths} --suites {' '.join(args.suites)}`)\n",
                 f"{machine()}; tiny model at 64 px, RHC 8-4, {args.steps} steps per episode; Meta-World 2 tasks x {args.episodes} "
                 f"episodes, LIBERO-Spatial 5 tasks x {max(1, args.episodes * 2 // 5)} (one slot per task). "
-                f"Per-process: eval.num_envs=0, 2 worker processes with a policy copy each (1 thread each). Vectorised: "
-                f"{widths} simulator subprocesses on Meta-World (5 on LIBERO), one policy (2 threads) in the main process. Policy share: per-process, "
-                "policy time over policy + simulator time summed over episodes; vectorised, the main process's policy time over wall time. "
+                f"OpenVLA's way: eval.num_envs=1 (one simulator in this process), a batch-1 policy (2 threads), every frame rendered. "
+                f"Vectorised: {widths} simulator subprocesses on Meta-World (5 on LIBERO), one batched policy (2 threads) in the main process. "
+                "Policy share: the policy's time over wall time. "
                 "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
-                "the 'every frame' column renders all of them, as the per-process runner does, to show what batching alone gives.\n",
-                "| suite | VC recorded | episodes | per-process ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
+                "the 'every frame' column renders all of them, as OpenVLA's way does, to show what batching alone gives.\n",
+                "| suite | VC recorded | episodes | OpenVLA's way ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
                 "vectorised ep/min | policy share | speed-up |",
                 "|---|---|---|---|---|---|---|---|---|---|",
                 *rows,

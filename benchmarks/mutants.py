@@ -65,26 +65,15 @@ MUTANTS = (
     ),
     Mutant(
         "the wait steps counted in the step budget",
-        "eval/runner.py",
+        "eval/protocol.py",
         (('options = {"max_steps": job.max_steps + job.wait_steps,', 'options = {"max_steps": job.max_steps,'),),
         ("tests/test_protocol.py::test_the_policy_gets_the_whole_libero_budget_after_the_wait",),
     ),
     Mutant(
-        "the receding-horizon slice one action short (per-process runner)",
-        "eval/runner.py",
+        "the receding-horizon slice one action short",
+        "eval/protocol.py",
         (("self.queue = list(chunk[: self.k])", "self.queue = list(chunk[: self.k - 1])"),),
-        ("tests/test_visual_conditioning.py::test_rhc_records_vc_at_every_query",),
-    ),
-    Mutant(
-        "the receding-horizon slice one action short (vectorised runner)",
-        "eval/vector.py",
-        (
-            (
-                "slots[i].queue = list(chunks[i][: slots[i].job.execute_horizon])",
-                "slots[i].queue = list(chunks[i][: slots[i].job.execute_horizon - 1])",
-            ),
-        ),
-        ("tests/test_vector_eval.py::test_the_vectorised_runner_plays_the_experts_metaworld_episodes_exactly",),
+        ("tests/test_visual_conditioning.py::test_rhc_queries_every_execute_horizon_actions",),
     ),
     Mutant(
         "gamma ignored in Stage 2",

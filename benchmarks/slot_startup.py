@@ -25,8 +25,8 @@ def child(suite: str, method: str, num_envs: int) -> dict:
     import psutil
 
     from vista_exp.envs import LIBERO, METAWORLD, task_names
-    from vista_exp.eval.runner import EvalJob
-    from vista_exp.eval.vector import make_vector_env
+    from vista_exp.eval.protocol import EvalJob
+    from vista_exp.eval.runner import make_vector_env
 
     libero = suite == "libero_spatial"
     env = LIBERO if libero else METAWORLD

@@ -121,9 +121,10 @@ def test_train_then_eval_cli_writes_results(mw_policy, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("workers", [1, 2])
-def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, workers):
-    """The simulator starts only in the workers: a backend they cannot use ends the evaluation at once."""
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, num_envs):
+    """A rendering backend the simulators cannot use ends the evaluation at once: one simulator in this process,
+    or several in subprocesses."""
     import time
 
     start = time.monotonic()
@@ -132,7 +133,7 @@ def test_eval_worker_error_ends_within_seconds(mw_policy, tmp_path, workers):
             str(BIN / "vista-eval"),
             f"policy={mw_policy}",
             "eval.episodes_per_task=2",
-            f"eval.workers={workers}",
+            f"eval.num_envs={num_envs}",
             f"hydra.run.dir={tmp_path / 'eval'}",
         ],
         capture_output=True,

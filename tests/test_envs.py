@@ -10,13 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from vista_exp.envs import LIBERO, METAWORLD, make_env, task_names  # noqa: E402
 from vista_exp.envs.rollout import noop_mask, run_expert_episode  # noqa: E402
 from vista_exp.errors import VistaError  # noqa: E402
-from vista_exp.eval.runner import (  # noqa: E402
-    EvalJob,
-    ExpertChunkPolicy,
-    openvla_gripper,
-    rollout_episodes,
-    summarize,
-)
+from vista_exp.eval.protocol import EvalJob, openvla_gripper  # noqa: E402
+from vista_exp.eval.results import summarize  # noqa: E402
 from vista_exp.eval.stats import wilson_interval  # noqa: E402
 
 MW_TASKS = ["reach-v3", "drawer-close-v3", "button-press-topdown-v3", "window-open-v3"]
@@ -65,25 +60,27 @@ def test_metaworld_expert_solves_a_seeded_episode(task):
 
 @pytest.mark.slow
 def test_evaluation_loop_with_rhc_reaches_success_on_metaworld(tmp_path):
-    with make_env(METAWORLD, "metaworld_mt10", "drawer-close-v3", image_size=32) as env:
-        job = EvalJob(
-            policy="expert",
-            env=METAWORLD,
-            suite="metaworld_mt10",
-            task="drawer-close-v3",
-            seeds=(10**9, 10**9 + 1),
-            init_states=False,
-            render_size=32,
-            execute_horizon=4,
-            max_steps=300,
-            wait_steps=0,
-            wait_action=(0.0, 0.0, 0.0, -1.0),
-            gripper="env",
-            blind=False,
-            video_dir=str(tmp_path),
-            threads=1,
-        )
-        results = rollout_episodes(env, ExpertChunkPolicy(env, horizon=8), job)
+    from vista_exp.eval.expert import ScriptedExpert
+    from vista_exp.eval.runner import VectorRunner
+
+    job = EvalJob(
+        policy="expert",
+        env=METAWORLD,
+        suite="metaworld_mt10",
+        task="drawer-close-v3",
+        seeds=(10**9, 10**9 + 1),
+        init_states=False,
+        render_size=32,
+        execute_horizon=4,
+        max_steps=300,
+        wait_steps=0,
+        wait_action=(0.0, 0.0, 0.0, -1.0),
+        gripper="env",
+        blind=False,
+        video_dir=str(tmp_path),
+    )
+    results = []
+    VectorRunner(ScriptedExpert(), [job], num_envs=1).run(results.append)
     summary = summarize(results)
     assert summary["success_rate"] > 0 and summary["per_task"]["drawer-close-v3"]["episodes"] == 2
     assert (tmp_path / "drawer-close-v3.mp4").stat().st_size > 0

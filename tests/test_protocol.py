@@ -26,14 +26,15 @@ class StillPolicy:
 
 @pytest.mark.slow
 def test_the_policy_gets_the_whole_libero_budget_after_the_wait():
-    from vista_exp.envs import LIBERO, make_env
-    from vista_exp.eval.runner import EvalJob, env_options, rollout_episodes
+    from vista_exp.envs import LIBERO, task_names
+    from vista_exp.eval.protocol import EvalJob
+    from vista_exp.eval.runner import VectorRunner
 
     job = EvalJob(
         policy="",
         env=LIBERO,
         suite="libero_spatial",
-        task="",
+        task=task_names(LIBERO, "libero_spatial")[0],
         seeds=(0,),
         init_states=True,
         render_size=32,
@@ -43,8 +44,9 @@ def test_the_policy_gets_the_whole_libero_budget_after_the_wait():
         wait_action=(0.0,) * 6 + (-1.0,),
         env_seed=0,
     )
-    with make_env(LIBERO, "libero_spatial", 0, image_size=32, **env_options(job)) as env:  # task 0, by LIBERO's id
-        [result] = rollout_episodes(env, StillPolicy(), job)
+    results = []
+    VectorRunner(StillPolicy(), [job], num_envs=1).run(results.append)
+    [result] = results
     assert not result.success and result.steps == 220  # 210 when the wait ate into the budget
 
 
@@ -115,12 +117,12 @@ class RecordingPolicy:
 @pytest.mark.parametrize("crop", [False, True])
 def test_centre_crop_at_evaluation_exactly_when_trained_with_augmentation(crop):
     from vista_exp.data.augment import center_crop, resize
-    from vista_exp.eval.runner import RecedingHorizonPolicy
+    from vista_exp.eval.protocol import RecedingHorizonPolicy
 
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (64, 64, 3), dtype=np.uint8)
     policy = RecordingPolicy(48)
-    RecedingHorizonPolicy(policy, "x", 4, center_crop=crop)({"image": image})
+    RecedingHorizonPolicy(policy, "x", 4, center_crop=crop)(image)
     want = center_crop(resize(image, 48)) if crop else image
     np.testing.assert_array_equal(policy.seen[0], want)
 

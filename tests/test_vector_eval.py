@@ -1,5 +1,6 @@
-"""The vectorised evaluation: the same episodes as the sequential runner (scripted expert and trained smoke
-policies, discrete and OFT, Meta-World and LIBERO), an episodes file that survives a kill, and evaluations
+"""The evaluation runner: the same episodes in one simulator in this process and in subprocess slots with a
+batched policy (scripted expert and trained smoke policies, discrete and OFT, Meta-World and LIBERO; the
+recorded episodes are in test_recorded_episodes.py), an episodes file that survives a kill, and evaluations
 reused as artifacts by vista-run."""
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ COMPARED = ("task", "seed", "blind", "success", "steps", "actions", "vc")
 
 def job(suite: str, task: str, seeds, policy="expert", **kw):
     from vista_exp.envs import LIBERO, METAWORLD
-    from vista_exp.eval.runner import EvalJob
+    from vista_exp.eval.protocol import EvalJob
 
     libero = suite.startswith("libero")
     defaults = dict(
@@ -47,33 +48,25 @@ def job(suite: str, task: str, seeds, policy="expert", **kw):
     return EvalJob(**defaults)
 
 
-def sequential(jobs, policy):
-    """Today's runner, job by job in this process (one environment per job, its episodes in order)."""
-    from vista_exp.envs import make_env
-    from vista_exp.eval.runner import ExpertChunkPolicy, env_options, rollout_episodes
+def played(jobs, policy="expert", num_envs=2):
+    """The runner's episodes: num_envs 1 plays in this process (SyncVectorEnv), more in subprocesses."""
+    from vista_exp.eval.expert import ScriptedExpert
+    from vista_exp.eval.runner import VectorRunner
 
     out = []
-    for j in jobs:
-        with make_env(j.env, j.suite, j.task, image_size=j.render_size, **env_options(j)) as env:
-            out += rollout_episodes(env, ExpertChunkPolicy(env, 8) if policy == "expert" else policy, j)
-    return out
-
-
-def vectorised(jobs, policy, num_envs=2):
-    from vista_exp.eval.vector import EXPERT, VectorRunner
-
-    out = []
-    VectorRunner(EXPERT if policy == "expert" else policy, jobs, num_envs).run(out.append)
+    VectorRunner(ScriptedExpert() if policy == "expert" else policy, jobs, num_envs).run(out.append)
     return out
 
 
 def same_episodes(a, b):
     """Success, steps and the executed actions exactly equal; visual conditioning to float tolerance (a batched
-    teacher-forced pass sums in another order than a batch of one; its random draws are the episode's own)."""
+    teacher-forced pass sums in another order than a batch of one; its random draws are the episode's own).
+    a, b: EpisodeResults, or rows of their COMPARED fields."""
     import numpy as np
 
-    key = lambda r: (r.blind, r.task, r.seed)  # noqa: E731
-    rows = [[{f: getattr(r, f) for f in COMPARED} for r in sorted(x, key=key)] for x in (a, b)]
+    fields = lambda r: r if isinstance(r, dict) else {f: getattr(r, f) for f in COMPARED}  # noqa: E731
+    key = lambda r: (r["blind"], r["task"], r["seed"])  # noqa: E731
+    rows = [sorted((fields(r) for r in x), key=key) for x in (a, b)]
     assert [{k: v for k, v in r.items() if k != "vc"} for r in rows[0]] == [{k: v for k, v in r.items() if k != "vc"} for r in rows[1]]
     for x, y in zip(*rows):
         assert (x["vc"] is None) == (y["vc"] is None)
@@ -85,7 +78,10 @@ def same_episodes(a, b):
 def test_slots_spread_over_the_tasks_and_keep_their_simulator_where_episodes_are_independent():
     """Meta-World: the queue takes the jobs in turn, and a freed slot takes the next episode of its own task
     (blind or not) before another task's, which would need a new simulator. LIBERO: one entry per job, in order."""
-    from vista_exp.eval.vector import EXPERT, Slot, VectorRunner
+    from vista_exp.eval.expert import ScriptedExpert
+    from vista_exp.eval.runner import Slot, VectorRunner
+
+    EXPERT = ScriptedExpert()
 
     reach, drawer = (job("metaworld_mt10", t, [10**9 + i for i in range(3)]) for t in MW)
     blind_reach = dataclasses.replace(reach, blind=True)
@@ -99,7 +95,7 @@ def test_slots_spread_over_the_tasks_and_keep_their_simulator_where_episodes_are
     ]
     assert len(pending) == 9
     head = pending[0]
-    on_reach = Slot(blind_reach, 10**9, True)
+    on_reach = Slot(blind_reach, 10**9, True, None)
     picked, _ = runner.take(on_reach, pending)
     assert picked is reach and pending[0] is head and len(pending) == 8  # not the head: the slot's own task
     assert runner.take(on_reach, pending)[0] is blind_reach  # the blind variant plays in the same simulator
@@ -113,34 +109,17 @@ def test_slots_spread_over_the_tasks_and_keep_their_simulator_where_episodes_are
     runner = VectorRunner(EXPERT, libero, num_envs=2)
     pending = runner.queues()
     assert [(j.task, len(s)) for j, s in pending] == [("task_a", 2), ("task_b", 2)]
-    assert runner.take(Slot(libero[1], 0, True), pending)[0].task == "task_a"
+    assert runner.take(Slot(libero[1], 0, True, None), pending)[0].task == "task_a"
 
 
 @pytest.mark.slow
-def test_the_vectorised_runner_plays_the_experts_metaworld_episodes_exactly():
-    jobs = [job("metaworld_mt10", t, [10**9 + i for i in range(3)]) for t in MW]
-    rows = same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))
-    assert len(rows) == 6 and all(r["success"] for r in rows)
-
-
-@pytest.mark.slow
-def test_the_vectorised_runner_plays_the_experts_libero_episodes_exactly():
+def test_libero_tasks_play_the_same_episodes_in_one_simulator_and_in_subprocess_slots():
+    """LIBERO's episodes depend on what their simulator played before: a slot plays one task's episodes in order,
+    in this process or in a subprocess, two tasks side by side."""
     from vista_exp.envs import LIBERO, task_names
 
-    jobs = [job("libero_spatial", t, [0, 1, 2]) for t in task_names(LIBERO, "libero_spatial")[:2]]
-    assert len(same_episodes(sequential(jobs, "expert"), vectorised(jobs, "expert"))) == 6
-
-
-@pytest.mark.slow
-def test_a_trained_greedy_policy_gives_the_sequential_runners_episodes(mw_policies):
-    from vista_exp.models import load_policy
-
-    policies = mw_policies
-    policy = load_policy(policies["discrete"])
-    jobs = [job("metaworld_mt10", t, [10**9, 10**9 + 1], policy=str(policies["discrete"]), max_steps=40, record_vc=True) for t in MW]
-    jobs.append(dataclasses.replace(jobs[0], blind=True, record_vc=False))
-    rows = same_episodes(sequential(jobs, policy), vectorised(jobs, policy, num_envs=3))
-    assert len(rows) == 6 and all((r["vc"] is not None) == (not r["blind"]) for r in rows)
+    jobs = [job("libero_spatial", t, [0, 1]) for t in task_names(LIBERO, "libero_spatial")[:2]]
+    assert len(same_episodes(played(jobs, num_envs=1), played(jobs, num_envs=2))) == 4
 
 
 @pytest.mark.slow
@@ -163,7 +142,7 @@ def test_an_oft_policy_runs_vectorised_with_one_batched_pass(mw_policies):
     single = np.concatenate([policy.act([i], [t]) for i, t in zip(images, instructions)])
     np.testing.assert_allclose(batched, single, atol=1e-5)
     jobs = [job("metaworld_mt10", t, [10**9, 10**9 + 1], policy=str(policies["oft"]), max_steps=30) for t in MW]
-    rows = vectorised(jobs, policy, num_envs=2)
+    rows = played(jobs, policy, num_envs=2)
     assert sorted((r.task, r.seed) for r in rows) == sorted((t, s) for t in MW for s in (10**9, 10**9 + 1))
     assert all(r.steps == 30 or r.success for r in rows)
 
@@ -268,14 +247,14 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     assert bad.returncode == 2 and "no shard 2 among 2" in bad.stderr
 
 
-def test_failure_videos_on_request_from_both_runners(tmp_path):
+def test_failure_videos_on_request_in_one_simulator_and_in_subprocess_slots(tmp_path):
     """eval.video_failures: every failed episode is written to videos/failures/, beside the first episode's video."""
     seeds = [10**9, 10**9 + 1]
-    for name, runner in (("seq", sequential), ("vec", vectorised)):
-        videos = tmp_path / name
+    for num_envs in (1, 2):
+        videos = tmp_path / str(num_envs)
         # 6 steps: too few for the expert, so every episode fails
         jobs = [job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(videos), video_failures=True)]
-        results = runner(jobs, "expert")
+        results = played(jobs, num_envs=num_envs)
         assert not any(r.success for r in results)
         assert sorted(p.relative_to(videos).as_posix() for p in videos.rglob("*.mp4")) == [
             "failures/reach-v3_failed_1000000000.mp4",
@@ -283,7 +262,7 @@ def test_failure_videos_on_request_from_both_runners(tmp_path):
             "reach-v3.mp4",
         ]
     plain = tmp_path / "plain"
-    vectorised([job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(plain))], "expert")
+    played([job("metaworld_mt10", "reach-v3", seeds, max_steps=6, video_dir=str(plain))])
     assert [p.name for p in plain.rglob("*.mp4")] == ["reach-v3.mp4"]  # off by default: the first episode only
 
 
@@ -311,5 +290,5 @@ def test_a_simulator_killed_mid_evaluation_is_one_message_naming_it(tmp_path):
     threading.Thread(target=kill_a_simulator, daemon=True).start()
     jobs = [job("metaworld_mt10", t, [10**9 + i for i in range(30)], max_steps=500) for t in MW]
     with pytest.raises(VistaError, match=r"simulator process died during evaluation \(slot 1: killed by signal SIGKILL\)") as err:
-        vectorised(jobs, "expert")
+        played(jobs)
     assert "eval.num_envs" in err.value.fix

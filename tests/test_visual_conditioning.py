@@ -70,17 +70,17 @@ def test_the_metric_averages_per_token():
     torch.testing.assert_close(metric.compute(), torch.tensor([2.0, 2.0, 2.0]))
 
 
-def test_rhc_records_vc_at_every_query(tiny):
-    from vista_exp.eval.runner import RecedingHorizonPolicy
+def test_rhc_queries_every_execute_horizon_actions(tiny):
+    from vista_exp.eval.protocol import RecedingHorizonPolicy
 
     vla, dm = tiny
     vla.eval()
-    rhc = RecedingHorizonPolicy(vla, dm.store.attrs(0)["language"], 4, record_vc=True)
-    rhc.reset(seed=3)
+    rhc = RecedingHorizonPolicy(vla, dm.store.attrs(0)["language"], 4)
     image = dm.store.frame(0, 0)
-    for _ in range(8):
-        rhc({"image": image})
-    assert rhc.queries == 2 and len(rhc.vc) == 2 and len(rhc.vc[0]) == vla.n_action_tokens
+    chunk = vla.act([image], [dm.store.attrs(0)["language"]])[0]
+    actions = [rhc(image) for _ in range(8)]
+    assert rhc.control.queries == 2
+    np.testing.assert_array_equal(np.stack(actions[:4]), chunk[:4])  # the chunk's first execute_horizon actions, in order
 
 
 def test_vc_measured_in_the_chunks_decoding_loop_equals_the_teacher_forced_pass(tiny):

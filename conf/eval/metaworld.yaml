@@ -12,12 +12,10 @@ env_seed: null                  # null = every episode seeds its own random rese
 wait_action: [0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
 render_size: null               # rendered image side; null = the training store's (a different value is an error)
-num_envs: 16                    # simulators run side by side in subprocesses (gymnasium AsyncVectorEnv), one batched policy; 16 outrun 8 on 2 cores (benchmarks/eval_throughput.py); 0 = the per-process runner below
+num_envs: 16                    # simulators side by side: > 1 in subprocesses (gymnasium AsyncVectorEnv), 1 (or 0) in this process (SyncVectorEnv); one batched policy; 16 outrun 8 on 2 cores (benchmarks/eval_throughput.py)
 batch_size: null                # most environments served by one policy call; null = num_envs
 shard: null                     # i/n: only shard i of n of the episodes (launcher jobs split one evaluation; vista-report merges them)
 device: auto                    # where the policy runs: auto = cuda when available, else cpu
-workers: 2                      # num_envs=0 only: parallel processes, one environment and one policy copy each
-threads: 1                      # num_envs=0 only: torch threads per worker
 video: true                     # write one rollout video per task
 video_failures: false           # also write every failed episode to videos/failures/ (renders every frame of every episode)
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame

@@ -9,7 +9,9 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.cli import hydra_command
 from vista_exp.envs import env_class, resolve_tasks
 from vista_exp.errors import VistaError
-from vista_exp.eval.runner import EvalJob, markdown_table, run_jobs, summarize
+from vista_exp.eval.expert import ScriptedExpert, is_expert
+from vista_exp.eval.protocol import EvalJob
+from vista_exp.eval.results import markdown_table, summarize
 from vista_exp.fileio import atomic_path, write_json
 from vista_exp.planning import base_path, eval_device, parse_shard, render_size
 
@@ -28,20 +30,29 @@ def check_policy_matches(info: dict, action_dim: int, suite: str, env_action_dim
         )
 
 
-def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
+def policy_meta(cfg: DictConfig, simulator) -> dict:
+    """What evaluation reads of the policy: its policy.json (with the normalizer), a released snapshot's same
+    fields, or the scripted expert's (horizon 8, the simulator's actions, no training data)."""
     from vista_exp.models.policy import policy_info
 
+    if is_expert(str(cfg.policy)):
+        dim = simulator.action_dim
+        return {"action_dim": dim, "horizon": ScriptedExpert.horizon, "normalizer": {"mask": [True] * dim}, "data": {}}
+    return policy_info(Path(str(cfg.policy)), cfg.eval.get("unnorm_key"), cfg.eval.suite)
+
+
+def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
     policy_dir = Path(str(cfg.policy))
     e = cfg.eval
-    meta = policy_info(policy_dir, e.get("unnorm_key"), e.suite)
+    env = str(e.env)
+    simulator = env_class(env)
+    meta = policy_meta(cfg, simulator)
     info = meta.get("data", {})
     suite = e.suite or info.get("suite")
     if not suite:
         raise VistaError(
             "the policy was not trained on simulator data and eval.suite is not set", "set eval.suite=<suite> (e.g. metaworld_mt10)"
         )
-    env = str(e.env)
-    simulator = env_class(env)
     trained_tasks = info.get("tasks") if suite == info.get("suite") else None
     tasks = resolve_tasks(env, suite, e.tasks or trained_tasks)
     render = render_size(info, e.render_size)
@@ -83,7 +94,6 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
             gripper=gripper,
             blind=blind,
             video_dir=video_dir,
-            threads=int(e.threads),
             record_vc=bool(e.get("record_vc", False)),
             fast_render=protocol["fast_render"],
             center_crop=protocol["center_crop"],
@@ -134,15 +144,18 @@ def settings_key(jobs: list[EvalJob], setup: dict) -> str:
     from dataclasses import asdict
 
     # where the base snapshot lies is not which one it is (load_policy checks its fingerprint)
-    plan = [{k: v for k, v in asdict(j).items() if k not in ("threads", "video_dir", "video_failures", "base_path")} for j in jobs]
+    plan = [{k: v for k, v in asdict(j).items() if k not in ("video_dir", "video_failures", "base_path")} for j in jobs]
     return hashlib.sha256(json.dumps([plan, setup["protocol"]], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Path) -> list:
-    """Every planned episode's result: those already in out/episodes.jsonl (same settings) and the rest, run now
-    and appended one line each as they finish. eval.num_envs > 0: vectorised simulators and one batched
-    policy in this process; 0: the per-process runner (eval.workers processes, a policy copy each)."""
+    """Every planned episode's result: those already in out/episodes.jsonl (same settings) and the rest, played
+    now by eval.num_envs simulators and one batched policy in this process (eval/runner.py), and appended one
+    line each as they finish."""
+    from tqdm import tqdm
+
     from vista_exp.eval.episodes import EpisodesFile
+    from vista_exp.eval.runner import VectorRunner
 
     e = cfg.eval
     log = EpisodesFile(out / "episodes.jsonl", settings_key(jobs, setup))
@@ -150,31 +163,33 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
     remaining = sum(len(j.seeds) for j in jobs) - len(done)
     if done:
         print(f"evaluation: resumed after {len(done)} finished episode(s) in {out / 'episodes.jsonl'}, {remaining} to play")
-    if remaining and int(e.num_envs) > 0:
-        from tqdm import tqdm
+    if not remaining:
+        return log.results(jobs)
+    policy = load_eval_policy(jobs[0], str(e.device))
+    bar = tqdm(total=remaining, desc="evaluation", unit="ep")
+    wins = [0, 0]
 
-        from vista_exp.eval.vector import VectorRunner
-        from vista_exp.models import load_policy
+    def progress(result) -> None:
+        wins[0] += result.success
+        wins[1] += 1
+        # refresh=False: the update below redraws once, with the count and the rate that match it
+        bar.set_postfix(success=f"{wins[0]}/{wins[1]} ({100 * wins[0] / wins[1]:.0f}%)", refresh=False)
+        bar.update(1)
 
-        policy = load_policy(jobs[0].policy, device=eval_device(str(e.device)), unnorm_key=jobs[0].unnorm_key, base_path=jobs[0].base_path)
-        bar = tqdm(total=remaining, desc="evaluation", unit="ep")
-        wins = [0, 0]
-
-        def progress(result) -> None:
-            wins[0] += result.success
-            wins[1] += 1
-            # refresh=False: the update below redraws once, with the count and the rate that match it
-            bar.set_postfix(success=f"{wins[0]}/{wins[1]} ({100 * wins[0] / wins[1]:.0f}%)", refresh=False)
-            bar.update(1)
-
-        try:
-            VectorRunner(policy, jobs, int(e.num_envs), e.get("batch_size")).run(log.append, done, progress)
-        finally:
-            bar.close()
-    elif remaining:
-        for result in run_jobs(jobs, int(e.workers), skip=done):
-            log.append(result)
+    try:
+        VectorRunner(policy, jobs, int(e.num_envs), e.get("batch_size")).run(log.append, done, progress)
+    finally:
+        bar.close()
     return log.results(jobs)
+
+
+def load_eval_policy(job: EvalJob, device: str):
+    """The policy a job names: the scripted expert, or a policy folder or released snapshot on eval.device."""
+    if is_expert(job.policy):
+        return ScriptedExpert()
+    from vista_exp.models import load_policy
+
+    return load_policy(job.policy, device=eval_device(device), unnorm_key=job.unnorm_key, base_path=job.base_path)
 
 
 def jobs_unsharded(cfg: DictConfig) -> list[EvalJob]:

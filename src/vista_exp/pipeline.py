@@ -159,8 +159,8 @@ def ensure_tracks(cfg: DictConfig) -> None:
         annotate(cfg)
 
 
-# evaluation settings that change how fast episodes run, not what they are (the runners give the same episodes)
-NOT_RESULTS = ("workers", "threads", "num_envs", "batch_size", "video_failures")
+# evaluation settings that change how fast episodes run, not what they are (any slot count gives the same episodes)
+NOT_RESULTS = ("num_envs", "batch_size", "video_failures")
 
 
 def ensure_evaluation(cfg: DictConfig, policy: str, policy_hash: str) -> dict:

@@ -165,8 +165,6 @@ EVAL = {
     "wait_steps": integer(0),
     "num_envs": integer(0),
     "batch_size": integer(1, optional=True),
-    "workers": COUNT,
-    "threads": COUNT,
     "render_size": integer(8, optional=True),
     "env_seed": integer(0, optional=True),
     "gripper": choice("env", "openvla", optional=True),

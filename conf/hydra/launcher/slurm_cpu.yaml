@@ -6,6 +6,6 @@ defaults:                       # the SLURM settings above, then the ones below
   - _self_
 gpus_per_node: 0                # no GPU
 tasks_per_node: 1               # one process per job
-cpus_per_task: 4                # cores per evaluation job (eval.workers simulator processes)
+cpus_per_task: 4                # cores per job (eval.num_envs simulator processes share them)
 mem_gb: 16                      # host memory in GB
 timeout_min: 240                # wall-clock limit per job in minutes

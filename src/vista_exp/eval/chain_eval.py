@@ -21,8 +21,9 @@ from omegaconf import DictConfig, OmegaConf
 from vista_exp.envs.chains import Chain
 from vista_exp.eval.chains import ChainResult, chain_scores, evaluation_chains, play_chain, read_chains, write_chains
 from vista_exp.eval.episodes import ResultLog
+from vista_exp.eval.expert import ScriptedExpert, is_expert
+from vista_exp.eval.protocol import RecedingHorizonPolicy
 from vista_exp.fileio import atomic_path, write_json
-from vista_exp.snapshots import EXPERT
 
 
 def chain_env_class(e: DictConfig):
@@ -56,22 +57,14 @@ class ChainsFile(ResultLog):
 
 def controller_for(policy, env, execute_horizon: int):
     """controller(task, instruction) -> act(image) -> action, fresh for every subtask."""
-    if policy == EXPERT:
+    if is_expert(policy):
 
         def expert(task: str, instruction: str):
             planner = env.expert(task, getattr(env, "earlier", ()))
             return lambda image: planner({})
 
         return expert
-    from vista_exp.eval.runner import RecedingHorizonPolicy
-
-    def rhc(task: str, instruction: str):
-        control = RecedingHorizonPolicy(policy, instruction, execute_horizon)
-        act = lambda image: control({"image": image})  # noqa: E731
-        act.looks_next = lambda: not control.queue  # the next step's frame is looked at only before a query
-        return act
-
-    return rhc
+    return lambda task, instruction: RecedingHorizonPolicy(policy, instruction, execute_horizon)
 
 
 def run_chain_eval(cfg: DictConfig) -> dict:
@@ -80,9 +73,9 @@ def run_chain_eval(cfg: DictConfig) -> dict:
     e = cfg.eval
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    expert = str(cfg.policy) == EXPERT
+    expert = is_expert(str(cfg.policy))
     if expert:
-        policy, render = EXPERT, int(e.render_size or 128)
+        policy, render = ScriptedExpert(), int(e.render_size or 128)
     else:
         from vista_exp.models import load_policy
         from vista_exp.models.policy import policy_info
@@ -117,7 +110,7 @@ def run_chain_eval(cfg: DictConfig) -> dict:
         bar.close()
     finally:
         env.close()
-    horizon = 8 if expert else int(policy.horizon)
+    horizon = int(policy.horizon)
     return write_results(cfg, [done[n] for n in range(len(chains))], int(e.chain_length), out, horizon)
 
 

@@ -16,7 +16,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from vista_exp.errors import VistaError
-from vista_exp.eval.runner import EpisodeResult, EvalJob
+from vista_exp.eval.protocol import EvalJob
+from vista_exp.eval.results import EpisodeResult
 from vista_exp.fileio import append_jsonl, read_jsonl, write_jsonl
 
 

@@ -1,4 +1,5 @@
-"""One evaluation slot as a gymnasium Env, so gymnasium's AsyncVectorEnv runs the simulators in subprocesses.
+"""One evaluation slot as a gymnasium Env, so that gymnasium's vector envs run the simulators: AsyncVectorEnv in
+subprocesses, SyncVectorEnv (one slot) in the runner's own process.
 
 A slot plays the episodes it is given one after another: `begin(assignments)` (through AsyncVectorEnv.call,
 which every slot receives) starts slot i's next episode, assignments[i] = (task, seed, fresh) or None to
@@ -37,13 +38,13 @@ class EvalSlotEnv(gym.Env):
         env_seed: int | None,
         wait_steps: int,
         wait_action: tuple[float, ...],
+        in_subprocess: bool = True,
     ):
-        import multiprocessing
-
+        """in_subprocess: this slot runs in an AsyncVectorEnv subprocess (False: in the runner's own process)."""
         from vista_exp.envs import env_class
         from vista_exp.workers import exit_when_orphaned
 
-        if multiprocessing.parent_process() is not None:
+        if in_subprocess:
             # in an AsyncVectorEnv subprocess: a dead parent reads as EOF only while the slot waits on its pipe,
             # so a simulator stuck inside a step or reset would outlive the evaluation and hold a core
             exit_when_orphaned(os.getppid())
@@ -80,7 +81,7 @@ class EvalSlotEnv(gym.Env):
             return None
         task, seed, fresh = episode
         start = time.perf_counter()
-        if fresh or task != self.task:  # every job starts in a new simulator, as in the sequential runner
+        if fresh or task != self.task:  # every job starts in a new simulator
             from vista_exp.envs import make_env
 
             if self.env is not None:
@@ -98,16 +99,17 @@ class EvalSlotEnv(gym.Env):
         self.obs, self.active, self.expert = {"image": obs["image"]}, True, None
         return self.obs, self.env.instruction, time.perf_counter() - start
 
-    def expert_chunk(self, wanted: list[bool], horizon: int) -> np.ndarray | None:
-        """The scripted expert's action repeated over a chunk [horizon, D] (it reads the simulator state, which
-        lives in this process); None when this slot was not asked."""
+    def expert_chunk(self, wanted: list[bool]) -> np.ndarray | None:
+        """The scripted expert's chunk [H, D] (eval/expert.py; the expert reads the simulator state, which lives
+        in this process); None when this slot was not asked."""
+        from vista_exp.eval.expert import ScriptedExpert
+
         if not wanted[self.slot]:
             return None
         if self.expert is None:
             self.expert = self.env.expert()
             self.expert.reset()
-        action = np.asarray(self.expert({}), np.float32)
-        return np.repeat(action[None], horizon, axis=0)
+        return ScriptedExpert().chunk(self.expert)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

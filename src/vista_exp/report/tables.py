@@ -45,7 +45,7 @@ class Result:
 def merge_shards(found: list[tuple[Path, dict]]) -> list[tuple[Path, dict]]:
     """results.json files of the shards of one evaluation (eval.shard=i/n, the same evaluation_key) as one
     result over all their episodes; the per-task and overall rates are recomputed from the episodes."""
-    from vista_exp.eval.runner import EpisodeResult, summarize
+    from vista_exp.eval.results import EpisodeResult, summarize
 
     whole, groups = [], {}
     for path, r in found:
