@@ -21,7 +21,9 @@ class ScriptedExpert:
 
     def chunk(self, planner) -> np.ndarray:
         """planner: a simulator's scripted expert (obs -> action [D]). Its current action repeated over a chunk
-        [H, D]: receding horizon control with a short execute_horizon still lets a P-controller succeed."""
+        [H, D]: receding horizon control with a short execute_horizon still lets Meta-World's P-controllers
+        succeed; LIBERO's waypoint planner needs a fresh action at every step (eval.execute_horizon=1: 2 of 2
+        LIBERO-Spatial task-0 episodes succeed, 0 of 1 at 4)."""
         action = np.asarray(planner({}), np.float32)
         return np.repeat(action[None], self.horizon, axis=0)
 
