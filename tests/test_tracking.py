@@ -113,7 +113,7 @@ def test_lk_tracks_feed_the_filters():
 
 
 def test_overlay_draws_each_track_in_its_own_colour_and_leaves_the_input():
-    from vista_exp.tracking.overlay import draw_tracks, track_colours
+    from vista_exp.data.overlay import draw_tracks, track_colours
 
     img = np.zeros((64, 64, 3), np.uint8)
     tracks = np.array([[[10, 10], [20, 10], [30, 10]], [[10, 50], [10, 40], [12, 30]]], np.float32)
@@ -159,7 +159,7 @@ def test_frame_tracks_sample_active_ones_from_t_seeded():
 
 
 def test_drawing_changes_pixels_only_near_the_tracks():
-    from vista_exp.tracking.overlay import draw_tracks
+    from vista_exp.data.overlay import draw_tracks
 
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (96, 96, 3), dtype=np.uint8)

@@ -177,7 +177,7 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
 @pytest.mark.slow
 def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
     policies = mw_policies
-    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole"), capture_output=True, text=True, timeout=600)
+    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole", "eval.num_envs=2"), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
     # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
     one = "eval.num_envs=1"
@@ -233,8 +233,11 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     from vista_exp.report.tables import collect
 
     policies = mw_policies
+    # one simulator in the evaluating process each: the shards' episodes are what is under test, not the slots
     for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
-        proc = clis.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
+        proc = clis.run(
+            vista_eval(policies["discrete"], tmp_path / name, "eval.num_envs=1", *extra), capture_output=True, text=True, timeout=600
+        )
         assert proc.returncode == 0, proc.stderr[-2000:]
     parts = [json.loads((tmp_path / "shards" / i / "results.json").read_text()) for i in "01"]
     assert sorted(len(p["episodes"]) for p in parts) == [3, 3]  # 6 episodes, dealt alternately

@@ -21,10 +21,10 @@ from torch.utils.data import Dataset
 
 from vista_exp.actions import ActionTokenizer, Normalizer
 from vista_exp.data.augment import openvla_augment, resize
+from vista_exp.data.overlay import draw_tracks
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.store import EpisodeStore
 from vista_exp.errors import VistaError
-from vista_exp.tracking.overlay import draw_tracks
 
 IGNORE = -100
 

@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from vista_exp.cli import hydra_command
+from vista_exp.data.overlay import draw_tracks
 from vista_exp.data.store import EpisodeStore
 from vista_exp.envs.oracle import KEYS as ORACLE_KEYS
 from vista_exp.errors import VistaError
@@ -27,7 +28,6 @@ from vista_exp.fileio import atomic_path, read_json, write_json
 from vista_exp.outputs import Snapshot, claim_folder, not_ours
 from vista_exp.tracking.backends import make_tracker
 from vista_exp.tracking.filters import active_track_mask
-from vista_exp.tracking.overlay import draw_tracks
 from vista_exp.tracking.sampling import frame_tracks
 from vista_exp.tracking.segments import grid_points, segment_for_frame, segments
 from vista_exp.tracking.sim_oracle import require_oracle
