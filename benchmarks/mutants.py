@@ -140,7 +140,7 @@ MUTANTS = (
     ),
     Mutant(
         "the OFT mask made causal",
-        "models/vla.py",
+        "models/heads.py",
         (("allowed = torch.ones(length, length, dtype=torch.bool, device=q.device)", "allowed = q[None, :] <= q[:, None]"),),
         ("tests/test_oft.py::test_openvla_oft_mask_is_bidirectional_over_every_unpadded_position",),
     ),

@@ -21,7 +21,7 @@ def main() -> None:
     p.add_argument("--loader-batches", type=int, default=60)
     args = p.parse_args()
     torch.set_num_threads(2)
-    from vista_exp.models.vla import position_ids
+    from vista_exp.models.positions import position_ids
     from vista_exp.train import setup
 
     store = bench_store()

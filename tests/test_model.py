@@ -12,7 +12,7 @@ from vista_exp.stages.sft import prompt_part
 
 def full_forward(vla, batch):
     """Reference: transformers' own forward over the whole sequence (full-vocabulary logits everywhere)."""
-    from vista_exp.models.vla import position_ids
+    from vista_exp.models.positions import position_ids
 
     return vla.llava(
         input_ids=batch["input_ids"],

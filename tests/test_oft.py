@@ -4,7 +4,17 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-OFT = OmegaConf.create({"name": "oft", "n_bins": 256, "placeholder": "zero", "mlp": "residual", "hidden": None, "attention": "openvla_oft"})
+OFT = OmegaConf.create(
+    {
+        "_target_": "vista_exp.models.heads.OFTHead",
+        "name": "oft",
+        "n_bins": 256,
+        "placeholder": "zero",
+        "mlp": "residual",
+        "hidden": None,
+        "attention": "openvla_oft",
+    }
+)
 CAUSAL_PREFIX = OmegaConf.merge(OFT, {"attention": "causal_prefix"})
 
 
@@ -23,7 +33,7 @@ def test_causal_prefix_the_action_block_is_bidirectional_and_the_prefix_causal(o
     m = vla.n_action_tokens
     ids, mask = batch["input_ids"][:, :-1], batch["attention_mask"][:, :-1]
     with torch.no_grad():
-        base = vla.oft_hidden(ids, mask, batch["pixel_values"])
+        base = vla.head.hidden_states(vla, ids, mask, batch["pixel_values"])
 
         def bump_last(module, args, kwargs):
             kwargs["inputs_embeds"] = kwargs["inputs_embeds"].clone()
@@ -31,7 +41,7 @@ def test_causal_prefix_the_action_block_is_bidirectional_and_the_prefix_causal(o
             return args, kwargs
 
         handle = lm.register_forward_pre_hook(bump_last, with_kwargs=True)
-        changed = vla.oft_hidden(ids, mask, batch["pixel_values"])
+        changed = vla.head.hidden_states(vla, ids, mask, batch["pixel_values"])
         handle.remove()
         causal = vla.hidden_states({"input_ids": ids[:, :-m], "attention_mask": mask[:, :-m], "pixel_values": batch["pixel_values"]})
     first = -m
@@ -45,7 +55,7 @@ def test_openvla_oft_mask_is_bidirectional_over_every_unpadded_position(oft):
     vla, _ = oft
     m = vla.n_action_tokens
     pad = torch.tensor([[0, 0] + [1] * (3 + m + 1), [1] * (5 + m + 1)])  # two left pads; prefix, M placeholders, stop
-    allowed = vla.oft_mask(pad, torch.float32)[:, 0] == 0
+    allowed = vla.head.mask(vla, pad, torch.float32)[:, 0] == 0
     n = pad.shape[1]
     assert allowed[1].all()  # every position, the prefix included, sees every other
     assert allowed[0, :, 2:].all() and not allowed[0, 2:, :2].any()  # nobody attends to the padding
@@ -60,7 +70,7 @@ def test_openvla_oft_reads_the_position_before_each_placeholder(oft, batch):
     ids, mask = batch["input_ids"], batch["attention_mask"]  # [prefix, M action tokens, stop]
     lm = vla.llava.model.language_model
     with torch.no_grad():
-        hidden = vla.oft_hidden(ids, mask, batch["pixel_values"])
+        hidden = vla.head.hidden_states(vla, ids, mask, batch["pixel_values"])
 
         def bump_last(module, args, kwargs):
             kwargs["inputs_embeds"] = kwargs["inputs_embeds"].clone()
@@ -68,9 +78,9 @@ def test_openvla_oft_reads_the_position_before_each_placeholder(oft, batch):
             return args, kwargs
 
         handle = lm.register_forward_pre_hook(bump_last, with_kwargs=True)
-        changed = vla.oft_hidden(ids, mask, batch["pixel_values"])
+        changed = vla.head.hidden_states(vla, ids, mask, batch["pixel_values"])
         handle.remove()
-        latents = vla.oft_latents(batch)
+        latents = vla.head.latents(vla, batch)
     torch.testing.assert_close(latents, hidden[:, -(m + 2) : -2])  # last prompt token .. the (M-1)th placeholder
     assert (changed[:, 0] - hidden[:, 0]).abs().max() > 1e-4  # even the first prefix position sees the placeholders
 
@@ -117,7 +127,7 @@ def test_save_load_round_trip_gives_identical_actions(oft, batch, cfg, tmp_path)
     before = vla.predict(prompt)
     save_policy(vla, tmp_path / "policy", cfg.model, OFT)
     loaded = load_policy(tmp_path / "policy")
-    assert loaded.head_name == "oft"
+    assert loaded.head.name == "oft"
     assert torch.equal(loaded.predict(prompt), before)
 
 

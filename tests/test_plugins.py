@@ -71,6 +71,8 @@ def test_a_stage_and_a_simulator_from_outside_src_run_through_vista_demos_and_vi
         ("stage1.module._target_=no.such.Module", "module._target_=no.such.Module cannot be imported"),
         ("stage1.module._target_=os.path.join", "module._target_=os.path.join is not a StageModule subclass"),
         ("eval.env=os.path", "eval.env: env=os.path is not a simulator adapter"),
+        ("head._target_=os.path.join", "head._target_=os.path.join is not an ActionHead subclass"),
+        ("head._target_=no.such.Head", "head._target_=no.such.Head cannot be imported"),
         ("model.builder=no.such.build", None),  # met when the model is built (below)
     ],
 )

@@ -345,7 +345,7 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     moved = tmp_path / "moved" / "store"
     moved.parent.mkdir()
     (tmp_path / "ddp").rename(moved)
-    assert load_policy(next(moved.glob("stage1-*")) / "policy").head_name == "discrete"
+    assert load_policy(next(moved.glob("stage1-*")) / "policy").head.name == "discrete"
     ddp_folder = moved / ddp_folder.name
     seconds = {
         name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in (("ddp", ddp_folder), ("one", one_folder))

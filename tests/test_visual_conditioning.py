@@ -112,7 +112,18 @@ def test_vc_refuses_an_oft_policy(tiny):
     from vista_exp.errors import VistaError
 
     vla, dm = tiny
-    vla.set_head(OmegaConf.create({"name": "oft", "placeholder": "zero", "mlp": "residual", "hidden": None, "attention": "openvla_oft"}))
+    vla.set_head(
+        OmegaConf.create(
+            {
+                "_target_": "vista_exp.models.heads.OFTHead",
+                "name": "oft",
+                "placeholder": "zero",
+                "mlp": "residual",
+                "hidden": None,
+                "attention": "openvla_oft",
+            }
+        )
+    )
     with pytest.raises(VistaError, match="OFT policy"):
         visual_conditioning(vla, prompt_batch(vla, dm))
 

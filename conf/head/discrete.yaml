@@ -1,5 +1,6 @@
 # OpenVLA's discrete head: actions as the last n_bins tokens of the vocabulary, decoded autoregressively.
-name: discrete                  # head type
+_target_: vista_exp.models.heads.DiscreteHead  # the ActionHead class (models/heads.py)
+name: discrete                  # the head's name in reports and in stages' `heads`
 n_bins: 256                     # action bins over [-1, 1] (OpenVLA: 256)
 decode_support: full            # full = argmax over the whole vocabulary (OpenVLA); action_bins = only the bin ids
 temperature: 0.0                # 0 = greedy decoding; > 0 samples with this temperature

@@ -1,5 +1,6 @@
 # OpenVLA-OFT's continuous head: parallel decoding of the H*D action latents, an MLP, L1 on normalized actions.
-name: oft                       # head type
+_target_: vista_exp.models.heads.OFTHead  # the ActionHead class (models/heads.py)
+name: oft                       # the head's name in reports and in stages' `heads`
 n_bins: 256                     # action bins kept in the vocabulary (the discrete teacher of Stage 2 uses them)
 placeholder: zero               # action-position input embeddings: zero (OpenVLA-OFT's default) or learned (one shared vector)
 mlp: residual                   # residual = OpenVLA-OFT's L1 head (LN, Linear, ReLU, 2 residual blocks, LN, Linear); mlp4 = the paper's "4-layer MLP"

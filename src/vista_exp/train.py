@@ -166,7 +166,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
             )
         vla = load_policy(parent, base_path=cfg.model.get("path"))
         vla.new_adapter(stage.lora)
-        if head.name != vla.head_name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
+        if head.name != vla.head.name:  # VISTA-OFT: a continuous student on the discrete Stage 1 weights
             vla.set_head(head)
         vla.train()
     else:
@@ -190,10 +190,11 @@ def setup(cfg: DictConfig):
 
 def vc_callbacks(cfg: DictConfig, stage: DictConfig, vla, dm) -> list:
     """The visual-conditioning callback on a fixed set of frames in the stage's own view (Figure 4A: Stages 0
-    and 2 on plain images, Stage 1 on track images); none for the OFT head, which has no token distribution."""
+    and 2 on plain images, Stage 1 on track images); none for a head without action tokens (OFT), which has no
+    token distribution."""
     from vista_exp.stages.visual_conditioning import VisualConditioningCallback, fixed_frames
 
-    if not cfg.vc.enabled or vla.head_name != "discrete":
+    if not cfg.vc.enabled or not vla.head.tokens:
         return []
     dm.setup()
     dataset = dm.val_set if dm.val_set is not None else dm.train_set

@@ -250,6 +250,7 @@ def validate(cfg: DictConfig, command: str) -> None:
         if command == "run":
             problems.section(cfg, "pipeline", PIPELINE)
             _check_not_vista_train_keys(problems)
+        _check_head(cfg, problems)
         trainer = cfg.get("trainer")
         if isinstance(trainer, DictConfig) and trainer.get("strategy") == "fsdp" and trainer.get("accelerator") not in ("gpu", "cuda"):
             problems.add(
@@ -323,6 +324,20 @@ def _check_stage_classes(key: str, stage: DictConfig, problems: Problems) -> Non
         stage_module_class(stage)
     except VistaError as err:
         problems.add(f"{key}: {err.problem} ({err.fix})")
+
+
+def _check_head(cfg: DictConfig, problems: Problems) -> None:
+    """head._target_ names an ActionHead, and its keys build it (models/heads.py)."""
+    from vista_exp.models.heads import build_head
+
+    if not isinstance(cfg.get("head"), DictConfig):
+        return
+    try:
+        build_head(cfg.head)
+    except VistaError as err:
+        problems.add(f"{err.problem} ({err.fix})")
+    except ValueError as err:
+        problems.add(f"head: {err}")
 
 
 def _check_batches(cfg: DictConfig, stages: list[str], problems: Problems) -> None:

@@ -21,9 +21,10 @@ from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json
 from vista_exp.models.backbones import build_backbone
+from vista_exp.models.heads import build_head
 from vista_exp.models.lora import apply_lora, merge_adapter
 from vista_exp.models.text_tokenizer import WordTokenizer
-from vista_exp.models.vla import VLA, unused_for_head
+from vista_exp.models.vla import VLA
 from vista_exp.snapshots import snapshot_fingerprint
 
 FORMAT = "vista-policy"
@@ -51,7 +52,7 @@ def build_vla(
     model_cfg: DictConfig, head_cfg: DictConfig, tokenizer: WordTokenizer, normalizer: Normalizer, horizon: int, prompt: PromptTemplate
 ) -> VLA:
     backbone, spec = build_backbone(model_cfg, tokenizer)
-    backbone = apply_lora(backbone, model_cfg.get("lora"), unused_for_head(str(head_cfg.name)))
+    backbone = apply_lora(backbone, model_cfg.get("lora"), build_head(head_cfg).unused)
     vla = VLA(
         backbone,
         spec,
@@ -177,7 +178,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "attn_implementation": "sdpa",
             "lora": None,
         },
-        "head": {"name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
+        "head": {"_target_": "vista_exp.models.heads.DiscreteHead", "name": "discrete", "n_bins": int(config.get("n_action_bins", 256))},
         "prompt": {"template": OPENVLA_PROMPT.template, "wrapper": OPENVLA_PROMPT.wrapper, "cleaning": OPENVLA_PROMPT.cleaning},
         "normalizer": normalizer.to_dict(),
         "data": {
@@ -296,7 +297,7 @@ def load_policy(
             )
         vla = load_policy(parent, merged=False, base_path=base_path, _chain=(*_chain, path.resolve()))  # new_adapter merges it
         vla.new_adapter(OmegaConf.create(meta["adapter"]))
-        if meta["head"]["name"] != vla.head_name:  # e.g. an OFT student distilled from a discrete teacher
+        if meta["head"]["name"] != vla.head.name:  # e.g. an OFT student distilled from a discrete teacher
             vla.set_head(OmegaConf.create(meta["head"]))
     else:
         model_cfg, head_cfg = OmegaConf.create(meta["model"]), OmegaConf.create(meta["head"])
@@ -313,10 +314,10 @@ def load_policy(
         )
     state = read_weights(path / "model.safetensors")
     expected = set(trained_state(vla))
-    if vla.head_name != "discrete":
-        # an OFT student's lm_head never runs: its adapter there is saved untrained with the stage (it was
+    if vla.head.unused:
+        # what an OFT student never runs (lm_head): its adapter there is saved untrained with the stage (it was
         # trainable when the student's adapter was added) and is not rebuilt at load
-        state = {k: v for k, v in state.items() if k in expected or ".lm_head." not in k}
+        state = {k: v for k, v in state.items() if k in expected or not any(f".{prefix}" in k for prefix in vla.head.unused)}
     if set(state) != expected:
         raise VistaError(
             f"the weights in '{path}' do not match its model config "

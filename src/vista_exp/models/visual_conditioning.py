@@ -45,7 +45,7 @@ def diffusion_noise(
 
 
 def check_measurable(vla) -> None:
-    if getattr(vla, "head_name", "discrete") != "discrete":
+    if not vla.head.tokens:
         raise VistaError(
             "visual conditioning compares action-token distributions, and an OFT policy has none",
             "measure the discrete policies (Stages 0-2 of VISTA, OpenVLA-8step)",

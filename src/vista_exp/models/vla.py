@@ -8,14 +8,8 @@ Logits are computed only at the M + 1 positions that predict the action tokens a
 token, never over the whole sequence: the full-vocabulary projection of every image and prompt
 position is the dominant cost of a naive implementation and is never needed.
 
-With `head=oft` the M action positions hold placeholders (zero input embeddings by default, or one
-learned embedding) and one forward pass gives the M latents that the MLP head regresses. Two attention
-layouts (`head.attention`), each a float additive 4D mask:
-  - openvla_oft (OpenVLA-OFT's own code): [prefix, M placeholders, stop token], every position attends to
-    every other in both directions, and the latents are read at the position before each placeholder (the
-    last prompt token and the first M-1 placeholders), where a causal LM would predict the action token;
-  - causal_prefix: [prefix, M placeholders], the prefix stays causal, the action block sees the prefix and
-    itself in both directions, and the latents are read at the placeholders.
+The head (models/heads.py, `head._target_`) decides where the action latents are read, the SFT loss and the
+prediction: DiscreteHead decodes action tokens, OFTHead regresses placeholders' latents in one pass.
 """
 
 from __future__ import annotations
@@ -32,12 +26,9 @@ from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import IGNORE, SampleBuilder, collate
 from vista_exp.models.backbones import BackboneSpec
 from vista_exp.models.draws import per_row
-from vista_exp.models.heads import OFTActionHead
+from vista_exp.models.heads import ActionHead, DiscreteHead, build_head
+from vista_exp.models.positions import position_ids
 from vista_exp.models.visual_conditioning import chunks_and_vc
-
-HEADS = ("discrete", "oft")
-PLACEHOLDERS = ("zero", "learned")
-OFT_ATTENTION = ("openvla_oft", "causal_prefix")
 
 
 @dataclass
@@ -47,16 +38,6 @@ class ActionOutput:
     logits: torch.Tensor
     hidden: torch.Tensor
     targets: torch.Tensor
-
-
-def position_ids(attention_mask: torch.Tensor) -> torch.Tensor:
-    """Positions that restart at 0 after left padding: [B, L]."""
-    return (attention_mask.long().cumsum(-1) - 1).clamp(min=0)
-
-
-def unused_for_head(head: str) -> tuple[str, ...]:
-    """Module-name prefixes of the backbone that never run with `head` (the OFT head never runs lm_head)."""
-    return () if head == "discrete" else ("lm_head.",)
 
 
 class VLA(nn.Module):
@@ -80,31 +61,15 @@ class VLA(nn.Module):
         self.horizon, self.prompt = int(horizon), prompt
         self.action_tokenizer = ActionTokenizer(tokenizer.vocab_size, n_bins)
         self.decode_support, self.temperature = decode_support, float(temperature)
-        self.head_name = "discrete"
-        self.action_head: nn.Module | None = None
+        self.head: ActionHead = DiscreteHead()
+        self.action_head: nn.Module | None = None  # the head's parameters (OFTHead.install), kept here for stable names
         self.placeholder: nn.Parameter | None = None
-        self.oft_attention = "openvla_oft"
 
     def set_head(self, cfg) -> None:
-        """Switch to the head a config names; `oft` adds a fresh MLP head (and a learned placeholder if chosen)."""
-        name = str(cfg.name)
-        if name not in HEADS:
-            raise ValueError(f"head must be one of {HEADS}, not {name!r}")
-        self.head_name = name
-        if name == "discrete":
-            self.action_head, self.placeholder = None, None
-            return
-        if str(cfg.placeholder) not in PLACEHOLDERS:
-            raise ValueError(f"head.placeholder must be one of {PLACEHOLDERS}, not {cfg.placeholder!r}")
-        attention = str(cfg.attention)
-        if attention not in OFT_ATTENTION:
-            raise ValueError(f"head.attention must be one of {OFT_ATTENTION}, not {attention!r}")
-        self.oft_attention = attention
+        """Switch to the head a config names (head._target_); a head with parameters gets fresh ones."""
+        self.head = build_head(cfg)
         self.freeze_unused()
-        d = self.llava.config.text_config.hidden_size
-        device = next(self.backbone.parameters()).device
-        self.action_head = OFTActionHead(d, self.action_dim, cfg.get("hidden"), str(cfg.mlp)).to(device)
-        self.placeholder = nn.Parameter(torch.zeros(d, device=device)) if cfg.placeholder == "learned" else None
+        self.head.install(self)
 
     def __setstate__(self, state) -> None:
         """Unpickled in another process (ddp_spawn's workers): transformers registers what each model class can
@@ -123,14 +88,15 @@ class VLA(nn.Module):
         """The next stage's start: the current weights (adapter merged) frozen, a fresh LoRA adapter on top."""
         from vista_exp.models.lora import next_stage_adapter
 
-        self.backbone = next_stage_adapter(self.backbone, lora_cfg, unused_for_head(self.head_name))
+        self.backbone = next_stage_adapter(self.backbone, lora_cfg, self.head.unused)
         self.freeze_unused()
 
     def freeze_unused(self) -> None:
-        """The OFT head reads hidden states, so the LM's vocabulary projection never runs: it must not train (a
-        trainable parameter without a gradient stops DDP)."""
-        if self.head_name != "discrete":
-            self.llava.lm_head.requires_grad_(False)
+        """What the head never runs (OFT: the LM's vocabulary projection) must not train: a trainable parameter
+        without a gradient stops DDP."""
+        for name, module in self.llava.named_children():
+            if f"{name}." in self.head.unused:
+                module.requires_grad_(False)
 
     # ----- structure
     @property
@@ -219,68 +185,8 @@ class VLA(nn.Module):
         return self.target_hidden(batch)[0][:, : self.n_action_tokens]
 
     def encode(self, batch: dict) -> torch.Tensor:
-        """Latents [B, M, d] at the M = H*D action positions: those predicting the action tokens (discrete),
-        or the placeholders (OFT)."""
-        return self.discrete_latents(batch) if self.head_name == "discrete" else self.oft_latents(batch)
-
-    # ----- the OFT head
-    @property
-    def oft_trailing(self) -> int:
-        """Tokens after the M placeholders: OpenVLA-OFT keeps the stop token there (it is in every training
-        sequence, and with bidirectional attention every position sees it)."""
-        return 1 if self.oft_attention == "openvla_oft" else 0
-
-    def oft_mask(self, attention_mask: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-        """[B, L] padding mask of [prefix, M placeholders, trailing] -> float additive [B, 1, L, L]: all
-        non-padded positions in both directions (openvla_oft), or a causal prefix with a bidirectional action
-        block that sees the whole prefix (causal_prefix)."""
-        b, length = attention_mask.shape
-        q = torch.arange(length, device=attention_mask.device)
-        if self.oft_attention == "openvla_oft":
-            allowed = torch.ones(length, length, dtype=torch.bool, device=q.device)
-        else:
-            action = q >= length - self.n_action_tokens
-            allowed = (q[None, :] <= q[:, None]) | (action[:, None] & action[None, :])
-        allowed = allowed[None] & attention_mask.bool()[:, None, :]
-        allowed |= torch.eye(length, dtype=torch.bool, device=q.device)[None]  # padded rows see themselves
-        mask = torch.zeros(b, 1, length, length, dtype=dtype, device=q.device)
-        return mask.masked_fill_(~allowed[:, None], torch.finfo(dtype).min)
-
-    def oft_hidden(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, pixel_values: torch.Tensor) -> torch.Tensor:
-        """One pass over input_ids [B, L] = [prefix, M placeholders, `oft_trailing` tokens] -> hidden [B, L, d]
-        (the placeholders' ids are not read: their input embeddings are zero or the learned vector)."""
-        core = self.llava.model
-        embeds = core.get_input_embeddings()(input_ids)
-        image = self.image_features(pixel_values)
-        feats = torch.cat(list(image.pooler_output), 0).to(embeds.dtype)
-        embeds = embeds.masked_scatter((input_ids == self.llava.config.image_token_id)[..., None], feats)
-        m, end = self.n_action_tokens, embeds.shape[1] - self.oft_trailing
-        fill = (
-            torch.zeros_like(embeds[:, end - m : end]) if self.placeholder is None else self.placeholder.expand_as(embeds[:, end - m : end])
-        )
-        embeds = torch.cat([embeds[:, : end - m], fill, embeds[:, end:]], 1)
-        out = core.language_model(
-            inputs_embeds=embeds, attention_mask=self.oft_mask(attention_mask, embeds.dtype), position_ids=position_ids(attention_mask)
-        )
-        return out.last_hidden_state
-
-    def oft_read(self, hidden: torch.Tensor) -> torch.Tensor:
-        """hidden [B, L, d] of oft_hidden -> the M latents [B, M, d]: at the position before each placeholder
-        (openvla_oft), or at the placeholders (causal_prefix)."""
-        m, end = self.n_action_tokens, hidden.shape[1] - self.oft_trailing
-        shift = 1 if self.oft_attention == "openvla_oft" else 0
-        return hidden[:, end - m - shift : end - shift]
-
-    def oft_latents(self, batch: dict) -> torch.Tensor:
-        """[B, M, d] from a training batch [prefix, M action tokens, stop]: the action tokens become placeholders
-        (their ids are not read), the stop token stays only where the layout keeps it."""
-        cut = batch["input_ids"].shape[1] - 1 + self.oft_trailing
-        ids, mask = batch["input_ids"][:, :cut], batch["attention_mask"][:, :cut]
-        return self.oft_read(self.oft_hidden(ids, mask, batch["pixel_values"]))
-
-    def oft_loss(self, latents: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """L1 between the head's output on latents [B, M, d] and normalized actions [B, H, D]."""
-        return (self.action_head(latents) - actions).abs().mean()
+        """Latents [B, M, d] at the M = H*D action positions, where the head reads them."""
+        return self.head.latents(self, batch)
 
     @staticmethod
     def sft_loss(out: ActionOutput) -> torch.Tensor:
@@ -288,16 +194,12 @@ class VLA(nn.Module):
         return F.cross_entropy(out.logits.flatten(0, 1).float(), out.targets.flatten())
 
     def loss(self, batch: dict) -> torch.Tensor:
-        """The SFT loss of the head: cross-entropy on action tokens, or L1 on normalized actions (OFT)."""
+        """The head's SFT loss."""
         return self.student_step(batch)[0]
 
     def student_step(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """(SFT loss, latents [B, M, d]) from one pass: what Stage 0 and the Stage 2 student train on."""
-        if self.head_name == "oft":
-            latents = self.oft_latents(batch)
-            return self.oft_loss(latents, batch["actions"]), latents
-        out = self.forward_actions(batch)
-        return self.sft_loss(out), out.hidden[:, : self.n_action_tokens]
+        return self.head.student_step(self, batch)
 
     def chunk_logprob(self, batch: dict, image=None) -> torch.Tensor:
         """[B]: sum of the log-probabilities of the M action tokens (the stop token excluded)."""
@@ -370,19 +272,8 @@ class VLA(nn.Module):
 
     @torch.no_grad()
     def predict_normalized(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Action chunk [B, H, D] in normalized units from a prompt-only batch: autoregressive decoding (discrete)
-        or one forward pass over [prompt, M placeholders] (OFT)."""
-        if self.head_name == "discrete":
-            return self.tokens_to_actions(self.predict_tokens(batch, generator), normalized=True)
-        ids, mask = batch["input_ids"], batch["attention_mask"]
-        b, m = ids.shape[0], self.n_action_tokens
-        tail = [ids.new_full((b, m), self.tokenizer.pad_id)]  # placeholder ids are never read
-        if self.oft_trailing:
-            tail.append(ids.new_full((b, 1), self.tokenizer.eos_id))
-        ids = torch.cat([ids, *tail], 1)
-        mask = torch.cat([mask, mask.new_ones(b, m + self.oft_trailing)], 1)
-        latents = self.oft_read(self.oft_hidden(ids, mask, batch["pixel_values"]))
-        return self.action_head(latents).clamp(-1, 1)
+        """Action chunk [B, H, D] in normalized units from a prompt-only batch, as the head predicts it."""
+        return self.head.predict_normalized(self, batch, generator)
 
     @torch.no_grad()
     def predict(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -4,7 +4,7 @@ L = L_SFT + gamma * L_distill. The student (Stage 1 weights merged, a new adapte
 the instruction prompt; the teacher (the same weights with the student's adapter disabled) sees the track
 view of the same frame with the track prompt. L_distill compares the M = H*D action latents of the last
 layer: for the discrete head, the hidden states that predict the action tokens; for the OFT student, its H*D
-parallel-decoding latents (VLA.oft_read: the position before each placeholder under OpenVLA-OFT's layout).
+parallel-decoding latents (OFTHead.read: the position before each placeholder under OpenVLA-OFT's layout).
 The teacher stays discrete and causal.
 """
 

@@ -30,8 +30,8 @@ class SFTModule(StageModule):
         self.val_l1 = MeanAbsoluteError()
 
     def _step(self, batch: dict):
-        """(loss, teacher-forced action-token accuracy; None for the OFT head, which has no tokens)."""
-        if self.vla.head_name == "oft":
+        """(loss, teacher-forced action-token accuracy; None for a head without action tokens, e.g. OFT)."""
+        if not self.vla.head.tokens:
             return self.vla.loss(batch), None
         out = self.vla.forward_actions(batch)
         loss = self.vla.sft_loss(out)

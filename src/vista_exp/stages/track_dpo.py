@@ -18,7 +18,8 @@ from __future__ import annotations
 import torch
 from torchmetrics import MeanMetric
 
-from vista_exp.models.vla import VLA, position_ids
+from vista_exp.models.positions import position_ids
+from vista_exp.models.vla import VLA
 from vista_exp.stages.base import StageModule, previous_stage
 from vista_exp.stages.losses import (
     dpo_loss,
