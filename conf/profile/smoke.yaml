@@ -31,4 +31,3 @@ eval:                           # evaluation overrides
   episodes_per_task: 1          # one rollout per task
   max_steps: 16                 # steps per rollout
   video: false                  # no videos
-  workers: 1                    # one process
