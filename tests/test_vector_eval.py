@@ -177,18 +177,19 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
 @pytest.mark.slow
 def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
     policies = mw_policies
-    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole", "eval.num_envs=2"), capture_output=True, text=True, timeout=600)
+    # two simulator subprocesses: episodes finish two by two (with six they would all end at the same step), so the
+    # kill lands between them, and a stop has simulator processes to end
+    slots = "eval.num_envs=2"
+    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole", slots), capture_output=True, text=True, timeout=600)
     assert whole.returncode == 0, whole.stderr[-2000:]
-    # one simulator: episodes finish one by one (with several they all end at the same step), so the kill lands between
-    one = "eval.num_envs=1"
     for cut, sig in (("cut", signal.SIGKILL), ("stopped", signal.SIGTERM)):
         episodes = tmp_path / cut / "episodes.jsonl"
-        code, err = signalled_after(vista_eval(policies["discrete"], tmp_path / cut, one), episodes, 2, sig)
+        code, err = signalled_after(vista_eval(policies["discrete"], tmp_path / cut, slots), episodes, 2, sig)
         kept = episodes.read_text().count("\n")
         assert 2 <= kept < 6 and not (tmp_path / cut / "results.json").exists()
         if sig == signal.SIGTERM:  # a stop ends the simulator processes first: one line, no worker's traceback
             assert code == 143 and "stopped by SIGTERM: run the same command again" in err and "Traceback" not in err, err
-        again = clis.run(vista_eval(policies["discrete"], tmp_path / cut, one), capture_output=True, text=True, timeout=600)
+        again = clis.run(vista_eval(policies["discrete"], tmp_path / cut, slots), capture_output=True, text=True, timeout=600)
         assert again.returncode == 0, again.stderr[-2000:]
         a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", cut))
         assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
@@ -233,11 +234,8 @@ def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
     from vista_exp.report.tables import collect
 
     policies = mw_policies
-    # one simulator in the evaluating process each: the shards' episodes are what is under test, not the slots
     for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
-        proc = clis.run(
-            vista_eval(policies["discrete"], tmp_path / name, "eval.num_envs=1", *extra), capture_output=True, text=True, timeout=600
-        )
+        proc = clis.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-2000:]
     parts = [json.loads((tmp_path / "shards" / i / "results.json").read_text()) for i in "01"]
     assert sorted(len(p["episodes"]) for p in parts) == [3, 3]  # 6 episodes, dealt alternately
