@@ -76,6 +76,17 @@ MUTANTS = (
         ("tests/test_visual_conditioning.py::test_rhc_queries_every_execute_horizon_actions",),
     ),
     Mutant(
+        "the adapter merged in bf16",
+        "models/lora.py",
+        (
+            (
+                "a, b = layer.lora_A[adapter].weight.float(), layer.lora_B[adapter].weight.float()",
+                "a, b = layer.lora_A[adapter].weight, layer.lora_B[adapter].weight",
+            ),
+        ),
+        ("tests/test_model.py::test_a_bf16_adapter_merges_layer_by_layer_to_the_whole_model_float32_merge",),
+    ),
+    Mutant(
         "gamma ignored in Stage 2",
         "stages/distill.py",
         (('return {"loss": sft + self.gamma * distill,', 'return {"loss": sft + distill,'),),

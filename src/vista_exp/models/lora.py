@@ -4,15 +4,15 @@
 `all_linear` (`model/lora=all_linear`, OpenVLA's setting): every nn.Linear of the whole VLA, the vision
 towers, projector, LM and lm_head, except the modules that never run (the Prismatic towers' last block
 and pool head, the tiny SigLIP tower's pooling head), which would be trainable parameters without a
-gradient. Merging an adapter into its parent happens in float32 and is cast back (merging in bf16 is
-known to destroy most of a fine-tuned OpenVLA's success).
+gradient. Merging an adapter into its parent happens in float32, one layer at a time, and is cast back
+(merging in bf16 is known to destroy most of a fine-tuned OpenVLA's success; a float32 copy of the whole
+7B model would take 30 GB).
 """
 
 from __future__ import annotations
 
 import re
 
-import torch
 from omegaconf import DictConfig
 from peft import LoraConfig, PeftModel, get_peft_model
 from torch import nn
@@ -72,14 +72,27 @@ def apply_lora(model: nn.Module, cfg: DictConfig | None, unused: tuple[str, ...]
 
 
 def merge_adapter(model: nn.Module) -> nn.Module:
-    """Fold a peft adapter into its base weights in float32, then cast back to the weights' dtype; a model
-    without an adapter is returned as it is."""
+    """Fold a peft adapter into its base weights in float32, one layer at a time, each cast back to its dtype
+    (the same numbers as converting the whole model to float32, merging and casting back, without a float32
+    copy of the whole model: OpenVLA-7B's is 30 GB); a model without an adapter is returned as it is."""
     if not isinstance(model, PeftModel):
         return model
-    dtype = next(model.parameters()).dtype
-    if dtype == torch.float32:
-        return model.merge_and_unload()
-    return model.float().merge_and_unload().to(dtype)
+    from peft.tuners.lora import LoraLayer
+    from peft.utils.other import transpose
+
+    for layer in model.modules():
+        if not isinstance(layer, LoraLayer):
+            continue
+        adapters = [a for a in layer.active_adapters if a in layer.lora_A]
+        if any(a in layer.lora_variant or layer.lora_bias[a] for a in adapters):
+            raise ValueError("merge_adapter folds plain LoRA only (no DoRA-style variants, no LoRA bias)")
+        base = layer.get_base_layer()
+        weight = base.weight.data.float()
+        for adapter in adapters:
+            a, b = layer.lora_A[adapter].weight.float(), layer.lora_B[adapter].weight.float()
+            weight += transpose(b @ a, layer.fan_in_fan_out).mul_(layer.scaling[adapter])
+        base.weight.data = weight.to(base.weight.dtype)
+    return model.unload()
 
 
 def next_stage_adapter(model: nn.Module, cfg: DictConfig, unused: tuple[str, ...] = ()) -> PeftModel:
