@@ -456,3 +456,23 @@ def test_a_policy_finds_its_released_base_where_it_moved_and_refuses_another(sna
     (other / "config.json").write_text(json.dumps({**config, "note": "another release"}))
     with pytest.raises(VistaError, match="is not the one"):
         load_policy(policy, base_path=other)
+
+
+def test_a_snapshot_released_in_bf16_is_loaded_in_bf16(snapshot, tmp_path):
+    """OpenVLA-7B's config.json says torch_dtype bfloat16: its 15 GB stay 15 GB on a machine without a GPU
+    (float32 would need 30 GB); a config without torch_dtype keeps model.dtype's auto."""
+    import shutil
+
+    from vista_exp.models import load_policy
+    from vista_exp.models.policy import snapshot_info
+
+    released = tmp_path / "released"
+    shutil.copytree(snapshot, released)
+    config = json.loads((released / "config.json").read_text())
+    (released / "config.json").write_text(json.dumps({**config, "torch_dtype": "bfloat16"}))
+    assert snapshot_info(released, suite="libero_spatial")["model"]["dtype"] == "bfloat16"
+    assert snapshot_info(snapshot, suite="libero_spatial")["model"]["dtype"] == "auto"
+    vla = load_policy(released, suite="libero_spatial")
+    assert {p.dtype for p in vla.llava.parameters()} == {torch.bfloat16}
+    a = vla.act([np.zeros((256, 256, 3), np.uint8)], ["pick up the black bowl"])
+    assert a.shape == (1, 1, 7) and np.isfinite(a).all()

@@ -156,7 +156,9 @@ def default_unnorm_key(statistics: dict, suite: str | None) -> str:
 def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
     """What a released snapshot is as a policy (the fields of our policy.json): OpenVLA's H = 1 discrete head, its
     prompt, the statistics under unnorm_key, LIBERO frames rendered at 256 px with LIBERO's settings, the
-    augmentation its LIBERO releases trained with (so evaluation centre-crops) and OpenVLA's gripper convention."""
+    augmentation its LIBERO releases trained with (so evaluation centre-crops) and OpenVLA's gripper convention.
+    Its weights stay in the dtype config.json says they were released in (OpenVLA-7B: bfloat16, 15 GB, which a
+    24 GiB machine holds; in float32 it would take 30 GB); without one, model.dtype's auto."""
     from vista_exp.models.checkpoint import dataset_statistics, read_config
 
     config = read_config(path)
@@ -173,7 +175,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "name": "prismatic",
             "builder": "vista_exp.models.backbones.build_prismatic",
             "path": str(path),
-            "dtype": "auto",
+            "dtype": released if (released := str(config.get("torch_dtype"))) in ("bfloat16", "float16", "float32") else "auto",
             "image_size": int((config.get("image_sizes") or [224])[0]),
             "attn_implementation": "sdpa",
             "lora": None,
