@@ -9,11 +9,12 @@ Phases (each kept in benchmarks/out/openvla_7b_cpu/<phase>.json once finished, s
   merge   : the backbone as `model=openvla_7b model.path=` loads it (bf16), a LoRA all_linear adapter with
             random weights, merge_adapter (float32 one layer at a time, cast back); 3 sampled layers against a
             float32 merge of the same layer
-  roundtrip: save_released of the loaded model, then load_released again: tensor for tensor equal
+  roundtrip: save_released of the loaded model, then load_released of that copy: tensor for tensor equal to
+            the original files
 
 Usage: python benchmarks/openvla_7b_cpu.py [--phases write predict merge roundtrip] [--folder DIR]
 The snapshot (15 GB) and its round-trip copy go under --folder (default benchmarks/out/openvla_7b_cpu/);
-a phase needs about 17 GB of RAM and the whole run 31 GB of disk.
+a phase needs about 16 GB of RAM and the whole run 31 GB of disk.
 """
 
 from __future__ import annotations
@@ -168,10 +169,10 @@ def phase_merge(folder: Path) -> dict:
     layers = [(n, m) for n, m in peft.named_modules() if isinstance(m, LoraLayer)]
     sampled = [layers[0], layers[len(layers) // 2], layers[-1]]
     references = {}
-    for name, layer in sampled:  # float32 merges of the same layers, for the check below
+    for name, layer in sampled:  # float32 merges of the same layers rounded to bf16, for the check below
         w = layer.get_base_layer().weight.detach().float()
         a, b = layer.lora_A["default"].weight.float(), layer.lora_B["default"].weight.float()
-        references[name] = w + transpose(b @ a, layer.fan_in_fan_out) * layer.scaling["default"]
+        references[name] = (w + transpose(b @ a, layer.fan_in_fan_out) * layer.scaling["default"]).to(torch.bfloat16)
     before = peak_rss()
     start = time.perf_counter()
     merged = merge_adapter(peft)
@@ -181,7 +182,7 @@ def phase_merge(folder: Path) -> dict:
     differences = {}
     for name, ref in references.items():
         got = modules[name.removeprefix("base_model.model.")].weight
-        differences[name.removeprefix("base_model.model.")] = float((got.float() - ref.to(got.dtype).float()).abs().max())
+        differences[name.removeprefix("base_model.model.")] = float((got.detach().float() - ref.float()).abs().max())
     return {
         "backbone_load_seconds": round(loaded, 1),
         "weights_gib": round(weights / GiB, 2),
@@ -193,9 +194,13 @@ def phase_merge(folder: Path) -> dict:
 
 
 def phase_roundtrip(folder: Path) -> dict:
+    """The snapshot loaded, written again by save_released, and that copy loaded: each of its tensors against
+    the original file's (one model in memory at a time, one original tensor read at a time)."""
+    import shutil
+
     import torch
 
-    from vista_exp.models.checkpoint import load_released, read_config, save_released
+    from vista_exp.models.checkpoint import ShardReader, load_released, read_config, save_released, shard_files, to_ours
     from vista_exp.models.hf_tokenizer import HFTokenizer
 
     snapshot, copy = folder / "snapshot", folder / "roundtrip"
@@ -203,14 +208,19 @@ def phase_roundtrip(folder: Path) -> dict:
     start = time.perf_counter()
     model = load_released(snapshot, tok.image_id, torch.bfloat16)
     save_released(model, copy, read_config(snapshot), shard_bytes=SHARD_BYTES)
-    again = load_released(copy, tok.image_id, torch.bfloat16)
+    del model
+    again = dict(load_released(copy, tok.image_id, torch.bfloat16).named_parameters())
     seconds = time.perf_counter() - start
-    mine, theirs = dict(model.named_parameters()), dict(again.named_parameters())
-    equal = mine.keys() == theirs.keys() and all(torch.equal(mine[k], theirs[k]) for k in mine)
-    import shutil
-
+    equal, compared = True, 0
+    for file, names in shard_files(snapshot).items():
+        with ShardReader(snapshot / file) as shard:
+            for name in names:
+                original = torch.empty(shard.shape(name), dtype=again[to_ours(name)].dtype)
+                shard.read_into(name, original)
+                equal &= torch.equal(original, again[to_ours(name)].data)
+                compared += 1
     shutil.rmtree(copy)
-    return {"seconds": round(seconds, 1), "tensors": len(mine), "equal": bool(equal)}
+    return {"seconds": round(seconds, 1), "tensors": compared, "equal": bool(equal and compared == len(again))}
 
 
 PHASES = {"write": phase_write, "predict": phase_predict, "merge": phase_merge, "roundtrip": phase_roundtrip}

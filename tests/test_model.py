@@ -159,9 +159,9 @@ def test_image_size_the_backbone_cannot_take(cfg, size):
         tiny_spec(OmegaConf.merge(cfg.model, {"image_size": size}))
 
 
-def test_a_bf16_adapter_merges_layer_by_layer_to_the_whole_model_float32_merge(cfg):
-    """merge_adapter folds each LoRA layer in float32 and casts it back: the same bytes as converting the whole
-    model to float32, merging and casting back, without the whole float32 copy."""
+def test_a_bf16_adapter_merges_layer_by_layer_to_the_whole_model_float32_merge(cfg, monkeypatch):
+    """merge_adapter folds each LoRA layer in float32 and casts it back, a few rows at a time: the same bytes as
+    converting the whole model to float32, merging and casting back, without the whole float32 copy."""
     import copy
 
     from conftest import compose_cfg
@@ -180,6 +180,7 @@ def test_a_bf16_adapter_merges_layer_by_layer_to_the_whole_model_float32_merge(c
             if "lora_" in name:  # a trained adapter, stored in bf16 with its model
                 p.data = p.data.normal_(0, 0.05).to(torch.bfloat16)
     reference = copy.deepcopy(peft).float().merge_and_unload().to(torch.bfloat16).state_dict()
+    monkeypatch.setattr("vista_exp.models.lora.MERGE_ROWS", 5)  # every layer in several row blocks
     merged = merge_adapter(peft).state_dict()
     assert merged.keys() == reference.keys() and all(v.dtype == torch.bfloat16 for v in merged.values() if v.is_floating_point())
     assert all(torch.equal(merged[k], reference[k]) for k in merged)

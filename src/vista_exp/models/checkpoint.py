@@ -16,6 +16,7 @@ error that names them.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import asdict
 from pathlib import Path
@@ -140,6 +141,54 @@ def build_from_config(config: dict, path: Path, image_token_id: int, attn: str =
         return build_llava(featurizer, fused, text_config(config), image_token_id, attn)
 
 
+SAFETENSORS_DTYPES = {
+    "BF16": torch.bfloat16,
+    "F16": torch.float16,
+    "F32": torch.float32,
+    "F64": torch.float64,
+    "I64": torch.int64,
+    "I32": torch.int32,
+    "I16": torch.int16,
+    "I8": torch.int8,
+    "U8": torch.uint8,
+    "BOOL": torch.bool,
+}
+
+
+class ShardReader:
+    """A safetensors file's tensors read with plain file reads straight into their destination: no memory map,
+    so loading a checkpoint holds its weights once (a mapped 5 GB shard's pages would count on top of them)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.file = open(self.path, "rb")  # noqa: SIM115 (closed by __exit__)
+        size = int.from_bytes(self.file.read(8), "little")
+        self.header = json.loads(self.file.read(size))
+        self.start = 8 + size
+
+    def __enter__(self) -> ShardReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.file.close()
+
+    def shape(self, name: str) -> tuple[int, ...]:
+        return tuple(self.header[name]["shape"])
+
+    def read_into(self, name: str, dest: torch.Tensor) -> None:
+        """Tensor `name` into dest (its shape; any dtype: a different one is converted, one tensor at a time)."""
+        entry = self.header[name]
+        stored = SAFETENSORS_DTYPES[entry["dtype"]]
+        begin, end = entry["data_offsets"]
+        buffer = dest if stored == dest.dtype and dest.is_contiguous() else torch.empty(tuple(entry["shape"]), dtype=stored)
+        raw = buffer.reshape(-1).view(torch.uint8).numpy()  # the tensor's own bytes
+        self.file.seek(self.start + begin)
+        if self.file.readinto(memoryview(raw)) != end - begin:
+            raise VistaError(f"'{self.path}' ends inside the tensor '{name}' (truncated?)", DOWNLOAD_AGAIN)
+        if buffer is not dest:
+            dest.copy_(buffer)
+
+
 def load_released(
     path: str | os.PathLike, image_token_id: int, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu", attn: str = "sdpa"
 ) -> nn.Module:
@@ -152,22 +201,23 @@ def load_released(
     params = dict(model.named_parameters())
     filled, unexpected = set(), []
     for file, names in sorted(files.items()):
-        with open_safetensors(path / file, DOWNLOAD_AGAIN) as f:
+        with open_safetensors(path / file, DOWNLOAD_AGAIN) as f:  # a cut or foreign shard is one message
+            held = set(f.keys())
+        with ShardReader(path / file) as shard:
             for name in names:
                 ours = to_ours(name)
                 if ours not in params:
                     unexpected.append(name)
                     continue
-                tensor = f.get_tensor(name)
-                if tuple(tensor.shape) != tuple(params[ours].shape):
+                if name not in held:
+                    raise VistaError(f"{INDEX} puts '{name}' in {file}, which does not hold it", DOWNLOAD_AGAIN)
+                if shard.shape(name) != tuple(params[ours].shape):
                     raise VistaError(
-                        f"'{name}' in {file} has shape {list(tensor.shape)}, the model expects {list(params[ours].shape)}",
+                        f"'{name}' in {file} has shape {list(shard.shape(name))}, the model expects {list(params[ours].shape)}",
                         "the checkpoint and its config.json disagree; download it again",
                     )
-                with torch.no_grad():
-                    params[ours].copy_(tensor)
+                shard.read_into(name, params[ours].data)
                 filled.add(ours)
-                del tensor
     missing = sorted(to_released(n) for n in set(params) - filled)
     if unexpected or missing:
         raise VistaError(

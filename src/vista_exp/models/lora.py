@@ -18,6 +18,7 @@ from peft import LoraConfig, PeftModel, get_peft_model
 from torch import nn
 
 ALL_LINEAR = "all_linear"
+MERGE_ROWS = 1024  # weight rows merged in float32 at once (OpenVLA-7B's largest layer: 32064 rows of 4096)
 
 
 def never_run(model: nn.Module) -> list[str]:
@@ -78,7 +79,6 @@ def merge_adapter(model: nn.Module) -> nn.Module:
     if not isinstance(model, PeftModel):
         return model
     from peft.tuners.lora import LoraLayer
-    from peft.utils.other import transpose
 
     for layer in model.modules():
         if not isinstance(layer, LoraLayer):
@@ -86,12 +86,17 @@ def merge_adapter(model: nn.Module) -> nn.Module:
         adapters = [a for a in layer.active_adapters if a in layer.lora_A]
         if any(a in layer.lora_variant or layer.lora_bias[a] for a in adapters):
             raise ValueError("merge_adapter folds plain LoRA only (no DoRA-style variants, no LoRA bias)")
-        base = layer.get_base_layer()
-        weight = base.weight.data.float()
+        weight = layer.get_base_layer().weight.data
+        factors = []
         for adapter in adapters:
             a, b = layer.lora_A[adapter].weight.float(), layer.lora_B[adapter].weight.float()
-            weight += transpose(b @ a, layer.fan_in_fan_out).mul_(layer.scaling[adapter])
-        base.weight.data = weight.to(base.weight.dtype)
+            # the rows of the weight's delta: b @ a, or its transpose (a^T @ b^T) for a fan-in-fan-out layer
+            factors.append((a.T, b.T, layer.scaling[adapter]) if layer.fan_in_fan_out else (b, a, layer.scaling[adapter]))
+        for start in range(0, weight.shape[0], MERGE_ROWS):  # a few rows in float32 at a time, not the whole layer
+            rows = weight[start : start + MERGE_ROWS].float()
+            for left, right, scaling in factors:
+                rows += (left[start : start + MERGE_ROWS] @ right).mul_(scaling)
+            weight[start : start + MERGE_ROWS] = rows.to(weight.dtype)
     return model.unload()
 
 
