@@ -28,35 +28,17 @@ import time
 from pathlib import Path
 
 from common import OUT, machine, write_section
+from openvla_memory import OPENVLA_7B
+from test_prismatic import STATS
 
 HERE = OUT / "openvla_7b_cpu"
 GiB = 2**30
-CONFIG = {
-    "model_type": "openvla",
-    "use_fused_vision_backbone": True,
-    "arch_specifier": "no-align+fused-gelu-mlp",
-    "image_sizes": [224, 224],
-    "timm_model_ids": ["vit_large_patch14_reg4_dinov2.lvd142m", "vit_so400m_patch14_siglip_224"],
-    "text_config": {"model_type": "llama", "vocab_size": 32064, "pad_token_id": 32000},
+CONFIG = {  # OpenVLA-7B's config.json as released
+    **OPENVLA_7B,
     "pad_token_id": 32000,
     "pad_to_multiple_of": 64,
     "n_action_bins": 256,
     "torch_dtype": "bfloat16",
-}
-STATS = {
-    "libero_spatial_no_noops": {
-        "action": {
-            "mean": [0.0] * 7,
-            "std": [1.0] * 7,
-            "max": [1.0] * 7,
-            "min": [-1.0] * 7,
-            "q01": [-0.9] * 6 + [0.0],
-            "q99": [0.9] * 6 + [1.0],
-            "mask": [True] * 6 + [False],
-        },
-        "num_transitions": 1000,
-        "num_trajectories": 10,
-    }
 }
 SHARD_BYTES = 5_100_000_000  # three shards, as the release has
 WORDS = "in what action should the robot take to pick up the black bowl between plate and ramekin place it on out".split()
