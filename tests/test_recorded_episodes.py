@@ -6,6 +6,7 @@ them (greedy tokens exactly, VC to float tolerance)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -58,20 +59,15 @@ def episodes(jobs: list, policy, num_envs: int = 1) -> list[list]:
     return sorted([r.task, r.seed, r.blind, r.success, r.steps, r.actions, r.vc] for r in played(jobs, policy, num_envs))
 
 
+@contextlib.contextmanager
 def one_thread():
     """torch at one thread, as the episodes were recorded (the float sums' order follows the thread count)."""
-    import contextlib
-
-    @contextlib.contextmanager
-    def pinned():
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            yield
-        finally:
-            torch.set_num_threads(threads)
-
-    return pinned()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def loaded(policy):

@@ -14,7 +14,6 @@ class ScriptedExpert:
     """The policy `policy=expert` names. horizon: its chunk's length, as a trained policy's (H = 8)."""
 
     horizon = 8
-    looks = False  # it never looks at a frame: simulators skip rendering for it
 
     def __repr__(self) -> str:
         return EXPERT

@@ -28,7 +28,16 @@ import numpy as np
 
 from vista_exp.errors import VistaError
 from vista_exp.eval.expert import ScriptedExpert
-from vista_exp.eval.protocol import EvalJob, RecedingHorizon, blank_frame, env_options, openvla_gripper, policy_view, vc_generator
+from vista_exp.eval.protocol import (
+    EvalJob,
+    RecedingHorizon,
+    blank_frame,
+    check_execute_horizon,
+    env_options,
+    openvla_gripper,
+    policy_view,
+    vc_generator,
+)
 from vista_exp.eval.results import EpisodeResult, action_digest
 from vista_exp.eval.video import records_video
 
@@ -146,7 +155,7 @@ class VectorRunner:
         self.num_envs = max(1, min(int(num_envs), sum(len(j.seeds) for j in jobs)))  # 0 plays as 1
         self.batch_size = int(batch_size or self.num_envs)
         job = jobs[0]
-        RecedingHorizon(job.execute_horizon, policy.horizon)  # an execute_horizon the chunk cannot hold fails here
+        check_execute_horizon(job.execute_horizon, policy.horizon)  # before any simulator starts
         self.expert = isinstance(policy, ScriptedExpert)
         from vista_exp.envs import env_class
 
@@ -155,8 +164,8 @@ class VectorRunner:
     def queues(self, done: set[tuple[bool, str, int]] = frozenset()) -> deque:
         """One queue of pending seeds per job (variant, task), in a fixed order; `done` (blind, task, seed) skipped.
         Where episodes depend on what their simulator played before (LIBERO: MuJoCo's warm start, the stream
-        seeded once per task), a slot plays one job's episodes in order in one simulator, as the sequential runner
-        does, which keeps every episode identical to its; there are then at most as many busy slots as tasks.
+        seeded once per task), a slot plays one job's episodes in order in one simulator, which keeps every
+        episode identical to one played alone; there are then at most as many busy slots as tasks.
         Where they do not (Meta-World: every reset seeded), each episode is an entry of its own, for any slot,
         and the entries take the jobs in turn (the first episode of every job, then the second, ...), so that the
         first slots spread over the tasks and each can go on with its own task (`take`)."""

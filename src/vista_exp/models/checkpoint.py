@@ -161,7 +161,7 @@ class ShardReader:
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self.file = open(self.path, "rb")  # noqa: SIM115 (closed by __exit__)
+        self.file = open(self.path, "rb")  # closed by __exit__
         size = int.from_bytes(self.file.read(8), "little")
         self.header = json.loads(self.file.read(size))
         self.start = 8 + size
@@ -201,15 +201,15 @@ def load_released(
     params = dict(model.named_parameters())
     filled, unexpected = set(), []
     for file, names in sorted(files.items()):
-        with open_safetensors(path / file, DOWNLOAD_AGAIN) as f:  # a cut or foreign shard is one message
-            held = set(f.keys())
+        with open_safetensors(path / file, DOWNLOAD_AGAIN):  # a cut or foreign shard is one message
+            pass
         with ShardReader(path / file) as shard:
             for name in names:
                 ours = to_ours(name)
                 if ours not in params:
                     unexpected.append(name)
                     continue
-                if name not in held:
+                if name not in shard.header:
                     raise VistaError(f"{INDEX} puts '{name}' in {file}, which does not hold it", DOWNLOAD_AGAIN)
                 if shard.shape(name) != tuple(params[ours].shape):
                     raise VistaError(

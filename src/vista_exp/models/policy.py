@@ -153,6 +153,12 @@ def default_unnorm_key(statistics: dict, suite: str | None) -> str:
     )
 
 
+def released_dtype(config: dict) -> str:
+    """model.dtype for a snapshot: the torch_dtype its config.json names, else auto."""
+    dtype = str(config.get("torch_dtype"))
+    return dtype if dtype in ("bfloat16", "float16", "float32") else "auto"
+
+
 def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
     """What a released snapshot is as a policy (the fields of our policy.json): OpenVLA's H = 1 discrete head, its
     prompt, the statistics under unnorm_key, LIBERO frames rendered at 256 px with LIBERO's settings, the
@@ -175,7 +181,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "name": "prismatic",
             "builder": "vista_exp.models.backbones.build_prismatic",
             "path": str(path),
-            "dtype": released if (released := str(config.get("torch_dtype"))) in ("bfloat16", "float16", "float32") else "auto",
+            "dtype": released_dtype(config),
             "image_size": int((config.get("image_sizes") or [224])[0]),
             "attn_implementation": "sdpa",
             "lora": None,

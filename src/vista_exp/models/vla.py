@@ -94,9 +94,9 @@ class VLA(nn.Module):
     def freeze_unused(self) -> None:
         """What the head never runs (OFT: the LM's vocabulary projection) must not train: a trainable parameter
         without a gradient stops DDP."""
-        for name, module in self.llava.named_children():
-            if f"{name}." in self.head.unused:
-                module.requires_grad_(False)
+        for name, p in self.llava.named_parameters():
+            if name.startswith(self.head.unused):
+                p.requires_grad_(False)
 
     # ----- structure
     @property
