@@ -25,7 +25,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 def compose_cfg(*overrides: str):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="train", overrides=list(overrides))
 
 
 @pytest.fixture(scope="session")
@@ -114,7 +114,7 @@ def mw_policies(mw_store, tmp_path_factory) -> dict[str, Path]:
     for head in ("discrete", "oft"):
         train_pinned(
             compose_named(
-                "config",
+                "train",
                 "profile=smoke",
                 f"threads={PINNED_THREADS}",
                 "data=metaworld_mt10",

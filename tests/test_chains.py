@@ -289,7 +289,7 @@ def test_a_trained_smoke_policy_plays_chains_in_the_real_calvin_env(store_path, 
     dataset = calvin_env_dataset(tmp_path / "task_ABC_D")
     train(
         compose_named(
-            "config",
+            "train",
             "profile=smoke",
             f"data.path={store_path}",
             "logger=csv",

@@ -1,7 +1,7 @@
 from pathlib import Path
 
 import pytest
-from conftest import CONF, compose_cfg
+from conftest import CONF, compose_cfg, compose_named
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
@@ -16,9 +16,15 @@ def options():
 
 @pytest.mark.parametrize("group,option", list(options()))
 def test_every_group_option_composes(group, option):
-    cfg = compose_cfg(f"{group}={option}", "output_dir=/tmp/x")
-    OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
-    assert cfg.horizon >= 1 and cfg.stage.name and cfg.model.name and cfg.head.name
+    """Under vista-train (`stage=` is its group) and vista-run (experiments are its runs), each resolved."""
+    if group != "experiment" or option == "metaworld_demo":
+        cfg = compose_cfg(f"{group}={option}", "output_dir=/tmp/x")
+        OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+        assert cfg.horizon >= 1 and cfg.stage.name and cfg.model.name and cfg.head.name
+    if group != "stage" and option != "metaworld_demo":
+        cfg = compose_named("run", f"{group}={option}", "output_dir=/tmp/x")
+        OmegaConf.to_container(cfg, resolve=True)
+        assert all(cfg[k].name for k in cfg.pipeline.stages) and cfg.eval.env
 
 
 def test_every_group_has_an_option():

@@ -246,13 +246,13 @@ def test_a_model_path_or_policy_that_names_nothing_is_met_in_validation(tmp_path
     from vista_exp.validate import validate
 
     with pytest.raises(VistaError, match=r"model.path: '/no/such/folder' names no folder"):
-        validate(composed("config", "model=openvla_7b", "model.path=/no/such/folder"), "train")
+        validate(composed("train", "model=openvla_7b", "model.path=/no/such/folder"), "train")
     partial = tmp_path / "snapshot"
     partial.mkdir()
     (partial / "config.json").write_text("{}")
     (partial / "model.safetensors.index.json").write_text('{"weight_map": {"a": "model-00001-of-00002.safetensors"}}')
     with pytest.raises(VistaError) as err:  # every missing part in one message
-        validate(composed("config", "model=openvla_7b", f"model.path={partial}"), "train")
+        validate(composed("train", "model=openvla_7b", f"model.path={partial}"), "train")
     assert "the shard model-00001-of-00002.safetensors that model.safetensors.index.json lists" in err.value.problem
     assert "a tokenizer (tokenizer.json or tokenizer.model)" in err.value.problem
     with pytest.raises(VistaError, match="policy: '/no/such' names no folder"):

@@ -82,7 +82,7 @@ def test_a_plugin_path_that_names_nothing_or_the_wrong_thing_is_one_message(over
     from vista_exp.errors import VistaError
     from vista_exp.validate import validate
 
-    cfg = composed("config", "profile=smoke", "data=metaworld_mt10", override)
+    cfg = composed("run", "profile=smoke", "data=metaworld_mt10", override)
     if message is None:
         from vista_exp.models.backbones import build_backbone
 

@@ -437,7 +437,7 @@ def test_a_policy_finds_its_released_base_where_it_moved_and_refuses_another(sna
     hub = tmp_path / "a" / "hub"
     shutil.copytree(snapshot, hub / "snap")
     overrides = ["profile=smoke", "model=prismatic_tiny", f"model.path={hub / 'snap'}", f"data.path={store_path}"]
-    train(compose_named("config", *overrides, "logger=csv", "trainer.progress_bar=none", f"output_dir={tmp_path / 'a' / 'run'}"))
+    train(compose_named("train", *overrides, "logger=csv", "trainer.progress_bar=none", f"output_dir={tmp_path / 'a' / 'run'}"))
     meta = json.loads((tmp_path / "a" / "run" / "policy" / "policy.json").read_text())
     assert meta["model"]["path"] == "../../hub/snap" and len(meta["base_fingerprint"]) == 64
     image = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)

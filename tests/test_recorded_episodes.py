@@ -29,7 +29,7 @@ def synthetic_policy(store_path, tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("synthetic_policy")
     overrides = ["profile=smoke", f"threads={PINNED_THREADS}", f"data.path={store_path}", "logger=csv", "trainer.progress_bar=none"]
-    train_pinned(compose_named("config", *overrides, f"output_dir={out}"))
+    train_pinned(compose_named("train", *overrides, f"output_dir={out}"))
     return out / "policy"
 
 

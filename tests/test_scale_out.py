@@ -80,7 +80,7 @@ def test_every_device_count_and_accumulation_sees_the_same_global_batches_and_pa
 
 def compose_job(*overrides: str, hydra_config: bool = False):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra_config)
+        return compose(config_name="run", overrides=list(overrides), return_hydra_config=hydra_config)
 
 
 @pytest.mark.parametrize("trainer", TRAINERS)
@@ -104,7 +104,7 @@ def check_every_launcher_and_profile(trainer):
             args = [f"trainer={trainer}", f"profile={profile}", "data=libero_spatial"]
             if launcher:
                 args.append(f"hydra/launcher={launcher}")
-            cfg = compose(config_name="config", overrides=args, return_hydra_config=True)  # the caller's search path
+            cfg = compose(config_name="run", overrides=args, return_hydra_config=True)  # the caller's search path
             assert cfg.trainer.strategy in STRATEGIES and int(cfg.trainer.num_nodes) == 1
             if launcher:
                 assert "_target_" in cfg.hydra.launcher, (launcher, OmegaConf.to_yaml(cfg.hydra.launcher))

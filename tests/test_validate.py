@@ -11,6 +11,7 @@ from hydra import compose, initialize_config_dir
 
 from vista_exp.cli import CONF_DIR
 from vista_exp.errors import VistaError
+from vista_exp.schema import composition_error
 from vista_exp.validate import validate
 
 BIN = Path(sys.executable).parent
@@ -18,25 +19,35 @@ PROFILES = [p.stem for p in (CONF_DIR / "profile").glob("*.yaml")]
 EXPERIMENTS = [None] + [p.stem for p in (CONF_DIR / "experiment").glob("*.yaml") if p.stem != "metaworld_demo"]
 
 
-def composed(name: str = "config", *overrides: str):
+def composed(name: str, *overrides: str):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return compose(config_name=name, overrides=list(overrides))
 
 
+def problem(command: str, *overrides: str) -> str:
+    """What `vista-<command> overrides` says before any work: Hydra's refusal while composing (a key its schema
+    lacks, a value of the wrong type), as the command says it, or validate's."""
+    name = {"train": "train", "run": "run"}[command]
+    try:
+        cfg = composed(name, *overrides)
+    except Exception as err:
+        translated = composition_error(err, command)
+        assert translated is not None, err
+        return translated.problem
+    with pytest.raises(VistaError) as err:
+        validate(cfg, command)
+    return err.value.problem
+
+
 @pytest.mark.parametrize("profile", PROFILES)
 def test_every_shipped_combination_passes(profile):
-    for experiment in EXPERIMENTS:
-        for data in ("synthetic", "metaworld_mt10", "libero_spatial"):
-            overrides = [
-                f"profile={profile}",
-                f"data={data}",
-                *([f"experiment={experiment}"] if experiment else []),
-                *(["eval=libero"] if data.startswith("libero") else []),
-            ]
-            cfg = composed("config", *overrides)
-            validate(cfg, "train")
-            validate(cfg, "run")
-    validate(composed("config", "experiment=metaworld_demo"), "run")
+    for data in ("synthetic", "metaworld_mt10", "libero_spatial"):
+        overrides = [f"profile={profile}", f"data={data}"]
+        validate(composed("train", *overrides), "train")
+        for experiment in EXPERIMENTS:
+            extra = [*([f"experiment={experiment}"] if experiment else []), *(["eval=libero"] if data.startswith("libero") else [])]
+            validate(composed("run", *overrides, *extra), "run")
+    validate(composed("train", "experiment=metaworld_demo"), "train")
     validate(composed("demos"), "demos")
     validate(composed("annotate"), "annotate")
     validate(composed("eval", "policy=expert", "eval=libero"), "eval")  # the policy path is checked by name (test_hostile)
@@ -45,7 +56,7 @@ def test_every_shipped_combination_passes(profile):
 BAD = {  # override -> what the message must say
     "stage2.gamma=nan": "stage2.gamma=nan must be a finite number >= 0",
     "stage.lr=abc": "stage.lr='abc' must be a finite number > 0",
-    "stage0.lr=0": "stage0.lr=0 must be a finite number > 0",
+    "stage0.lr=0": "stage0.lr=0.0 must be a finite number > 0",  # the value as the schema's float holds it
     "stage1.lr=-1e-5": "stage1.lr=-1e-05 must be a finite number > 0",
     "data.batch_size=0": "data.batch_size=0 must be a whole number >= 1",
     "horizon=0": "horizon=0 must be a whole number >= 1",
@@ -76,18 +87,41 @@ BAD = {  # override -> what the message must say
 
 @pytest.mark.parametrize("override", list(BAD))
 def test_each_bad_value_is_named_with_what_it_must_be(override):
-    cfg = composed("config", "data=metaworld_mt10", override)
-    with pytest.raises(VistaError) as err:
-        validate(cfg, "train" if override.startswith("stage.") else "run")
-    assert BAD[override] in err.value.problem
+    said = problem("train" if override.startswith("stage.") else "run", "data=metaworld_mt10", override)
+    assert BAD[override] in said, said
 
 
 def test_all_problems_come_in_one_message():
-    cfg = composed("config", "stage2.gamma=inf", "data.batch_size=0", "eval.episodes_per_task=0")
-    with pytest.raises(VistaError) as err:
-        validate(cfg, "run")
-    assert "3 invalid config values" in err.value.problem
-    assert all(k in err.value.problem for k in ("stage2.gamma", "data.batch_size", "eval.episodes_per_task"))
+    said = problem("run", "stage2.gamma=inf", "data.batch_size=0", "eval.episodes_per_task=0")
+    assert "3 invalid config values" in said
+    assert all(k in said for k in ("stage2.gamma", "data.batch_size", "eval.episodes_per_task"))
+
+
+@pytest.mark.parametrize(
+    "command,override,message",
+    [
+        ("run", "eval.workers=2", "eval.workers is not a key of the eval config; its keys are batch_size,"),
+        ("run", "+eval.workers=2", "eval.workers is not a key of eval (it has batch_size,"),
+        ("run", "stage.lr=1e-3", "stage is not a key of this command"),
+        ("train", "stage1.lr=1e-3", "stage1 is not a key of this command"),
+        ("train", "eval.num_envs=2", "eval is not a key of this command"),
+        ("run", "eval=nope", "Could not find 'eval/nope' Available options in 'eval': calvin libero libero_chains metaworld"),
+        ("run", "head@stage0.head=oft", "Could not override 'head@stage0.head'. Did you mean to override one of head, head@stage1.head?"),
+        ("run", "+head@stage0.head=nope", "Could not find 'head/nope'"),
+    ],
+)
+def test_a_key_no_schema_has_or_an_unknown_option_is_named(command, override, message):
+    """Hydra refuses these while composing; the command says so as it says the others, with the keys there are."""
+    assert message in problem(command, override)
+
+
+def test_a_stage_head_comes_from_the_head_group():
+    """Stage 1 trains the discrete head whatever `head=` picks; an experiment or the command line sets another stage's."""
+    cfg = composed("run", "head=oft", "+head@stage0.head=discrete")
+    from vista_exp.planning import stage_head
+
+    assert [stage_head(cfg, cfg[k]).name for k in ("stage0", "stage1", "stage2")] == ["discrete", "discrete", "oft"]
+    assert composed("run", "experiment=vista_oft").stage0.head.name == "discrete"
 
 
 def test_libero_init_states_bound_and_demos_ranges():
@@ -144,7 +178,8 @@ def test_vista_run_refuses_vista_trains_stage_keys(tmp_path, store_path):
         "stage.lr=1e-3",
         f"hydra.run.dir={tmp_path / 'job'}",
     )
-    assert proc.returncode == 2 and "stage.lr=1e-3 sets vista-train's stage" in proc.stderr, proc.stderr[-2000:]
+    assert proc.returncode == 2 and "stage is vista-train's one stage; vista-run trains stage0" in proc.stderr, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
     assert not (tmp_path / "a").exists()
 
 
@@ -157,3 +192,7 @@ def test_vista_demos_and_eval_refuse_bad_ranges_without_writing(tmp_path):
     proc = _command(tmp_path, "vista-eval", f"policy={tmp_path}", "eval.episodes_per_task=0", f"hydra.run.dir={tmp_path / 'ev'}")
     assert proc.returncode == 2 and "eval.episodes_per_task=0" in proc.stderr, proc.stderr[-2000:]
     assert not (tmp_path / "ev").exists()
+    # refused by the schema while Hydra composes, before any job: the same one message and exit 2
+    proc = _command(tmp_path, "vista-eval", f"policy={tmp_path}", "eval.num_envs=abc", f"hydra.run.dir={tmp_path / 'ev'}")
+    assert proc.returncode == 2 and "eval.num_envs='abc' must be a whole number >= 0" in proc.stderr, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and not (tmp_path / "ev").exists()

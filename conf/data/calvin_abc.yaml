@@ -1,5 +1,8 @@
 # CALVIN ABC->D: the training split of scenes A, B and C, imported with `vista-import calvin SRC OUT`
 # (one episode per language-annotated window, at most 64 frames). Evaluation: eval=calvin (chains in scene D).
+defaults:                       # composed in order
+  - schema/episodes@_here_      # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 name: calvin_abc                # dataset name (used in run names, reports and profile=paper's CALVIN schedule)
 suite: null                     # no vista-demos suite: CALVIN's data is imported, its evaluation is eval=calvin's chains
 env: null                       # no simulator adapter for episodes (eval=calvin names its chain adapter)

@@ -1,4 +1,7 @@
 # Meta-World MT10 with scripted-expert demonstrations (vista-demos data=metaworld_mt10).
+defaults:                       # composed in order
+  - schema/episodes@_here_      # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 name: metaworld_mt10            # dataset name (used in run names and reports)
 suite: metaworld_mt10           # simulator suite for demonstrations and evaluation
 env: vista_exp.envs.metaworld_env.MetaWorldEnv # the simulator adapter that plays data.suite (a SimEnv subclass)

@@ -1,4 +1,7 @@
 # Generated episodes (vista-synthetic): tests and the offline demo only, never a benchmark.
+defaults:                       # composed in order
+  - schema/episodes@_here_      # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 name: synthetic                 # dataset name (used in run names and reports)
 suite: null                     # simulator suite (none: generated offline)
 env: null                       # simulator adapter (none: generated offline)

@@ -1,5 +1,8 @@
 # CALVIN's long-horizon evaluation (ABC->D: the D validation scene) through calvin_env: 1000 chains of 5
 # subtasks, 360 steps each, judged by CALVIN's task oracle. Needs calvin_env (see experiments/calvin_table).
+defaults:                       # composed in order
+  - schema/calvin_chains@_here_ # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.py)
 env: vista_exp.envs.calvin_adapter.CalvinChainEnv # the chain adapter: calvin_env behind the chain protocol (envs/calvin_adapter.py)
 dataset_path: ???               # the extracted CALVIN dataset (e.g. ~/datasets/task_ABC_D): its validation/ scene

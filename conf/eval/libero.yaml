@@ -1,4 +1,7 @@
 # LIBERO, OpenVLA's protocol: the suite's fixed initial states in order, 10 wait steps, the suite's step limit.
+defaults:                       # composed in order
+  - schema/episodes@_here_      # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 suite: null                     # null = the suite the policy was trained on
 env: vista_exp.envs.libero_env.LiberoEnv # the simulator adapter (a SimEnv subclass) that plays the suite
 tasks: null                     # list of tasks; null = every task of the suite

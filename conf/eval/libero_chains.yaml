@@ -1,5 +1,8 @@
 # Long-horizon chains on a LIBERO-90 scene, CALVIN's protocol: subtasks one after another without a reset,
 # each judged by its own BDDL goal; success at 1..chain_length in a row and the average length.
+defaults:                       # composed in order
+  - schema/libero_chains@_here_ # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 protocol: chains                # chains of subtasks (vista_exp/eval/chain_eval.py), not independent episodes
 env: vista_exp.envs.libero_chains.LiberoChainEnv # the chain adapter: a LIBERO-90 scene (envs/libero_chains.py)
 suite: libero_90                # the scenes' suite

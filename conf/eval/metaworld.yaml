@@ -1,4 +1,7 @@
 # Meta-World: fresh random resets from seeds held out from demonstration generation, 500 steps.
+defaults:                       # composed in order
+  - schema/episodes@_here_      # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 suite: null                     # null = the suite the policy was trained on
 env: vista_exp.envs.metaworld_env.MetaWorldEnv # the simulator adapter (a SimEnv subclass) that plays the suite
 tasks: null                     # list of tasks; null = the policy's training tasks

@@ -1,4 +1,7 @@
 # OpenVLA-OFT's continuous head: parallel decoding of the H*D action latents, an MLP, L1 on normalized actions.
+defaults:                       # composed in order
+  - schema/oft@_here_           # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 _target_: vista_exp.models.heads.OFTHead  # the ActionHead class (models/heads.py)
 name: oft                       # the head's name in reports and in stages' `heads`
 n_bins: 256                     # action bins kept in the vocabulary (the discrete teacher of Stage 2 uses them)

@@ -1,4 +1,7 @@
 # CSV only (no wandb).
+defaults:                       # composed in order
+  - schema/loggers@_here_       # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 wandb:                          # Weights & Biases logger
   enabled: false                # log to wandb
   project: vista-exp            # wandb project name

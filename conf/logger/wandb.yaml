@@ -1,4 +1,7 @@
 # Weights & Biases (offline by default: `wandb sync <dir>` uploads later) and a CSV copy.
+defaults:                       # composed in order
+  - schema/loggers@_here_       # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 wandb:                          # Weights & Biases logger
   enabled: true                 # log to wandb
   project: vista-exp            # wandb project name

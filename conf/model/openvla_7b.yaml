@@ -1,5 +1,6 @@
 # OpenVLA-7B (the paper's backbone), loaded from a released snapshot folder: no network, no remote code, no timm.
 defaults:                       # this file first, then the adapter from model/lora/
+  - schema/prismatic@_here_     # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - _self_
   - lora: all_linear            # OpenVLA's LoRA: r = 32, alpha = 16, every linear layer of the VLA
 

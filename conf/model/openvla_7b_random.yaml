@@ -2,6 +2,7 @@
 # with random weights: throughput and memory checks without the checkpoint (benchmarks/gpu_check.py). For training,
 # model=openvla_7b loads the released weights.
 defaults:                       # this file first, then the optional adapter from model/lora/
+  - schema/prismatic@_here_     # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - _self_
   - lora: all_linear            # OpenVLA's LoRA: r = 32, alpha = 16, every linear layer of the VLA
 

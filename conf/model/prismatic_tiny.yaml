@@ -1,6 +1,7 @@
 # OpenVLA's Prismatic architecture at toy size (fused DINOv2-style + SigLIP-style towers, fused GELU projector, Llama):
 # the same code and checkpoint layout as openvla_7b, random (path null) or loaded from a tiny snapshot folder.
 defaults:                       # this file first, then the optional adapter from model/lora/
+  - schema/prismatic@_here_     # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - _self_
   - lora: null                  # null = full fine-tuning (a random backbone); all_linear / lm_only = LoRA
 

@@ -1,5 +1,6 @@
 # A tiny random Llava (SigLIP tower + Llama LM) built from config: runs the whole pipeline on a CPU.
 defaults:                       # this file first, then the optional adapter from model/lora/
+  - schema/tiny@_here_          # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - _self_
   - lora: null                  # null = full fine-tuning (random backbone); all_linear = the paper's LoRA (r=32) on every linear layer; lm_only = on the LM
 

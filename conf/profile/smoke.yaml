@@ -13,21 +13,5 @@ data:                           # data overrides
 model:                          # model overrides
   image_size: 32                # input side in pixels
 threads: ${oc.env:VISTA_THREADS,2}  # torch CPU threads; VISTA_THREADS in the environment wins (the test suite's parallel workers take 1 each)
-stage:                          # vista-train's stage
-  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
-stage0:                         # vista-run's Stage 0
-  max_steps: 6                  # optimizer steps
-  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
-stage1:                         # vista-run's Stage 1
-  max_steps: 4                  # optimizer steps
-  batch_size: 4                 # samples per step (even: in-batch pairs)
-  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
-stage2:                         # vista-run's Stage 2
-  max_steps: 4                  # optimizer steps
-  checkpoint_every: 20          # optimizer steps between mid-stage checkpoints
 vc:                             # visual conditioning overrides
   frames: 2                     # fixed frames measured
-eval:                           # evaluation overrides
-  episodes_per_task: 1          # one rollout per task
-  max_steps: 16                 # steps per rollout
-  video: false                  # no videos

@@ -1,5 +1,6 @@
 # Stage 2: instruction-following SFT with latent distillation from the frozen Stage 1 teacher.
 defaults:                       # composed in order
+  - schema/distill@_here_       # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - common/base@_here_          # the keys every stage has (conf/stage/common/base.yaml)
   - /model/lora@lora: all_linear   # the student's new adapter on the merged Stage 1 weights (lm_only: the LM alone)
   - _self_                      # then this file

@@ -1,5 +1,6 @@
 # Stage 0: instruction-following SFT (OpenVLA-style, chunks of H actions).
 defaults:                       # composed in order
+  - schema/sft@_here_           # its keys' types and ranges (vista_exp/schema.py), under this file's values
   - common/base@_here_          # the keys every stage has (conf/stage/common/base.yaml)
   - _self_                      # then this file
 name: sft                       # stage name (run records, logs and checkpoints name the stage by it)

@@ -1,4 +1,7 @@
 # Track annotation and the track-following view (paper section 4.1 and the appendix "Visual Track Generation").
+defaults:                       # composed in order
+  - schema/tracks@_here_        # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 path: ${data.path}/tracks/${tracker.name}   # the track store, beside the episode store it annotates
 camera: null                    # camera to track and overlay; null = the store's first camera
 segment_length: ${oc.select:data.track_segment_length,32}   # frames tracked together (LIBERO style: 32); null = the whole episode (CALVIN style: data=calvin_abc sets it)

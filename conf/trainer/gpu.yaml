@@ -1,4 +1,7 @@
 # Lightning Trainer on one GPU.
+defaults:                       # composed in order
+  - schema/lightning@_here_     # its keys' types and ranges (vista_exp/schema.py), under this file's values
+  - _self_                      # then this file
 accelerator: gpu                # device type
 devices: 1                      # devices per node (an int, a list of ids, or auto = all visible)
 num_nodes: 1                    # nodes; the world size is devices x num_nodes

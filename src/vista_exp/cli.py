@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 
@@ -16,9 +17,12 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
     """A console entry point composing conf/<config_name>.yaml. The composed config is validated first
     (validate.py: `command` is train, run, demos, eval or annotate); user errors become one message, exit 2
     (caught inside Hydra's handler, which would otherwise print a traceback), and the job's output folder
-    loses what this command created in it (outputs.OutputGuard, in every command's hydra.callbacks)."""
+    loses what this command created in it (outputs.OutputGuard, in every command's hydra.callbacks).
+    A key the schema lacks or a value of the wrong type stops Hydra while it composes, before any job runs:
+    that error becomes the same kind of message (schema.composition_error)."""
     from vista_exp.distributed import rank_from_env
     from vista_exp.outputs import discard_job_output
+    from vista_exp.schema import composition_error
     from vista_exp.validate import validate
 
     def give_up(err: VistaError) -> None:
@@ -27,8 +31,11 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
             discard_job_output()
         exit_with(err)
 
+    started = []  # set once a job runs: an error before that is the composition's
+
     @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
-    def main(cfg: DictConfig) -> None:
+    def job(cfg: DictConfig) -> None:
+        started.append(True)
         try:
             validate(cfg, command)
             run(cfg)
@@ -60,5 +67,22 @@ def hydra_command(config_name: str, run: Callable[[DictConfig], object], command
                     flush=True,
                 )
             raise
+
+    def main() -> None:
+        # Hydra prints its own errors and exits 1 unless HYDRA_FULL_ERROR is set; set, they reach this frame
+        full_error = os.environ.get("HYDRA_FULL_ERROR")
+        os.environ["HYDRA_FULL_ERROR"] = "1"
+        try:
+            job()
+        except Exception as err:
+            translated = None if started else composition_error(err, command)
+            if translated is None:
+                raise
+            exit_with(translated)
+        finally:
+            if full_error is None:
+                os.environ.pop("HYDRA_FULL_ERROR", None)
+            else:
+                os.environ["HYDRA_FULL_ERROR"] = full_error
 
     return main

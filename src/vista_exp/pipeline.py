@@ -308,7 +308,7 @@ def artifact_record(folder: str | os.PathLike) -> dict:
     return read_json(Path(folder) / "record.json")
 
 
-main = hydra_command("config", run, "run")
+main = hydra_command("run", run, "run")
 
 
 if __name__ == "__main__":

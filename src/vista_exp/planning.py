@@ -8,20 +8,14 @@ import math
 
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp import CONF_DIR
 from vista_exp.distributed import BatchPlan, plan_batch, world_size
 from vista_exp.errors import VistaError
 
 
 def stage_head(cfg: DictConfig, stage: DictConfig) -> DictConfig:
-    """The head a stage trains: its own `head` key, or the run's head group when null."""
-    name = stage.get("head") or cfg.head.name
-    if name == cfg.head.name:
-        return cfg.head
-    path = CONF_DIR / "head" / f"{name}.yaml"
-    if not path.exists():
-        raise VistaError(f"{stage.name} asks for head {name!r}, which is not in conf/head/", "use head discrete or oft")
-    return OmegaConf.load(path)
+    """The head a stage trains: its own `head` node (a stage's or experiment's `/head@<key>.head: <name>`
+    default, or `+head@<key>.head=<name>` on the command line), or the run's head group when null."""
+    return stage.head if isinstance(stage.get("head"), DictConfig) else cfg.head
 
 
 def stage_steps(cfg: DictConfig, stage: DictConfig, samples: int | None = None) -> int:

@@ -149,7 +149,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
     if module_class.heads is not None and head.name not in module_class.heads:
         raise VistaError(
             f"stage {stage.name} ({module_class.__name__}) trains the {' or '.join(module_class.heads)} head, not {head.name}",
-            f"set the stage's head to {module_class.heads[0]} (e.g. stage1.head={module_class.heads[0]})",
+            f"set the stage's head to {module_class.heads[0]} (e.g. head@stage1.head={module_class.heads[0]} on the command line)",
         )
     parent = parent or stage.get("parent")
     if stage.needs_parent:
@@ -404,7 +404,7 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
-main = hydra_command("config", run, "train")
+main = hydra_command("train", run, "train")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 # The keys every stage has (each stage file in conf/stage/ starts from these): where it starts, how long and
 # how big it trains, its optimizer and schedule, and what the pipeline must prepare for it.
 parent: null                    # policy folder to start from; null = a fresh backbone (Stage 0)
-head: null                      # the head this stage trains: discrete, oft, or null = the run's head group
+head: null                      # null = the run's head group; a head node otherwise (`/head@head: discrete` in a stage's defaults, `+head@stage0.head=oft` on the command line)
 lr: 5e-4                        # Adam learning rate, constant (the paper: 5e-4)
 weight_decay: 0.0               # Adam weight decay
 schedule: constant              # constant (the paper) | cosine (linear warm-up, then cosine decay to min_lr_ratio * lr)
