@@ -39,10 +39,11 @@ def tiny_stage0(size: int, *overrides: str):
     return cfg, vla, dm
 
 
-def compose(*overrides: str):
-    from conftest import compose_cfg
+def compose(*overrides: str, command: str = "train"):
+    """conf/<command>.yaml (train: vista-train's one stage; run: vista-run's stage0..2) with the overrides."""
+    from conftest import compose_named
 
-    return compose_cfg(*overrides, f"output_dir={OUT / 'run'}")
+    return compose_named(command, *overrides, f"output_dir={OUT / 'run'}")
 
 
 def rate(fn, n: int, warmup: int = 2) -> float:

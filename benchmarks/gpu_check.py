@@ -167,7 +167,7 @@ def check_model(name: str, steps: int, max_batch: int, device: str) -> list[dict
         ]
     if device == "cpu":
         overrides += ["model.dtype=float32"]
-    cfg = compose(*overrides)
+    cfg = compose(*overrides, command="run")
     ensure_tracks(cfg)
     torch.manual_seed(0)
     start = time.perf_counter()

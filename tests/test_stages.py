@@ -205,10 +205,13 @@ def test_bad_stage_settings_are_refused(stage1):
 
 
 def test_stage1_without_a_stage0_policy_says_which_command_makes_one(cfg):
+    from conftest import compose_named
+
     from vista_exp.train import setup_stage
 
+    run = compose_named("run", "profile=smoke", f"data.path={cfg.data.path}", "output_dir=/tmp/x")
     with pytest.raises(VistaError, match="none was given") as err:
-        setup_stage(cfg, cfg.stage1)
+        setup_stage(run, run.stage1)
     assert "vista-run" in err.value.fix and "vista-train stage=sft" in err.value.fix
 
 

@@ -101,7 +101,7 @@ def build_prismatic(cfg: DictConfig, tokenizer) -> tuple[LlavaForConditionalGene
     from vista_exp.models.prismatic import DINO_MEAN, DINO_STD, SIGLIP_MEAN, SIGLIP_STD, build_llava, vit_spec
 
     attn = str(cfg.attn_implementation)
-    if not cfg.get("path") and "vision" not in cfg:
+    if not cfg.get("path") and cfg.get("vision") is None:
         raise VistaError(
             "model=openvla_7b loads released weights, and model.path is not set",
             "download the snapshot (openvla/openvla-7b or a fine-tuned release) where there is network access "
