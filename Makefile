@@ -25,7 +25,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install lint docs test coverage demo study libero-spatial libero-table bench faults mutants clean
+.PHONY: help install lint docs test test-slurm coverage demo study libero-spatial libero-table bench faults mutants clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -50,6 +50,10 @@ docs: $(STAMP) ## the documentation site from docs/ into site/ (mkdocs.yml; --st
 # (its module fixtures are built once): 1.41x the serial suite on 2 cores (docs/tests.md)
 test: $(STAMP) ## run the whole test suite (slow tests included) on 2 workers; the 15 slowest are listed at the end
 	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
+
+test-slurm: $(STAMP) ## the real-SLURM tests alone, after starting a one-node SLURM here (scripts/slurm_local.sh: root, apt, about a minute)
+	bash scripts/slurm_local.sh start
+	$(BIN)/python -m pytest tests/test_slurm.py tests/test_scale_out.py -k "slurm" --durations=5
 
 # the report comes even when a test fails (coverage's own tracebacks and signal handling fail a few); the exit code is the tests'
 coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses included (pyproject's [tool.coverage]); slower than make test
