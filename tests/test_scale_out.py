@@ -251,9 +251,9 @@ def test_a_killed_holders_lock_is_taken_over_and_a_waiter_names_the_holder(tmp_p
     assert not (lock.parent / (lock.name + ".owner.json")).exists()
 
 
-def smoke_run(store, artifacts, out, *args, env=None):
-    cmd = [
-        str(BIN / "vista-run"),
+def smoke_options(store, artifacts) -> list[str]:
+    """vista-run's smoke pipeline on `store` into `artifacts`, with no evaluation, VC or progress bar."""
+    return [
         "profile=smoke",
         f"data.path={store}",
         "logger=csv",
@@ -261,9 +261,11 @@ def smoke_run(store, artifacts, out, *args, env=None):
         "vc.enabled=false",
         "pipeline.evaluate=false",
         f"pipeline.artifacts={artifacts}",
-        f"hydra.run.dir={out}",
-        *args,
     ]
+
+
+def smoke_run(store, artifacts, out, *args, env=None):
+    cmd = [str(BIN / "vista-run"), *smoke_options(store, artifacts), f"hydra.run.dir={out}", *args]
     return clis.popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import clis
 import pytest
+from test_scale_out import smoke_options, smoke_run
 
 from vista_exp.pipeline import trained_counts
 
@@ -43,17 +44,8 @@ pytestmark = [
 
 
 def options(store: Path, artifacts: Path, *extra: str) -> list[str]:
-    return [
-        "profile=smoke",
-        f"data.path={store}",
-        "logger=csv",
-        "logger.csv.flush_every_n_steps=1",  # each step's row reaches metrics.csv: the test sees how far a job is
-        "trainer.progress_bar=none",
-        "vc.enabled=false",
-        "pipeline.evaluate=false",
-        f"pipeline.artifacts={artifacts}",
-        *extra,
-    ]
+    # each step's row reaches metrics.csv: the test sees how far a job is
+    return [*smoke_options(store, artifacts), "logger.csv.flush_every_n_steps=1", *extra]
 
 
 def sweep(sweep_dir: Path, store: Path, artifacts: Path, *extra: str, tasks: int = 1):
@@ -73,9 +65,9 @@ def sweep(sweep_dir: Path, store: Path, artifacts: Path, *extra: str, tasks: int
 
 def local_run(job: Path, store: Path, artifacts: Path, *extra: str) -> None:
     """The same pipeline outside SLURM, uninterrupted."""
-    cmd = [str(BIN / "vista-run"), f"hydra.run.dir={job}", *options(store, artifacts, *extra)]
-    done = clis.run(cmd, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stderr[-3000:]
+    proc = smoke_run(store, artifacts, job, "logger.csv.flush_every_n_steps=1", *extra)
+    _, err = clis.communicate(proc, 900)
+    assert proc.returncode == 0, err[-3000:]
 
 
 def weights(artifacts: Path) -> dict[str, str]:

@@ -27,9 +27,8 @@ def composed(name: str, *overrides: str):
 def problem(command: str, *overrides: str) -> str:
     """What `vista-<command> overrides` says before any work: Hydra's refusal while composing (a key its schema
     lacks, a value of the wrong type), as the command says it, or validate's."""
-    name = {"train": "train", "run": "run"}[command]
     try:
-        cfg = composed(name, *overrides)
+        cfg = composed(command, *overrides)  # conf/train.yaml or conf/run.yaml
     except Exception as err:
         translated = composition_error(err, command)
         assert translated is not None, err

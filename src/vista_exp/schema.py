@@ -29,10 +29,10 @@ from vista_exp.errors import VistaError
 
 @dataclass(frozen=True)
 class Rule:
-    """What a key's value must be: `check(value)` returns None when it is fine, else what it must be."""
+    """What a key's value must be: `accepts(value)` says whether it is, `wanted` says what it must be."""
 
-    check: Callable[[object], str | None]
-    wanted: str  # the same, said up front (for errors Hydra raises while composing)
+    accepts: Callable[[object], bool]
+    wanted: str
 
 
 def _number(value) -> float | None:
@@ -57,44 +57,35 @@ def _bounds(low, high, low_open: bool = False, high_open: bool = False) -> str:
 
 
 def whole(low: int | None = None, high: int | None = None) -> Rule:
-    wanted = "a whole number" + _bounds(low, high)
-
-    def check(value):
+    def accepts(value) -> bool:
         if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, str) and value.strip().lstrip("-").isdigit())):
-            return wanted
+            return False
         number = int(value)
-        return wanted if (low is not None and number < low) or (high is not None and number > high) else None
+        return (low is None or number >= low) and (high is None or number <= high)
 
-    return Rule(check, wanted)
+    return Rule(accepts, "a whole number" + _bounds(low, high))
 
 
 def real(low: float | None = None, high: float | None = None, low_open: bool = False, high_open: bool = False) -> Rule:
-    wanted = "a finite number" + _bounds(low, high, low_open, high_open)
-
-    def check(value):
+    def accepts(value) -> bool:
         number = _number(value)
-        bad = number is None
-        if not bad and low is not None:
-            bad = number <= low if low_open else number < low
-        if not bad and high is not None:
-            bad = number >= high if high_open else number > high
-        return wanted if bad else None
+        if number is None:
+            return False
+        if low is not None and (number <= low if low_open else number < low):
+            return False
+        return high is None or not (number >= high if high_open else number > high)
 
-    return Rule(check, wanted)
+    return Rule(accepts, "a finite number" + _bounds(low, high, low_open, high_open))
 
 
 def choice(*options: str) -> Rule:
-    wanted = f"one of {', '.join(options)}"
-    return Rule(lambda value: None if str(value) in options else wanted, wanted)
+    return Rule(lambda value: str(value) in options, f"one of {', '.join(options)}")
 
 
-FLAG = Rule(lambda value: None if isinstance(value, bool) else "true or false", "true or false")
-TEXT = Rule(lambda value: None if isinstance(value, (str, int, float)) and not isinstance(value, bool) else "a string", "a string")
-LIST = Rule(lambda value: None if isinstance(value, (list, ListConfig)) else "a list", "a list")
-DEVICE = Rule(
-    lambda value: None if str(value) in ("auto", "cpu", "cuda") or str(value).startswith("cuda:") else "auto, cpu, cuda or cuda:<index>",
-    "auto, cpu, cuda or cuda:<index>",
-)
+FLAG = Rule(lambda value: isinstance(value, bool), "true or false")
+TEXT = Rule(lambda value: isinstance(value, (str, int, float)) and not isinstance(value, bool), "a string")
+LIST = Rule(lambda value: isinstance(value, (list, ListConfig)), "a list")
+DEVICE = Rule(lambda value: str(value) in ("auto", "cpu", "cuda") or str(value).startswith("cuda:"), "auto, cpu, cuda or cuda:<index>")
 COUNT = whole(1)
 POSITIVE = real(0, low_open=True)
 
@@ -538,9 +529,8 @@ def check(node: DictConfig, schema: type, prefix: str = "") -> list[str]:
                 problems.append(f"{name}=None must be a value (not null)")
             continue
         rule = _rule(f, annotation)
-        wanted = rule.check(value) if rule else None
-        if wanted:
-            problems.append(f"{name}={show(value)} must be {wanted}")
+        if rule is not None and not rule.accepts(value):
+            problems.append(f"{name}={show(value)} must be {rule.wanted}")
     return problems
 
 
@@ -593,9 +583,9 @@ def composition_error(err: BaseException, command: str) -> VistaError | None:
         )
     value = _VALUE.search(str(cause))
     name = full_key.rsplit(".", 1)[-1]
-    if value and dataclasses.is_dataclass(schema) and name in {f.name for f in dataclasses.fields(schema)}:
-        f = next(f for f in dataclasses.fields(schema) if f.name == name)
-        rule = _rule(f, typing.get_type_hints(schema)[name])
+    fields = {f.name: f for f in dataclasses.fields(schema)} if dataclasses.is_dataclass(schema) else {}
+    if value and name in fields:
+        rule = _rule(fields[name], typing.get_type_hints(schema)[name])
         text = value.group("value")
         shown = repr(text) if value.group("type") in (None, "str") else text
         if rule is not None:
