@@ -19,6 +19,7 @@ from common import OUT, compose, machine, write_section
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 MW = ["reach-v3", "drawer-close-v3"]
+COMPILE_SECONDS: list[float] = []
 
 
 def policies() -> dict[str, str]:
@@ -103,14 +104,20 @@ def jobs_for(suite: str, policy: str, episodes: int, steps: int, vc: bool):
     ]
 
 
-def vectorised(jobs, num_envs: int, render_every_step: bool = False) -> tuple[float, float, int]:
-    """(wall seconds, the policy's share of it, episodes); num_envs 1: one simulator in this process."""
+def vectorised(jobs, num_envs: int, render_every_step: bool = False, compiled: bool = False) -> tuple[float, float, int]:
+    """(wall seconds, the policy's share of it, episodes); num_envs 1: one simulator in this process. compiled:
+    the compiled decode step (eval.compile=true), its compilation before the clock starts (COMPILE_SECONDS)."""
     from vista_exp.eval.runner import VectorRunner
     from vista_exp.models import load_policy
 
     torch.set_num_threads(2)
-    start = time.perf_counter()
     policy = load_policy(jobs[0].policy)
+    if compiled:
+        start = time.perf_counter()
+        policy.compile_decoding()
+        policy.warm_decoding(num_envs)
+        COMPILE_SECONDS.append(time.perf_counter() - start)
+    start = time.perf_counter()
     rows = []
     VectorRunner(policy, jobs, num_envs, render_every_step=render_every_step).run(rows.append)
     wall = time.perf_counter() - start
@@ -141,11 +148,13 @@ def main() -> None:
             for width in args.num_envs if suite == "metaworld_mt10" else [len(jobs)]:
                 every_wall, _, k = vectorised(jobs, width, render_every_step=True)
                 vec_wall, vec_policy, m = vectorised(jobs, width)
-                assert n == m == k
+                fast_wall, fast_policy, f = vectorised(jobs, width, compiled=True)
+                assert n == m == k == f
                 rows.append(
                     f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
                     f"{width} | {60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
-                    f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x |"
+                    f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x | "
+                    f"{60 * n / fast_wall:.1f} | {100 * fast_policy:.0f}% | {base_wall / fast_wall:.2f}x | {COMPILE_SECONDS[-1]:.0f} |"
                 )
                 print(rows[-1], flush=True)
     widths = " ".join(map(str, args.num_envs))
@@ -161,10 +170,13 @@ def main() -> None:
                 f"Vectorised: {widths} simulator subprocesses on Meta-World (5 on LIBERO), one batched policy (2 threads) in the main process. "
                 "Policy share: the policy's time over wall time. "
                 "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
-                "the 'every frame' column renders all of them, as OpenVLA's way does, to show what batching alone gives.\n",
+                "the 'every frame' column renders all of them, as OpenVLA's way does, to show what batching alone gives. "
+                "Compiled: the same vectorised run with the compiled decode step (eval.compile=true); its compilation, for every "
+                "batch size up to the number of simulators from cold caches of this process, is the last column and not in its ep/min "
+                "(an evaluation pays it once).\n",
                 "| suite | VC recorded | episodes | OpenVLA's way ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
-                "vectorised ep/min | policy share | speed-up |",
-                "|---|---|---|---|---|---|---|---|---|---|",
+                "vectorised ep/min | policy share | speed-up | compiled ep/min | policy share | speed-up | compilation (s) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
                 *rows,
             ]
         )

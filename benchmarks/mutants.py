@@ -161,6 +161,12 @@ MUTANTS = (
         (("np.random.SeedSequence([self.seed, epoch, index])", "np.random.SeedSequence([self.seed, 0, index])"),),
         ("tests/test_resume.py::test_each_sample_draws_from_its_own_seed_and_leaves_the_callers_stream",),
     ),
+    Mutant(
+        "the compiled decode step's rotary position one token behind",
+        "models/decoding.py",
+        (("last_pos + torch.arange(1, n_tokens, device=mask.device)", "last_pos + torch.arange(0, n_tokens - 1, device=mask.device)"),),
+        ("tests/test_decoding.py",),
+    ),
 )
 
 

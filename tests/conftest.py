@@ -9,6 +9,8 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+import vista_exp  # noqa: F401  (importing it registers the config schema that every group file starts from)
+
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
 # every Python process a test starts prints its stacks on SIGABRT: clis.communicate sends it to a command that

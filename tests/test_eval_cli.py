@@ -47,29 +47,38 @@ def signalled_after(cmd: list[str], episodes: Path, lines: int, sig: int) -> tup
     return proc.returncode, err
 
 
+# two simulator subprocesses: episodes finish two by two (with six they would all end at the same step), so a
+# kill lands between them, and a stop has simulator processes to end
+SLOTS = "eval.num_envs=2"
+
+
+@pytest.fixture(scope="module")
+def whole(mw_policies, tmp_path_factory) -> Path:
+    """The uninterrupted evaluation of the discrete Meta-World policy (6 episodes), which the kill, the stop and
+    the shards are compared with."""
+    out = tmp_path_factory.mktemp("whole")
+    proc = clis.run(vista_eval(mw_policies["discrete"], out, SLOTS), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out
+
+
 @pytest.mark.slow
-def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, tmp_path):
-    policies = mw_policies
-    # two simulator subprocesses: episodes finish two by two (with six they would all end at the same step), so the
-    # kill lands between them, and a stop has simulator processes to end
-    slots = "eval.num_envs=2"
-    whole = clis.run(vista_eval(policies["discrete"], tmp_path / "whole", slots), capture_output=True, text=True, timeout=600)
-    assert whole.returncode == 0, whole.stderr[-2000:]
-    for cut, sig in (("cut", signal.SIGKILL), ("stopped", signal.SIGTERM)):
-        episodes = tmp_path / cut / "episodes.jsonl"
-        code, err = signalled_after(vista_eval(policies["discrete"], tmp_path / cut, slots), episodes, 2, sig)
-        kept = episodes.read_text().count("\n")
-        assert 2 <= kept < 6 and not (tmp_path / cut / "results.json").exists()
+def test_a_killed_or_stopped_evaluation_resumes_to_the_uninterrupted_results(mw_policies, whole, tmp_path):
+    # one run killed after 2 episodes, its re-run stopped by SIGTERM after 1 more, and the third run finishing:
+    # each interruption leaves its finished episodes, and each re-run resumes after them
+    policy, episodes, kept = mw_policies["discrete"], tmp_path / "cut" / "episodes.jsonl", 0
+    for sig, more in ((signal.SIGKILL, 2), (signal.SIGTERM, 1)):
+        code, err = signalled_after(vista_eval(policy, tmp_path / "cut", SLOTS), episodes, kept + more, sig)
+        before, kept = kept, episodes.read_text().count("\n")
+        assert before + more <= kept < 6 and not (tmp_path / "cut" / "results.json").exists()
         if sig == signal.SIGTERM:  # a stop ends the simulator processes first: one line, no worker's traceback
             assert code == 143 and "stopped by SIGTERM: run the same command again" in err and "Traceback" not in err, err
-        again = clis.run(vista_eval(policies["discrete"], tmp_path / cut, slots), capture_output=True, text=True, timeout=600)
-        assert again.returncode == 0, again.stderr[-2000:]
-        a, b = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("whole", cut))
-        assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
-        assert episodes.read_text().count("\n") == 6
-    other = clis.run(
-        vista_eval(policies["discrete"], tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True, text=True, timeout=600
-    )
+    again = clis.run(vista_eval(policy, tmp_path / "cut", SLOTS), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and f"resumed after {kept} finished episode(s)" in again.stdout, again.stderr[-2000:]
+    a, b = (json.loads((d / "results.json").read_text()) for d in (whole, tmp_path / "cut"))
+    assert strip_timing(a) == strip_timing(b) and a["success_rate"] == b["success_rate"]
+    assert episodes.read_text().count("\n") == 6
+    other = clis.run(vista_eval(policy, tmp_path / "cut", "eval.execute_horizon=8"), capture_output=True, text=True, timeout=600)
     assert other.returncode == 2 and "another evaluation" in other.stderr  # never mixes settings in one file
 
 
@@ -103,19 +112,19 @@ def test_vista_run_reuses_an_identical_evaluation_and_redoes_a_changed_one(mw_st
 
 
 @pytest.mark.slow
-def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, tmp_path):
+def test_shards_of_an_evaluation_merge_into_the_whole(mw_policies, whole, tmp_path):
     from vista_exp.report.tables import collect
 
     policies = mw_policies
-    for name, extra in (("whole", []), ("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
+    for name, extra in (("shards/0", ["eval.shard=0/2"]), ("shards/1", ["eval.shard=1/2"])):
         proc = clis.run(vista_eval(policies["discrete"], tmp_path / name, *extra), capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-2000:]
     parts = [json.loads((tmp_path / "shards" / i / "results.json").read_text()) for i in "01"]
     assert sorted(len(p["episodes"]) for p in parts) == [3, 3]  # 6 episodes, dealt alternately
     [merged] = collect(tmp_path / "shards")
-    [whole] = collect(tmp_path / "whole")
-    assert (merged.successes, merged.episodes, merged.per_task.keys()) == (whole.successes, whole.episodes, whole.per_task.keys())
+    [complete] = collect(whole)
+    assert (merged.successes, merged.episodes, merged.per_task.keys()) == (complete.successes, complete.episodes, complete.per_task.keys())
     strip = lambda rows: sorted((e["task"], e["seed"], e["success"], e["steps"], e["actions"]) for e in rows)  # noqa: E731
-    assert strip(merged.episodes_detail) == strip(whole.episodes_detail) and merged.method == "discrete"
+    assert strip(merged.episodes_detail) == strip(complete.episodes_detail) and merged.method == "discrete"
     bad = clis.run(vista_eval(policies["discrete"], tmp_path / "bad", "eval.shard=2/2"), capture_output=True, text=True)
     assert bad.returncode == 2 and "no shard 2 among 2" in bad.stderr

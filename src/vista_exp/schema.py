@@ -87,6 +87,7 @@ TEXT = Rule(lambda value: isinstance(value, (str, int, float)) and not isinstanc
 LIST = Rule(lambda value: isinstance(value, (list, ListConfig)), "a list")
 DEVICE = Rule(lambda value: str(value) in ("auto", "cpu", "cuda") or str(value).startswith("cuda:"), "auto, cpu, cuda or cuda:<index>")
 COUNT = whole(1)
+COMPILE = Rule(lambda value: str(value).lower() in ("auto", "true", "false"), "auto, true or false")
 POSITIVE = real(0, low_open=True)
 
 
@@ -351,6 +352,7 @@ class Evaluation:
     execute_horizon: int = key(4, COUNT)
     render_size: int | None = key(None, whole(8))
     device: str = key("auto", DEVICE)
+    compile: Any = key("auto", COMPILE)
     wait_steps: int = key(0, whole(0))
     wait_action: Any = key(None, LIST)
     env_seed: int | None = key(None, whole(0))

@@ -64,6 +64,7 @@ class VLA(nn.Module):
         self.head: ActionHead = DiscreteHead()
         self.action_head: nn.Module | None = None  # the head's parameters (OFTHead.install), kept here for stable names
         self.placeholder: nn.Parameter | None = None
+        self.compiled_decoder = None  # set by compile_decoding (evaluation only: it freezes the weights)
 
     def set_head(self, cfg) -> None:
         """Switch to the head a config names (head._target_); a head with parameters gets fresh ones."""
@@ -244,6 +245,8 @@ class VLA(nn.Module):
             cache.reorder_cache(rows)
             mask, last_pos, last = mask[rows], last_pos[rows], last[rows]
         tokens = [pick(head(last))]
+        if self.compiled_decoder is not None:
+            return self.compiled_decoder.decode(cache, tokens[0], mask, last_pos, self.n_action_tokens, pick)
         ones = mask.new_ones(mask.shape[0], 1)
         unpadded = bool(mask.all())  # then a one-token step needs no mask at all (transformers skips building one)
         for _ in range(self.n_action_tokens - 1):
@@ -259,6 +262,29 @@ class VLA(nn.Module):
             cache = out.cache
             tokens.append(pick(head(out.last_hidden_state[:, -1])))
         return torch.stack(tokens, 1)
+
+    def compile_decoding(self, autotune: bool = True) -> bool:
+        """Decode action tokens with the compiled one-token step (models/decoding.py) from now on; the weights
+        must not change afterwards (they are folded into the compiled code). False where the head decodes no
+        tokens or the language model is not Llama-structured, and decoding stays the reference loop."""
+        from vista_exp.models.decoding import CompiledDecoder, llama_layers
+
+        lm = self.llava.model.language_model
+        if not self.head.tokens or not llama_layers(lm):
+            return False
+        device = next(self.parameters()).device
+        self.compiled_decoder = CompiledDecoder(lm, self.llava.model.get_input_embeddings(), self.llava.lm_head, device, autotune)
+        return True
+
+    def warm_decoding(self, max_batch: int) -> None:
+        """Compile now the step for every batch size up to max_batch (1, 2, 4, ...), on a blank frame: the
+        compilation then happens before an evaluation starts, not in the middle of its first episodes."""
+        from vista_exp.models.decoding import padded_batch
+
+        size, blank = 1, np.zeros((self.spec.image_size, self.spec.image_size, 3), np.uint8)
+        while size <= padded_batch(max_batch):
+            self.predict_tokens(self.prompt_batch([blank] * size, ["warm up"] * size))
+            size *= 2
 
     @torch.no_grad()
     def predict_tokens(self, batch: dict, generator: torch.Generator | None = None) -> torch.Tensor:

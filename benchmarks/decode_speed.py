@@ -1,0 +1,78 @@
+"""Decoding speed: the compiled one-token step on a cache sized once (models/decoding.py, `eval.compile`)
+against the reference loop (transformers' language model called once per token with its DynamicCache), per
+action chunk of M = 56 greedy tokens, prefill included, at batch 1 and batch 16. The variants are timed in
+turn, round after round, in one process; the table gives medians, the compilation time of each shape (the
+first call; inductor's caches on disk were emptied first) and whether the tokens equal the reference's.
+
+Usage: python benchmarks/decode_speed.py [--rounds 7] [--size 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import statistics
+import tempfile
+import time
+
+import torch
+from common import machine, tiny_stage0, write_section
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--rounds", type=int, default=7)
+    p.add_argument("--size", type=int, default=64)
+    args = p.parse_args()
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor-")  # a cold start, as on a new machine
+    from vista_exp.data.samples import collate
+    from vista_exp.stages.sft import prompt_part
+
+    cfg, reference, dm = tiny_stage0(args.size)
+    reference.eval()
+    variants = {"reference loop (transformers, DynamicCache)": reference}
+    for name, autotune in (("compiled step", False), ("compiled step, max-autotune", True)):
+        vla = copy.deepcopy(reference)
+        vla.compile_decoding(autotune=autotune)
+        variants[name] = vla
+    n = len(dm.train_set)
+    rows = []
+    for b in (1, 16):
+        batch = prompt_part(
+            collate([dm.train_set[(7 * k) % n] for k in range(b)], reference.tokenizer.pad_id), reference.n_action_tokens + 1
+        )
+        pick = lambda logits: reference.next_token(logits, None)  # noqa: E731
+        first, tokens, times = {}, {}, {name: [] for name in variants}
+        with torch.no_grad():
+            for name, vla in variants.items():
+                start = time.perf_counter()
+                tokens[name] = vla.decode(batch, pick)
+                first[name] = time.perf_counter() - start
+            for _ in range(args.rounds):
+                for name, vla in variants.items():
+                    start = time.perf_counter()
+                    vla.decode(batch, pick)
+                    times[name].append(time.perf_counter() - start)
+        base = statistics.median(times[next(iter(variants))])
+        ref_tokens = tokens[next(iter(variants))]
+        for name in variants:
+            ms = statistics.median(times[name])
+            same = bool(torch.equal(tokens[name], ref_tokens))
+            rows.append(f"| {b} | {name} | {1000 * ms:.0f} | {base / ms:.2f}x | {first[name]:.1f} | {same} |")
+    md = [
+        f"## Decoding speed: the compiled step against the reference loop (`python benchmarks/decode_speed.py --size {args.size}`)",
+        "",
+        f"Tiny Llava at {args.size} px ({cfg.model.text.num_layers} Llama layers of width {cfg.model.text.hidden_size}), "
+        f"{reference.n_action_tokens} greedy tokens per chunk, prefill included; medians of {args.rounds} rounds, the variants "
+        f"alternating; {machine()}. First call: the compilation of that shape from cold caches.",
+        "",
+        "| batch | decoding | ms per chunk | speed-up | first call (s) | same tokens |",
+        "|---:|---|---:|---:|---:|---|",
+        *rows,
+    ]
+    write_section("decode_speed", "\n".join(md) + "\n")
+
+
+if __name__ == "__main__":
+    main()

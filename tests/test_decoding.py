@@ -1,0 +1,68 @@
+"""The compiled decode step (models/decoding.py, eval.compile) picks the same greedy tokens as the reference
+loop, and records the same visual conditioning, on 200+ prompts: Meta-World frames from the demonstrations and
+LIBERO-Spatial frames from its simulator, at the batch sizes an evaluation queries (padded to the compiled
+shapes), with instructions of both suites (so the prompts are left-padded to different lengths)."""
+
+from __future__ import annotations
+
+import copy
+import os
+
+import numpy as np
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def libero_frames(n: int) -> tuple[list[np.ndarray], str]:
+    """n frames of LIBERO-Spatial's first task at 32 px: its initial state, then a random walk of the arm."""
+    from vista_exp.envs.libero_env import LiberoEnv
+
+    rng = np.random.default_rng(0)
+    with LiberoEnv("libero_spatial", LiberoEnv.task_names("libero_spatial")[0], image_size=32, seed=0) as env:
+        frames = [env.reset(init_state=env.init_states()[0])["image"]]
+        while len(frames) < n:
+            action = np.append(rng.uniform(-1, 1, 6), -1.0)
+            frames.append(env.step(action)[0]["image"])
+        return frames, env.instruction
+
+
+@pytest.mark.slow
+def test_the_compiled_step_decodes_the_reference_tokens_and_vc(tiny, mw_store):
+    from vista_exp.data.store import EpisodeStore
+    from vista_exp.models.decoding import padded_batch
+
+    # the smoke model untrained: its random weights make every token depend on the image, the instruction and
+    # the position (a barely trained policy's greedy tokens barely do, and would hide a wrong rotary position)
+    reference = tiny[0].eval()
+    compiled = copy.deepcopy(reference)
+    assert compiled.compile_decoding()
+    store = EpisodeStore(mw_store)
+    mw = [(store.frame(e, t), store.attrs(e)["language"]) for e in range(len(store)) for t in range(store.lengths[e])]
+    frames, instruction = libero_frames(40)
+    prompts = mw[:176] + [(f, instruction) for f in frames]
+    assert len(prompts) == 216 and len({len(text) for _, text in prompts}) >= 3
+    rng = np.random.default_rng(0)
+    order = rng.permutation(len(prompts))
+    # batches of 16 (a full evaluation) and 11 (padded to 16: 5 rows are padding), so that one compiled shape
+    # serves the whole test (each costs 10-40 s of compilation; other batch sizes are the same code)
+    sizes, start, picked, differing = [16, 11], 0, 0, 0
+    while start < len(order):
+        rows = [prompts[i] for i in order[start : start + sizes[picked % 2]]]
+        start, picked = start + len(rows), picked + 1
+        images, texts = [r[0] for r in rows], [r[1] for r in rows]
+        batch = reference.prompt_batch(images, texts)
+        want, got = reference.predict_tokens(batch), compiled.predict_tokens(batch)
+        differing += int((want != got).any(1).sum())
+        assert padded_batch(len(rows)) == 16
+    assert differing == 0, f"{differing} of {len(prompts)} chunks differ from the reference loop's"
+    # VC-recording queries decode each measured observation twice more (clean and noised images): the same
+    # tokens and the same VC as the reference loop, with the episode's own seeded draws (10 + 2 x 3 rows)
+    images, texts = [p[0] for p in prompts[175:185]], [p[1] for p in prompts[175:185]]
+    measured = [0, 3, 9]
+    gens = lambda: [torch.Generator().manual_seed(k) for k in measured]  # noqa: E731
+    want_chunks, want_vc = reference.act_and_measure(images, texts, measured, gens())
+    got_chunks, got_vc = compiled.act_and_measure(images, texts, measured, gens())
+    assert np.array_equal(want_chunks, got_chunks)
+    torch.testing.assert_close(got_vc, want_vc, rtol=1e-4, atol=1e-5)
