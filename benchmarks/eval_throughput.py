@@ -112,10 +112,10 @@ def vectorised(jobs, num_envs: int, render_every_step: bool = False, compiled: b
 
     torch.set_num_threads(2)
     policy = load_policy(jobs[0].policy)
-    if compiled:
+    if compiled:  # every batch size a query can have: a VC-recording one decodes each measured row twice more
         start = time.perf_counter()
         policy.compile_decoding()
-        policy.warm_decoding(num_envs)
+        policy.warm_decoding(num_envs * (3 if jobs[0].record_vc else 1))
         COMPILE_SECONDS.append(time.perf_counter() - start)
     start = time.perf_counter()
     rows = []
@@ -145,13 +145,16 @@ def main() -> None:
         for vc in (False, True):
             jobs = jobs_for(suite, made[name], args.episodes, args.steps, vc)
             base_wall, base_policy, n = vectorised(jobs, 1, render_every_step=True)
+            one_wall, _, o = vectorised(jobs, 1, render_every_step=True, compiled=True)  # eval.compile=auto's case
+            one_compile = COMPILE_SECONDS[-1]
             for width in args.num_envs if suite == "metaworld_mt10" else [len(jobs)]:
                 every_wall, _, k = vectorised(jobs, width, render_every_step=True)
                 vec_wall, vec_policy, m = vectorised(jobs, width)
                 fast_wall, fast_policy, f = vectorised(jobs, width, compiled=True)
-                assert n == m == k == f
+                assert n == m == k == f == o
                 rows.append(
                     f"| {suite} | {'yes' if vc else 'no'} | {n} | {60 * n / base_wall:.1f} | {100 * base_policy:.0f}% | "
+                    f"{60 * n / one_wall:.1f} ({base_wall / one_wall:.2f}x, {one_compile:.0f} s) | "
                     f"{width} | {60 * n / every_wall:.1f} ({base_wall / every_wall:.2f}x) | "
                     f"{60 * n / vec_wall:.1f} | {100 * vec_policy:.0f}% | {base_wall / vec_wall:.2f}x | "
                     f"{60 * n / fast_wall:.1f} | {100 * fast_policy:.0f}% | {base_wall / fast_wall:.2f}x | {COMPILE_SECONDS[-1]:.0f} |"
@@ -171,12 +174,13 @@ def main() -> None:
                 "Policy share: the policy's time over wall time. "
                 "The vectorised runner renders only the frames it looks at (before each query; every frame of a recorded video); "
                 "the 'every frame' column renders all of them, as OpenVLA's way does, to show what batching alone gives. "
-                "Compiled: the same vectorised run with the compiled decode step (eval.compile=true); its compilation, for every "
-                "batch size up to the number of simulators from cold caches of this process, is the last column and not in its ep/min "
-                "(an evaluation pays it once).\n",
-                "| suite | VC recorded | episodes | OpenVLA's way ep/min | policy share | simulators | vectorised, every frame rendered, ep/min | "
-                "vectorised ep/min | policy share | speed-up | compiled ep/min | policy share | speed-up | compilation (s) |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+                "Compiled: the same run with the compiled decode step (eval.compile=true; OpenVLA's way is where eval.compile=auto "
+                "turns it on); its compilation, for every batch size a query can have, is given apart and is not in the ep/min "
+                "(an evaluation pays it once, before its first episode).\n",
+                "| suite | VC recorded | episodes | OpenVLA's way ep/min | policy share | OpenVLA's way, compiled ep/min (speed-up, compilation) | "
+                "simulators | vectorised, every frame rendered, ep/min | "
+                "vectorised ep/min | policy share | speed-up | vectorised, compiled ep/min | policy share | speed-up | compilation (s) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
                 *rows,
             ]
         )

@@ -31,9 +31,13 @@ from torch._inductor import config as inductor_config
 
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 COMPILE_CHOICES = ("auto", "true", "false")
-# `auto` compiles only an evaluation long enough to repay the compilation (about 10-30 s per batch and cache shape
-# on 2 cores, a handful of shapes per evaluation) at the measured gain per chunk
-AUTO_MIN_CHUNKS = 2000
+# `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
+# (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
+# a chain evaluation), where a chunk decodes 3-4x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
+# batch 16 a chunk decodes only 1.6-1.9x faster, and the five batch sizes of a vectorised evaluation take minutes
+# to compile, more than a few thousand chunks save.
+AUTO_MAX_BATCH = 1
+AUTO_MIN_CHUNKS = 1000
 
 
 def c_compiler() -> str | None:
@@ -48,14 +52,14 @@ def llama_layers(lm) -> bool:
     return bool(layers) and hasattr(lm, "rotary_emb") and hasattr(lm, "norm") and all(hasattr(layer, n) for layer in layers for n in needed)
 
 
-def wanted(setting, device: torch.device, planned_chunks: int) -> bool:
+def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int) -> bool:
     """eval.compile (auto, true or false; YAML may give a bool) -> whether to compile: as said, or with `auto` on
-    the CPU with a C compiler when the evaluation decodes at least AUTO_MIN_CHUNKS chunks (CUDA graphs are not
-    measured by benchmarks/decode_speed.py: `true` turns them on)."""
+    the CPU with a C compiler for an evaluation of at least AUTO_MIN_CHUNKS chunks queried at most AUTO_MAX_BATCH
+    at a time (CUDA graphs are not measured by the benchmarks: `true` turns them on)."""
     setting = str(setting).lower()
     if setting in ("true", "false"):
         return setting == "true"
-    return device.type == "cpu" and c_compiler() is not None and planned_chunks >= AUTO_MIN_CHUNKS
+    return device.type == "cpu" and c_compiler() is not None and max_batch <= AUTO_MAX_BATCH and planned_chunks >= AUTO_MIN_CHUNKS
 
 
 def padded_batch(rows: int) -> int:
