@@ -156,6 +156,7 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
 
     from vista_exp.eval.episodes import EpisodesFile
     from vista_exp.eval.runner import VectorRunner
+    from vista_exp.models.decoding import compile_for_evaluation
 
     e = cfg.eval
     log = EpisodesFile(out / "episodes.jsonl", settings_key(jobs, setup))
@@ -168,7 +169,7 @@ def evaluate_episodes(cfg: DictConfig, jobs: list[EvalJob], setup: dict, out: Pa
     policy = load_eval_policy(jobs[0], str(e.device))
     chunks = sum(len(j.seeds) * -(-j.max_steps // j.execute_horizon) for j in jobs)
     slots = max(1, min(int(e.get("batch_size") or e.num_envs or 1), sum(len(j.seeds) for j in jobs)))
-    compile_decoding(policy, e.compile, chunks, slots, any(j.record_vc for j in jobs))
+    compile_for_evaluation(policy, e.compile, chunks, slots, any(j.record_vc for j in jobs))
     bar = tqdm(total=remaining, desc="evaluation", unit="ep")
     wins = [0, 0]
 
@@ -193,24 +194,6 @@ def load_eval_policy(job: EvalJob, device: str):
     from vista_exp.models import load_policy
 
     return load_policy(job.policy, device=eval_device(device), unnorm_key=job.unnorm_key, base_path=job.base_path)
-
-
-def compile_decoding(policy, setting, planned_chunks: int, max_batch: int, record_vc: bool) -> None:
-    """eval.compile: decode with the compiled step (models/decoding.py) where it is wanted and the policy can,
-    compiling before the first episode every batch size a query can have (a VC-recording query decodes each
-    measured observation twice more)."""
-    import time
-
-    from vista_exp.models.decoding import wanted
-
-    if not hasattr(policy, "compile_decoding"):  # the scripted expert decodes nothing
-        return
-    if wanted(setting, next(policy.parameters()).device, planned_chunks, max_batch) and policy.compile_decoding():
-        rows = max_batch * (3 if record_vc else 1)
-        print(f"decoding: compiling the one-token step for batches up to {rows} (eval.compile={setting}) ...", flush=True)
-        start = time.monotonic()
-        policy.warm_decoding(rows)
-        print(f"decoding: compiled in {time.monotonic() - start:.0f} s", flush=True)
 
 
 def jobs_unsharded(cfg: DictConfig) -> list[EvalJob]:

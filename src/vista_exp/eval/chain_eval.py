@@ -83,11 +83,11 @@ def run_chain_eval(cfg: DictConfig) -> dict:
 
         info = policy_info(Path(str(cfg.policy))).get("data", {})
         render = render_size(info, e.render_size)
-        from vista_exp.evaluate import compile_decoding
+        from vista_exp.models.decoding import compile_for_evaluation
 
         policy = load_policy(str(cfg.policy), device=eval_device(str(e.device)), base_path=base_path(cfg))
         chunks = int(e.chains) * int(e.chain_length) * -(-int(e.steps_per_subtask) // int(e.execute_horizon))
-        compile_decoding(policy, e.compile, chunks, 1, False)  # chains are played one at a time, without VC
+        compile_for_evaluation(policy, e.compile, chunks, 1, False)  # chains are played one at a time, without VC
     env = chain_env_class(e).from_eval(e, render)
     try:
         env.render = not expert  # the planner reads the simulator's state, not images

@@ -62,6 +62,21 @@ def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int) -
     return device.type == "cpu" and c_compiler() is not None and max_batch <= AUTO_MAX_BATCH and planned_chunks >= AUTO_MIN_CHUNKS
 
 
+def compile_for_evaluation(policy, setting, planned_chunks: int, max_batch: int, record_vc: bool) -> None:
+    """eval.compile: decode with the compiled step where it is wanted and the policy can, compiling before the first
+    episode every batch size a query can have (a VC-recording query decodes each measured observation twice more)."""
+    import time
+
+    if not hasattr(policy, "compile_decoding"):  # the scripted expert decodes nothing
+        return
+    if wanted(setting, next(policy.parameters()).device, planned_chunks, max_batch) and policy.compile_decoding():
+        rows = max_batch * (3 if record_vc else 1)
+        print(f"decoding: compiling the one-token step for batches up to {rows} (eval.compile={setting}) ...", flush=True)
+        start = time.monotonic()
+        policy.warm_decoding(rows)
+        print(f"decoding: compiled in {time.monotonic() - start:.0f} s", flush=True)
+
+
 def padded_batch(rows: int) -> int:
     return 1 << max(rows - 1, 0).bit_length()
 
