@@ -4,11 +4,11 @@ VLA.decode's reference loop calls transformers' language model once per action t
 by concatenation, rebuilds the attention mask and walks the model's wrappers for every token. CompiledDecoder
 runs the same Llama decoder layers (their own modules: norms, projections, MLP, rotary embedding) on one token
 against preallocated key/value tensors [R, H_kv, C, hd], compiled by torch.compile:
-  - the batch R is padded up to a power of two and the cache length C up to a multiple of 64, so that a few
-    shapes serve every call; each shape is compiled once per process (inductor's caches on disk make later
-    processes start faster);
+  - the batch R is padded up to a power of two and the cache length C, rounded up to a multiple of 64, is a
+    dynamic dimension, so each batch size is compiled once per process whatever the prompt length (inductor's
+    caches on disk make later processes start faster);
   - attention runs over all C slots with a boolean mask [R, 1, 1, C] (the prompt's left padding and the slots
-    not written yet are masked), so the shapes stay fixed while the sequence grows;
+    not written yet are masked), so the shapes stay the same while the sequence grows;
   - the prompt and image pass (prefill) stays transformers' own; its keys and values are copied into the cache.
 
 On the CPU the inductor generates C++ and needs a C compiler (gcc). With freezing and max-autotune it picks, per
@@ -30,7 +30,6 @@ import torch
 from torch._inductor import config as inductor_config
 
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
-COMPILE_CHOICES = ("auto", "true", "false")
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
 # (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
 # a chain evaluation), where a chunk decodes 3-4x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
@@ -107,7 +106,7 @@ class CompiledDecoder:
         self.lm, self.embed, self.lm_head = lm, embed, lm_head
         self.caches: dict[int, list[torch.Tensor]] = {}  # batch size -> its layers' keys, then values
         self.cuda = device.type == "cuda"
-        # every (batch, cache length) shape is its own graph; an evaluation meets a handful of them
+        # every batch size is its own graph; an evaluation meets a handful of them
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
         if self.cuda:
             self.step = torch.compile(self._step, dynamic=False, fullgraph=True, mode="reduce-overhead")
@@ -185,15 +184,15 @@ class CompiledDecoder:
         cos, sin = self.lm.rotary_emb(keys[0], positions)  # [R, M-1, hd]
         tokens = [first]
         step_in = first.new_zeros(padded)
-        for i in range(n_tokens - 1):
-            t = length + i
-            step_in[:rows] = tokens[-1]
-            visible = (prompt | ((slots >= length) & (slots <= t)))[:, None, None, :]
-            torch._dynamo.mark_dynamic(visible, 3)
-            slot = torch.tensor([t], device=mask.device)
-            # read where a shape is compiled (its first call), not from compile()'s options: freezing, and no
-            # table of the autotuned kernels' timings on the terminal
-            with inductor_config.patch(freezing=not self.cuda, autotune_num_choices_displayed=0):
+        # read where a shape is compiled (its first call), not from compile()'s options: freezing, and no table of
+        # the autotuned kernels' timings on the terminal
+        with inductor_config.patch(freezing=not self.cuda, autotune_num_choices_displayed=0):
+            for i in range(n_tokens - 1):
+                t = length + i
+                step_in[:rows] = tokens[-1]
+                visible = (prompt | ((slots >= length) & (slots <= t)))[:, None, None, :]
+                torch._dynamo.mark_dynamic(visible, 3)
+                slot = torch.tensor([t], device=mask.device)
                 logits = self.step(step_in.clone(), keys, values, slot, cos[:, i : i + 1], sin[:, i : i + 1], visible)
-            tokens.append(pick(logits[:rows]))
+                tokens.append(pick(logits[:rows]))
         return torch.stack(tokens, 1)
