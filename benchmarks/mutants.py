@@ -167,6 +167,12 @@ MUTANTS = (
         (("last_pos + torch.arange(1, n_tokens, device=mask.device)", "last_pos + torch.arange(0, n_tokens - 1, device=mask.device)"),),
         ("tests/test_decoding.py",),
     ),
+    Mutant(
+        "OpenVLA's JPEG round trip decoded with the accurate DCT (OpenCV's and PIL's), not TensorFlow's fast one",
+        "data/rlds_images.py",
+        (('colorspace="RGB", fastdct=True', 'colorspace="RGB", fastdct=False'),),
+        ("tests/test_rlds_images.py",),
+    ),
 )
 
 

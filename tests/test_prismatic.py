@@ -395,12 +395,20 @@ def test_vista_eval_plans_a_released_snapshot_with_openvlas_libero_protocol(snap
 
     from vista_exp.evaluate import plan
 
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=["eval=libero", f"policy={snapshot}", "output_dir=/tmp/x", "eval.tasks=[0]"])
-    jobs, setup = plan(cfg)
+    def planned(*overrides):
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose(
+                config_name="eval", overrides=["eval=libero", f"policy={snapshot}", "output_dir=/tmp/x", "eval.tasks=[0]", *overrides]
+            )
+        return plan(cfg)
+
+    jobs, setup = planned()
     assert setup["suite"] == "libero_spatial" and setup["horizon"] == 1
     assert setup["protocol"]["render_size"] == 256 and not setup["protocol"]["fast_render"] and setup["protocol"]["center_crop"]
     assert jobs[0].gripper == "openvla" and jobs[0].unnorm_key == "libero_spatial_no_noops" and jobs[0].max_steps == 220
+    # its frames are rebuilt as its RLDS training frames were made, unless asked otherwise
+    assert setup["protocol"]["image_pipeline"] == jobs[0].image_pipeline == "openvla_rlds"
+    assert planned("eval.image_pipeline=policy")[0][0].image_pipeline == "policy"
 
 
 def test_openvla_7b_without_a_path_says_where_the_weights_come_from(snapshot):

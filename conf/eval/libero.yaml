@@ -14,6 +14,7 @@ wait_steps: 10                  # OpenVLA waits 10 steps for objects to settle (
 env_seed: 0                     # OpenVLA seeds each task's simulator once, with 0, before its first reset
 wait_action: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]   # the action held during wait_steps (gripper open)
 gripper: null                   # null = the training data's convention; env = as stored; openvla = OpenVLA's LIBERO post-processing
+image_pipeline: auto             # how a frame becomes the policy's input: auto = openvla_rlds for a released OpenVLA snapshot, else policy; openvla_rlds = a JPEG round trip and TensorFlow's lanczos3 resize (and crop), as OpenVLA's RLDS training frames were made; policy = the frame as the policy's training store held it
 render_size: null               # rendered image side; null = the training store's (a different value is an error)
 num_envs: 8                     # simulators side by side: > 1 in subprocesses (gymnasium AsyncVectorEnv), 1 (or 0) in this process (SyncVectorEnv); one batched policy
 batch_size: null                # most environments served by one policy call; null = num_envs

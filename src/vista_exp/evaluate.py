@@ -76,6 +76,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
         # frames as the training store's were rendered (train.store_render: fast unless the store says otherwise)
         "fast_render": bool(info.get("fast_render", True)),
         "center_crop": bool(info.get("augment", False)),
+        "image_pipeline": info.get("image_pipeline", "policy") if e.image_pipeline == "auto" else str(e.image_pipeline),
         "gripper": gripper,
     }
     jobs = [
@@ -97,6 +98,7 @@ def plan(cfg: DictConfig) -> tuple[list[EvalJob], dict]:
             record_vc=bool(e.get("record_vc", False)),
             fast_render=protocol["fast_render"],
             center_crop=protocol["center_crop"],
+            image_pipeline=protocol["image_pipeline"],
             env_seed=protocol["env_seed"],
             unnorm_key=meta.get("unnorm_key"),
             video_failures=bool(e.get("video_failures", False)) and bool(e.video),

@@ -366,6 +366,7 @@ class EpisodeEvaluation(Evaluation):
     seed_base: int = key(0, whole(0))
     init_states: bool = False
     gripper: str | None = key(None, choice("env", "openvla"))
+    image_pipeline: str = key("auto", choice("auto", "openvla_rlds", "policy"))
     num_envs: int = key(16, whole(0))
     batch_size: int | None = key(None, COUNT)
     shard: str | None = None

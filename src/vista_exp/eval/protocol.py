@@ -34,6 +34,7 @@ class EvalJob:
     record_vc: bool = False  # visual conditioning [M] at every policy query (Figure 3's success/failure split)
     fast_render: bool = True  # no shadows / multisampling: as the training store's frames were rendered
     center_crop: bool = False  # OpenVLA's evaluation crop, for a policy trained with image augmentation
+    image_pipeline: str = "policy"  # how a frame becomes the policy's input: a key of IMAGE_PIPELINES
     env_seed: int | None = None  # seeds the simulator once per task (OpenVLA's LIBERO protocol: 0); None = per episode
     unnorm_key: str | None = None  # a released OpenVLA snapshot: which dataset statistics un-normalize its actions
     video_failures: bool = False  # also write a video of every failed episode (every frame of every episode is rendered)
@@ -86,15 +87,33 @@ class RecedingHorizon:
         return self.queue.pop(0)
 
 
-def policy_view(image: np.ndarray, policy, center_crop: bool) -> np.ndarray:
-    """What the policy sees of a frame [S, S, 3]: with center_crop, OpenVLA's evaluation crop at the model's input
-    size (resize first, then crop the central sqrt(0.9) of each side and resize back, as OpenVLA's eval script does)."""
+def own_view(image: np.ndarray, spec, center_crop: bool) -> np.ndarray:
+    """The frame as the policy's own training saw its frames: unchanged (the model resizes it with spec.resize),
+    or with center_crop, OpenVLA's evaluation crop at the model's input size (resize first, then crop the central
+    sqrt(0.9) of each side and resize back, as the training augmentation's crop does)."""
     if not center_crop:
         return image
     from vista_exp.data.augment import center_crop as crop
     from vista_exp.data.augment import resize
 
-    return crop(resize(image, policy.spec.image_size, policy.spec.resize))
+    return crop(resize(image, spec.image_size, spec.resize))
+
+
+def rlds_view(image: np.ndarray, spec, center_crop: bool) -> np.ndarray:
+    """The frame as OpenVLA's released checkpoints saw theirs: a JPEG round trip, TensorFlow's lanczos3 resize
+    to the model's input size and, with center_crop, TensorFlow's crop_and_resize (data/rlds_images.py)."""
+    from vista_exp.data.rlds_images import openvla_rlds_view
+
+    return openvla_rlds_view(image, spec.image_size, center_crop)
+
+
+# eval.image_pipeline: name -> (frame [S, S, 3] uint8, the model's BackboneSpec, center_crop) -> the policy's input
+IMAGE_PIPELINES = {"policy": own_view, "openvla_rlds": rlds_view}
+
+
+def policy_view(image: np.ndarray, policy, center_crop: bool, pipeline: str = "policy") -> np.ndarray:
+    """What the policy sees of a frame [S, S, 3] under the job's image pipeline."""
+    return IMAGE_PIPELINES[pipeline](image, policy.spec, center_crop)
 
 
 def blank_frame(size: int) -> np.ndarray:

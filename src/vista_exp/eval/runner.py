@@ -282,7 +282,7 @@ class VectorRunner:
     def view(self, slot: Slot) -> np.ndarray:
         if slot.job.blind:
             return blank_frame(slot.job.render_size)
-        return policy_view(slot.image, self.policy, slot.job.center_crop)
+        return policy_view(slot.image, self.policy, slot.job.center_crop, slot.job.image_pipeline)
 
     def _loop(self, vec, pending: deque, on_result, progress) -> None:
         from vista_exp.eval.video import write_episode_videos

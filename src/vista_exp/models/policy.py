@@ -162,7 +162,8 @@ def released_dtype(config: dict) -> str:
 def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
     """What a released snapshot is as a policy (the fields of our policy.json): OpenVLA's H = 1 discrete head, its
     prompt, the statistics under unnorm_key, LIBERO frames rendered at 256 px with LIBERO's settings, the
-    augmentation its LIBERO releases trained with (so evaluation centre-crops) and OpenVLA's gripper convention.
+    augmentation its LIBERO releases trained with (so evaluation centre-crops), its RLDS frames (JPEG, lanczos3:
+    eval.image_pipeline=auto rebuilds them from each rendered frame) and OpenVLA's gripper convention.
     Its weights stay in the dtype config.json says they were released in (OpenVLA-7B: bfloat16, 15 GB, which a
     24 GiB machine holds; in float32 it would take 30 GB); without one, model.dtype's auto."""
     from vista_exp.models.checkpoint import dataset_statistics, read_config
@@ -195,6 +196,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "fast_render": False,
             "augment": True,
             "gripper": "openvla",
+            "image_pipeline": "openvla_rlds",
         },
     }
 
