@@ -83,6 +83,7 @@ def test_evaluation_renders_as_the_training_store_was_rendered(tiny, tmp_path):
         "render_size": 256,
         "fast_render": False,
         "center_crop": True,
+        "image_pipeline": "policy",  # our own policy: its store's frames, not OpenVLA's JPEG + lanczos3
         "gripper": "env",
     }
     with pytest.raises(VistaError, match="eval.render_size=128 but the policy was trained on 256-px frames"):

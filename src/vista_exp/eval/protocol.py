@@ -87,7 +87,7 @@ class RecedingHorizon:
         return self.queue.pop(0)
 
 
-def own_view(image: np.ndarray, spec, center_crop: bool) -> np.ndarray:
+def own_view(image: np.ndarray, policy, center_crop: bool) -> np.ndarray:
     """The frame as the policy's own training saw its frames: unchanged (the model resizes it with spec.resize),
     or with center_crop, OpenVLA's evaluation crop at the model's input size (resize first, then crop the central
     sqrt(0.9) of each side and resize back, as the training augmentation's crop does)."""
@@ -96,24 +96,24 @@ def own_view(image: np.ndarray, spec, center_crop: bool) -> np.ndarray:
     from vista_exp.data.augment import center_crop as crop
     from vista_exp.data.augment import resize
 
-    return crop(resize(image, spec.image_size, spec.resize))
+    return crop(resize(image, policy.spec.image_size, policy.spec.resize))
 
 
-def rlds_view(image: np.ndarray, spec, center_crop: bool) -> np.ndarray:
+def rlds_view(image: np.ndarray, policy, center_crop: bool) -> np.ndarray:
     """The frame as OpenVLA's released checkpoints saw theirs: a JPEG round trip, TensorFlow's lanczos3 resize
     to the model's input size and, with center_crop, TensorFlow's crop_and_resize (data/rlds_images.py)."""
     from vista_exp.data.rlds_images import openvla_rlds_view
 
-    return openvla_rlds_view(image, spec.image_size, center_crop)
+    return openvla_rlds_view(image, policy.spec.image_size, center_crop)
 
 
-# eval.image_pipeline: name -> (frame [S, S, 3] uint8, the model's BackboneSpec, center_crop) -> the policy's input
+# eval.image_pipeline: name -> (frame [S, S, 3] uint8, the policy, center_crop) -> the policy's input
 IMAGE_PIPELINES = {"policy": own_view, "openvla_rlds": rlds_view}
 
 
 def policy_view(image: np.ndarray, policy, center_crop: bool, pipeline: str = "policy") -> np.ndarray:
     """What the policy sees of a frame [S, S, 3] under the job's image pipeline."""
-    return IMAGE_PIPELINES[pipeline](image, policy.spec, center_crop)
+    return IMAGE_PIPELINES[pipeline](image, policy, center_crop)
 
 
 def blank_frame(size: int) -> np.ndarray:
