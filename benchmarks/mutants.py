@@ -129,7 +129,7 @@ MUTANTS = (
     Mutant(
         "the NaN check on weights removed",
         "train.py",
-        (("bad = [n for n, p in vla.named_parameters() if p.requires_grad and not torch.isfinite(p).all()]", "bad = []"),),
+        (("bad = [n for n, t in trained.items() if not torch.isfinite(t).all()]", "bad = []"),),
         ("tests/test_stages.py::test_weights_that_went_nan_are_never_saved",),
     ),
     Mutant(

@@ -126,11 +126,10 @@ def phase_merge(folder: Path) -> dict:
     import torch
     from omegaconf import OmegaConf
     from peft.tuners.lora import LoraLayer
-    from peft.utils.other import transpose
 
     from vista_exp.models.backbones import build_backbone
     from vista_exp.models.hf_tokenizer import HFTokenizer
-    from vista_exp.models.lora import apply_lora, merge_adapter
+    from vista_exp.models.lora import MERGE_ROWS, apply_lora, merge_adapter
 
     torch.set_num_threads(2)
     snapshot = folder / "snapshot"
@@ -143,6 +142,7 @@ def phase_merge(folder: Path) -> dict:
     loaded = time.perf_counter() - start
     weights = sum(p.numel() * p.element_size() for p in backbone.parameters())
     peft = apply_lora(backbone, lora)
+    adapter = sum(p.numel() * p.element_size() for n, p in peft.named_parameters() if "lora_" in n)
     gen = torch.Generator().manual_seed(1)
     with torch.no_grad():
         for name, p in peft.named_parameters():
@@ -150,29 +150,56 @@ def phase_merge(folder: Path) -> dict:
                 p.normal_(0.0, 0.02, generator=gen)
     layers = [(n, m) for n, m in peft.named_modules() if isinstance(m, LoraLayer)]
     sampled = [layers[0], layers[len(layers) // 2], layers[-1]]
-    references = {}
-    for name, layer in sampled:  # float32 merges of the same layers rounded to bf16, for the check below
-        w = layer.get_base_layer().weight.detach().float()
-        a, b = layer.lora_A["default"].weight.float(), layer.lora_B["default"].weight.float()
-        references[name] = (w + transpose(b @ a, layer.fan_in_fan_out) * layer.scaling["default"]).to(torch.bfloat16)
+    # each sampled layer's float32 merge rounded to bf16, as digests of MERGE_ROWS-row blocks: the check
+    # below needs no copy of the layers (lm_head's would be 0.25 GiB), and the blocks are those merge_adapter folds
+    references = {name: merged_digests(layer) for name, layer in sampled}
     before = peak_rss()
+    reset_peak_rss()
     start = time.perf_counter()
     merged = merge_adapter(peft)
     seconds = time.perf_counter() - start
+    during = current_peak_rss()
     modules = dict(merged.named_modules())
-    # each merged layer is cast back to bf16: it must be the float32 merge, rounded once
-    differences = {}
-    for name, ref in references.items():
-        got = modules[name.removeprefix("base_model.model.")].weight
-        differences[name.removeprefix("base_model.model.")] = float((got.detach().float() - ref.float()).abs().max())
+    equal = {}
+    for name, digests in references.items():
+        weight = modules[name.removeprefix("base_model.model.")].weight.detach()
+        blocks = [block_digest(weight[i : i + MERGE_ROWS]) for i in range(0, len(weight), MERGE_ROWS)]
+        equal[name.removeprefix("base_model.model.")] = digests == blocks
     return {
         "backbone_load_seconds": round(loaded, 1),
         "weights_gib": round(weights / GiB, 2),
+        "adapter_gib": round(adapter / GiB, 2),
         "adapted_layers": len(layers),
         "rss_before_merge_gib": round(before / GiB, 2),
+        "peak_during_merge_gib": round(during / GiB, 2),
         "merge_seconds": round(seconds, 1),
-        "sampled_layers_max_difference_to_rounded_float32_merge": differences,
+        "sampled_layers_equal_to_the_float32_merge_rounded_to_bf16": equal,
     }
+
+
+def block_digest(rows) -> str:
+    """sha256 of a tensor's bytes."""
+    import hashlib
+
+    import torch
+
+    return hashlib.sha256(rows.contiguous().view(-1).view(torch.uint8).numpy().tobytes()).hexdigest()
+
+
+def merged_digests(layer) -> list[str]:
+    """Digests of the layer's weight plus its adapter's delta in float32, rounded to bf16, MERGE_ROWS rows at a time."""
+    import torch
+
+    from vista_exp.models.lora import MERGE_ROWS
+
+    assert not layer.fan_in_fan_out  # every adapted layer of OpenVLA is an nn.Linear
+    w = layer.get_base_layer().weight.detach()
+    a, b = layer.lora_A["default"].weight.float(), layer.lora_B["default"].weight.float()
+    out = []
+    for i in range(0, len(w), MERGE_ROWS):
+        rows = slice(i, i + MERGE_ROWS)
+        out.append(block_digest((w[rows].float() + (b[rows] @ a) * layer.scaling["default"]).to(torch.bfloat16)))
+    return out
 
 
 def phase_roundtrip(folder: Path) -> dict:
@@ -209,8 +236,21 @@ PHASES = {"write": phase_write, "predict": phase_predict, "merge": phase_merge, 
 
 
 def peak_rss() -> int:
-    """This process's peak resident set size in bytes (Linux reports KiB)."""
+    """This process's peak resident set size in bytes since it started (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def reset_peak_rss() -> None:
+    """Start the high-water mark that current_peak_rss reads again from the present resident set."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+
+
+def current_peak_rss() -> int:
+    """The resident set's high-water mark since the last reset_peak_rss (VmHWM)."""
+    from vista_exp.models.memory import proc_status
+
+    return proc_status("VmHWM")
 
 
 def child(phase: str, folder: Path) -> None:
@@ -264,11 +304,12 @@ def describe(phase: str, r: dict) -> str:
             f"loaded in {r['load_seconds']} s ({r['dtype']}, {r['rss_after_load_gib']} GiB), one greedy action in {r['predict_seconds']} s"
         )
     if phase == "merge":
-        worst = max(r["sampled_layers_max_difference_to_rounded_float32_merge"].values())
+        equal = r["sampled_layers_equal_to_the_float32_merge_rounded_to_bf16"]
         return (
-            f"{r['adapted_layers']} adapted layers merged in {r['merge_seconds']} s over {r['weights_gib']} GiB of weights "
-            f"(peak before the merge {r['rss_before_merge_gib']} GiB); 3 sampled layers differ by {worst:g} from a float32 "
-            "merge rounded to bf16"
+            f"{r['adapted_layers']} adapted layers merged in {r['merge_seconds']} s over {r['weights_gib']} GiB of weights and a "
+            f"{r['adapter_gib']} GiB float32 adapter; peak during the merge {r['peak_during_merge_gib']} GiB (before it: "
+            f"{r['rss_before_merge_gib']}); {sum(equal.values())} of {len(equal)} sampled layers ({', '.join(equal)}) "
+            "bit-identical to a float32 merge rounded to bf16"
         )
     return f"{r['tensors']} tensors, {'equal' if r['equal'] else 'NOT equal'} after save and load"
 

@@ -119,13 +119,26 @@ def test_load_checkpoint_names_every_file_it_refuses(tmp_path, content):
 
 
 def test_fsdp_reads_a_full_state_checkpoint_weights_only(tmp_path):
-    """Lightning's FSDP loader unpickles with its own lazy loader whatever weights_only says; ours does not."""
-    from vista_exp.strategies import WeightsOnlyFSDPStrategy
+    """trainer.strategy=fsdp's loader (Lightning's ModelParallelStrategy, the full-state branch) is told
+    weights_only and passes it to torch.load: the planted payload is refused and never runs."""
+    import pickle
+    from types import SimpleNamespace
+
+    import torch.distributed as dist
+    from torch.distributed.device_mesh import init_device_mesh
+    from torch.distributed.fsdp import fully_shard
+
+    from vista_exp.strategies import ShardedStrategy
 
     path, marker = tmp_path / "last.ckpt", tmp_path / "pwned"
     plant(path, marker)
-    strategy = WeightsOnlyFSDPStrategy()
-    strategy.model, strategy._lightning_module = nn.Linear(2, 2), object()  # what the method asserts is set
-    with pytest.raises(VistaError, match="posix.system"):
-        strategy.load_checkpoint(path)
+    dist.init_process_group("gloo", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    try:
+        model = fully_shard(nn.Linear(2, 2), mesh=init_device_mesh("cpu", (1,)))  # a sharded model, as in training
+        strategy = ShardedStrategy()
+        strategy.model, strategy._lightning_module = model, SimpleNamespace(strict_loading=False)
+        with pytest.raises(pickle.UnpicklingError, match="posix.system"):
+            strategy.load_checkpoint(path, weights_only=True)
+    finally:
+        dist.destroy_process_group()
     assert not marker.exists()

@@ -1,5 +1,5 @@
 """Past one device: global batches, strategies and launchers composed, config precedence, the shared-filesystem
-lock under concurrent processes, and a 2-process DDP run (gloo) through vista-run."""
+lock under concurrent processes, a 2-process DDP run (gloo) through vista-run and a 2-process FSDP run."""
 
 from __future__ import annotations
 
@@ -282,6 +282,8 @@ def test_two_jobs_needing_one_artifact_train_it_once(store_path, tmp_path):
     assert said.count("stage0 (sft): trained") == 1 and said.count("stage0 (sft): reused") == 1
     folder = next(artifacts.glob("stage0-*"))
     assert (folder / "COMPLETE").stat().st_mode & 0o777 == 0o666 & ~current_umask()
+    # the weights too: safetensors itself creates its files 0600, unreadable by the store's other users
+    assert (folder / "policy" / "model.safetensors").stat().st_mode & 0o777 == 0o666 & ~current_umask()
     assert folder.stat().st_mode & 0o777 == 0o777 & ~current_umask()
 
 
@@ -353,6 +355,62 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
         name: json.loads((f / "train_summary.json").read_text())["train_seconds"] for name, f in (("ddp", ddp_folder), ("one", one_folder))
     }
     print(f"Stage 0, 6 steps at global batch 4: 2 processes {seconds['ddp']:.2f} s, 1 process {seconds['one']:.2f} s")
+
+
+# ----- FSDP on the CPU through vista-train
+
+
+def fsdp_train(store, out, *extra, env=None):
+    """vista-train's Stage 0 of prismatic_tiny (OpenVLA's architecture) with an all_linear adapter, 5 steps at
+    the global batch of 4: frozen base weights beside trainable adapter matrices in every unit."""
+    cmd = [
+        str(BIN / "vista-train"),
+        "profile=smoke",
+        f"data.path={store}",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        "vc.enabled=false",
+        "model=prismatic_tiny",
+        "model/lora=all_linear",
+        "trainer.max_steps=5",
+        "trainer.val_check_interval=5",
+        "data.batch_size=4",
+        f"hydra.run.dir={out}",
+        *extra,
+    ]
+    return clis.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+
+
+@pytest.mark.slow
+def test_fsdp_on_two_cpu_processes_matches_one_process_and_resumes(store_path, tmp_path):
+    """trainer=fsdp on 2 gloo processes: torch's fully_shard over the project's units. After 5 steps the
+    gathered policy equals one process's to 1e-5 and loads; a SIGTERM that reaches rank 1 alone mid-run stops
+    both ranks with one checkpoint of the trained tensors only, and the re-run ends on the uninterrupted weights."""
+    from vista_exp.models.policy import load_policy
+
+    fsdp = ("trainer=fsdp", "trainer.accelerator=cpu", "trainer.precision=32-true", "trainer.devices=2")
+    sharded = fsdp_train(store_path, tmp_path / "fsdp", *fsdp)
+    assert sharded.returncode == 0, sharded.stderr[-3000:]
+    one = fsdp_train(store_path, tmp_path / "one")
+    assert one.returncode == 0, one.stderr[-3000:]
+    a, b = (load_file(str(tmp_path / d / "policy" / "model.safetensors")) for d in ("fsdp", "one"))
+    assert set(a) == set(b) and all("lora_" in k for k in a)  # the adapter, gathered whole
+    worst = max((a[k] - b[k]).abs().max().item() for k in a)
+    assert worst < 1e-5, worst
+    policy = load_policy(tmp_path / "fsdp" / "policy")
+    image = torch.zeros(32, 32, 3, dtype=torch.uint8).numpy()
+    assert policy.act([image], ["pick up the bowl"]).shape == (1, policy.horizon, policy.action_dim)
+
+    preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1", "WANDB_MODE": "offline"}
+    stopped = fsdp_train(store_path, tmp_path / "stopped", *fsdp, env=preempt)
+    assert stopped.returncode == 143, stopped.stderr[-3000:]
+    assert stopped.stderr.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, stopped.stderr[-3000:]  # both ranks
+    checkpoint = torch.load(tmp_path / "stopped" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert checkpoint["global_step"] == 3 and set(checkpoint["state_dict"]) == {f"vla.{k}" for k in a}
+    resumed = fsdp_train(store_path, tmp_path / "stopped", *fsdp)
+    assert resumed.returncode == 0 and "resumed at step 3" in resumed.stdout + resumed.stderr, resumed.stderr[-3000:]
+    c = load_file(str(tmp_path / "stopped" / "policy" / "model.safetensors"))
+    assert all(torch.equal(a[k], c[k]) for k in a)
 
 
 def test_a_multirun_with_ddp_is_refused_before_any_work(store_path, tmp_path):

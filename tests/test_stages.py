@@ -186,12 +186,14 @@ def test_weights_that_went_nan_are_never_saved(tiny):
 
     vla, _ = tiny
     stage = OmegaConf.create({"name": "sft"})
-    check_finite(vla, stage)  # finite: passes
+    from vista_exp.models.policy import trained_state
+
+    check_finite(trained_state(vla), stage)  # finite: passes
     trained = next(p for p in vla.parameters() if p.requires_grad)
     with torch.no_grad():
         trained.view(-1)[0] = float("nan")
     with pytest.raises(VistaError, match="sft diverged: 1 trained tensors hold NaN or inf"):
-        check_finite(vla, stage)
+        check_finite(trained_state(vla), stage)
 
 
 def test_bad_stage_settings_are_refused(stage1):

@@ -80,7 +80,7 @@ BAD = {  # override -> what the message must say
     "stage2.warmup_steps=1.5": "stage2.warmup_steps=1.5 must be a whole number >= 0",
     "eval.video=maybe": "eval.video='maybe' must be true or false",
     "trainer.profiler=pytorch": "trainer.profiler='pytorch' must be one of simple, advanced",
-    "trainer.strategy=fsdp": "trainer.strategy=fsdp with trainer.accelerator=cpu: Lightning's FSDP runs on GPUs only",
+    "trainer.fsdp.sharding_strategy=ZERO3": "trainer.fsdp.sharding_strategy='ZERO3' must be one of FULL_SHARD, SHARD_GRAD_OP, HYBRID_SHARD",
 }
 
 

@@ -121,6 +121,15 @@ class FailLateFile(io.RawIOBase):
                 raise self.error
 
 
+def write_safetensors(tensors: dict, path: str | os.PathLike, metadata: dict | None = None) -> None:
+    """safetensors' save_file, with the mode a plain open() would give (it creates its files 0600, which would
+    keep the other users of a shared artifact store from reading the weights)."""
+    from safetensors.torch import save_file
+
+    save_file(tensors, str(path), metadata=metadata)
+    os.chmod(path, 0o666 & ~current_umask())
+
+
 def current_umask() -> int:
     """The process umask (reading it needs setting it: set and restore at once)."""
     mask = os.umask(0o022)

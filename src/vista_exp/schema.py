@@ -187,6 +187,12 @@ class OFTHead(Head):
 
 
 @dataclass
+class FSDPOptions:
+    sharding_strategy: str = key("FULL_SHARD", choice("FULL_SHARD", "SHARD_GRAD_OP", "HYBRID_SHARD"))
+    cpu_offload: bool = False
+
+
+@dataclass
 class Trainer:
     accelerator: str = "cpu"
     devices: Any = 1
@@ -202,7 +208,7 @@ class Trainer:
     progress_bar: str = key("rich", choice("rich", "none"))
     enable_checkpointing: bool = False
     profiler: str | None = key(None, choice("simple", "advanced"))
-    fsdp: Any = node()
+    fsdp: FSDPOptions = field(default_factory=FSDPOptions)
 
 
 @dataclass

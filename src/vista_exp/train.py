@@ -57,9 +57,9 @@ def build_loggers(cfg: DictConfig, out: Path) -> list:
 
 
 def build_trainer(
-    cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None, plan: BatchPlan | None = None, model=None
+    cfg: DictConfig, out: Path, max_steps: int | None = None, extra_callbacks: list | None = None, plan: BatchPlan | None = None
 ) -> L.Trainer:
-    """plan: the stage's batch plan (its accumulation is passed on); model: what FSDP wraps (trainer.strategy=fsdp)."""
+    """plan: the stage's batch plan (its accumulation is passed on)."""
     from vista_exp.strategies import build_strategy
 
     t = cfg.trainer
@@ -68,7 +68,7 @@ def build_trainer(
         accelerator=t.accelerator,
         devices=t.devices,
         num_nodes=int(t.get("num_nodes") or 1),
-        strategy=build_strategy(t, model, bool(cfg.model.get("gradient_checkpointing"))),
+        strategy=build_strategy(t),
         precision=t.precision,
         accumulate_grad_batches=plan.accumulation if plan else 1,
         # the global-batch sampler already gives each rank its share (data/batching.py)
@@ -176,9 +176,7 @@ def setup_stage(cfg: DictConfig, stage: DictConfig, parent: str | Path | None = 
         vla = build_vla(cfg.model, head, tokenizer, normalizer, cfg.horizon, instruction)
     from vista_exp.models.policy import set_gradient_checkpointing
 
-    # under FSDP the strategy checkpoints the same blocks itself (strategies.py)
-    fsdp = str(cfg.trainer.get("strategy") or "auto") == "fsdp"
-    set_gradient_checkpointing(vla, bool(cfg.model.get("gradient_checkpointing")) and not fsdp)
+    set_gradient_checkpointing(vla, bool(cfg.model.get("gradient_checkpointing")))
     dm = build_datamodule(cfg, stage, vla, store)
     return vla, dm, build_module(stage, vla)
 
@@ -246,8 +244,9 @@ def data_info(cfg: DictConfig, store) -> dict:
     }
 
 
-def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModule) -> None:
-    """Print the stage's memory estimate per device and refuse a run that cannot fit the device (models/memory.py)."""
+def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModule):
+    """Print the stage's memory estimate per device and refuse a run that cannot fit the device (models/memory.py);
+    the estimate is returned (a MemoryEstimate)."""
     import psutil
 
     from vista_exp.models.memory import GB, estimate
@@ -261,7 +260,8 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModul
     precision = str(cfg.trainer.precision)
     activations = torch.bfloat16 if "bf16" in precision else torch.float16 if "16" in precision else weights
     per_device = stage_plan(cfg, stage).per_device
-    e = estimate(base, module.trained_passes, per_device, len(sample["input_ids"]), lora, weights, activations)
+    checkpointing = bool(cfg.model.get("gradient_checkpointing"))
+    e = estimate(base, module.trained_passes, per_device, len(sample["input_ids"]), lora, weights, activations, checkpointing)
     if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
         where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
     else:
@@ -274,25 +274,13 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModul
             "cap the per-device batch (data.max_per_device_batch: the rest is accumulated), add devices, train LoRA instead of every weight "
             "(model/lora=all_linear), or use bf16 (trainer.precision=bf16-mixed, model.dtype=bfloat16)",
         )
+    return e
 
 
-def full_weights(trainer: L.Trainer, module: L.LightningModule):
-    """A context in which the module holds its whole weights: FSDP's shards gathered (on rank 0, on the CPU),
-    a no-op under every other strategy."""
-    import contextlib
-
-    from lightning.pytorch.strategies import FSDPStrategy
-
-    if not isinstance(trainer.strategy, FSDPStrategy):
-        return contextlib.nullcontext()
-    from torch.distributed.fsdp import FullyShardedDataParallel
-
-    return FullyShardedDataParallel.summon_full_params(trainer.strategy.model, writeback=False, rank0_only=True, offload_to_cpu=True)
-
-
-def check_finite(vla, stage: DictConfig) -> None:
-    """A stage never saves weights that went NaN or inf (a diverged run must not become a reusable artifact)."""
-    bad = [n for n, p in vla.named_parameters() if p.requires_grad and not torch.isfinite(p).all()]
+def check_finite(trained: dict[str, torch.Tensor], stage: DictConfig) -> None:
+    """A stage never saves weights that went NaN or inf (a diverged run must not become a reusable artifact).
+    trained: the stage's trained tensors by name (models.policy.trained_state)."""
+    bad = [n for n, t in trained.items() if not torch.isfinite(t).all()]
     if bad:
         raise VistaError(
             f"{stage.name} diverged: {len(bad)} trained tensors hold NaN or inf (e.g. {bad[0]})",
@@ -309,14 +297,16 @@ def train_stage(
     from lightning.pytorch.utilities.exceptions import SIGTERMException
 
     from vista_exp.checkpointing import StageCheckpoints, quiet_resume_warning
+    from vista_exp.models.memory import GB, PeakMemory
     from vista_exp.workers import Terminated, sigterm_interrupts
 
+    memory = PeakMemory(torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"))  # before the model exists
     vla, dm, module = setup_stage(cfg, stage, parent)
-    check_memory(cfg, stage, vla, dm, module)
+    estimated = check_memory(cfg, stage, vla, dm, module)
     plan = stage_plan(cfg, stage)
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation, str(stage.name))
     trainer = build_trainer(
-        cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan, model=vla
+        cfg, out, stage_steps(cfg, stage, len(dm.train_set)), [*vc_callbacks(cfg, stage, vla, dm), checkpoints], plan=plan
     )
     resume = checkpoints.resume_from()
     quiet_resume_warning()
@@ -339,6 +329,12 @@ def train_stage(
         "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
         "train_seconds_this_run": round(seconds, 2),
         "samples_per_second": round((steps - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
+        # this rank's measured peak against models/memory.py's estimate (the estimate counts the model, adapter,
+        # gradients, Adam and activations; the measurement everything the stage allocated after it started)
+        "memory": {
+            "estimate_gib": {"total": round(estimated.total / GB, 3), **{k: round(v / GB, 3) for k, v in vars(estimated).items()}},
+            "measured": memory.measured(),
+        },
         "metrics": {**checkpoints.earlier_metrics, **{k: float(v) for k, v in trainer.callback_metrics.items()}},
     }
     if hasattr(dm.train_set, "empty_frames"):
@@ -375,21 +371,26 @@ def save_stage(cfg, stage, out: Path, trainer, module, vla, dm, parent, checkpoi
     if checkpoints.kill_at == (trainer.global_step, "policy"):
         kill_self()
     lora = stage.get("lora") if stage.needs_parent else None
-    with full_weights(trainer, module):
-        if trainer.is_global_zero:
-            check_finite(vla, stage)
-            save_policy(
-                vla,
-                out / "policy",
-                cfg.model,
-                stage_head(cfg, stage),
-                cfg,
-                data=data_info(cfg, dm.store),
-                parent=str(parent or stage.parent) if lora is not None else None,
-                adapter=lora,
-            )
-            write_json(out / "train_summary.json", summary)
-            remove_path(checkpoints.path.parent)  # the stage is done: its resume point is not needed
+    from vista_exp.models.policy import trained_state
+    from vista_exp.strategies import gathered_trained_state
+
+    gathered = gathered_trained_state(trainer.strategy, vla)  # fsdp: every rank takes part, rank 0 gets the tensors
+    if trainer.is_global_zero:
+        trained = trained_state(vla) if gathered is None else gathered
+        check_finite(trained, stage)
+        save_policy(
+            vla,
+            out / "policy",
+            cfg.model,
+            stage_head(cfg, stage),
+            cfg,
+            data=data_info(cfg, dm.store),
+            parent=str(parent or stage.parent) if lora is not None else None,
+            adapter=lora,
+            state=trained,
+        )
+        write_json(out / "train_summary.json", summary)
+        remove_path(checkpoints.path.parent)  # the stage is done: its resume point is not needed
 
 
 def run(cfg: DictConfig) -> dict:

@@ -58,12 +58,6 @@ def validate(cfg: DictConfig, command: str) -> None:
             else:
                 problems.add(f"pipeline.stages names {key}, which is not a stage of this config (stage0, stage1, stage2)")
         _check_heads(cfg, stages, problems)
-        trainer = cfg.get("trainer")
-        if isinstance(trainer, DictConfig) and trainer.get("strategy") == "fsdp" and trainer.get("accelerator") not in ("gpu", "cuda"):
-            problems.add(
-                f"trainer.strategy=fsdp with trainer.accelerator={trainer.get('accelerator')}: Lightning's FSDP runs on "
-                "GPUs only (trainer=fsdp sets accelerator=gpu); on the CPU use trainer=ddp"
-            )
         if not problems.items:
             _check_batches(cfg, stages, problems)
     if command == "demos" and OmegaConf.select(cfg, "data.render_size") is None:

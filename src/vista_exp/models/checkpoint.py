@@ -22,12 +22,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
-from safetensors.torch import save_file
 from torch import nn
 from transformers import LlamaConfig
 
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json
+from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json, write_safetensors
 from vista_exp.models.prismatic import build_llava
 from vista_exp.models.vit import TIMM_TOWERS, ViTSpec
 
@@ -261,7 +260,7 @@ def save_released(
         weight_map = {}
         for i, shard in enumerate(shards, 1):
             file = f"model-{i:05d}-of-{len(shards):05d}.safetensors"
-            save_file(shard, str(tmp / file), metadata={"format": "pt"})
+            write_safetensors(shard, tmp / file, metadata={"format": "pt"})
             weight_map.update({name: file for name in shard})
         total = sum(t.numel() * t.element_size() for t in state.values())
         write_json(tmp / INDEX, {"metadata": {"total_size": total}, "weight_map": weight_map})

@@ -78,20 +78,33 @@ def vit_block_activation_bytes(dim: int, mlp: int, lora_rank: int, dtype_bytes: 
 
 
 def activation_bytes(
-    model: nn.Module, batch: int, seq_len: int, dtype_bytes: int, lora_rank: int, vision_trains: bool, passes: int = 1
+    model: nn.Module,
+    batch: int,
+    seq_len: int,
+    dtype_bytes: int,
+    lora_rank: int,
+    vision_trains: bool,
+    passes: int = 1,
+    checkpointing: bool = False,
 ) -> int:
-    """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`."""
+    """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`.
+    checkpointing (model.gradient_checkpointing): each block keeps only its input, and the backward recomputes
+    one block at a time, so one block's activations (the largest) are added once."""
     lm = model.model.language_model
     cfg = lm.config
     kv = cfg.hidden_size // cfg.num_attention_heads * cfg.num_key_value_heads
-    total = cfg.num_hidden_layers * layer_activation_bytes(cfg.hidden_size, cfg.intermediate_size, kv, lora_rank, dtype_bytes)
-    total = total * seq_len
+    layer = layer_activation_bytes(cfg.hidden_size, cfg.intermediate_size, kv, lora_rank, dtype_bytes) * seq_len
+    kept = cfg.hidden_size * dtype_bytes * seq_len if checkpointing else layer  # per decoder layer and sequence
+    total, largest = cfg.num_hidden_layers * kept, layer
     tower = model.model.vision_tower
     if vision_trains and hasattr(tower, "featurizer"):
         for vit in (tower.featurizer, tower.fused_featurizer):
             s = vit.spec
-            total += (s.depth - 1) * (s.patches + s.prefix_tokens) * vit_block_activation_bytes(s.dim, s.mlp, lora_rank, dtype_bytes)
-    return total * batch * passes
+            tokens = s.patches + s.prefix_tokens
+            block = tokens * vit_block_activation_bytes(s.dim, s.mlp, lora_rank, dtype_bytes)
+            total += (s.depth - 1) * (tokens * s.dim * dtype_bytes if checkpointing else block)
+            largest = max(largest, block)
+    return total * batch * passes + (largest * batch if checkpointing else 0)
 
 
 def estimate(
@@ -102,10 +115,12 @@ def estimate(
     lora_cfg,
     weight_dtype: torch.dtype,
     activation_dtype: torch.dtype | None = None,
+    checkpointing: bool = False,
 ) -> MemoryEstimate:
     """The memory one device needs to train `model` (a meta-device model is enough) in a stage that makes `passes`
     trained forward passes per step (StageModule.trained_passes; a frozen reference or teacher keeps nothing): batch sequences
-    of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same)."""
+    of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same),
+    each block's activations recomputed in the backward when checkpointing."""
     weight_bytes = torch.tensor([], dtype=weight_dtype).element_size()
     act_bytes = torch.tensor([], dtype=activation_dtype or weight_dtype).element_size()
     n_train = trainable_parameter_count(model, lora_cfg)
@@ -117,7 +132,7 @@ def estimate(
         adapter=n_train * 4 if lora else 0,
         gradients=n_train * 4,
         optimizer=2 * n_train * 4,
-        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, passes),
+        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, passes, checkpointing),
     )
 
 
@@ -133,3 +148,46 @@ def saved_activation_bytes(fn) -> int:
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
         fn()
     return sum(seen.values())
+
+
+class PeakMemory:
+    """The peak memory of a span of this process, from its start: the CUDA allocator's peak on a GPU, else the
+    resident set's high-water mark (Linux's VmHWM, reset at the start through /proc/self/clear_refs; where that
+    cannot be reset, the peak since the process started)."""
+
+    def __init__(self, cuda: bool):
+        self.cuda = cuda
+        if cuda:
+            torch.cuda.reset_peak_memory_stats()
+            self.start = torch.cuda.memory_allocated()
+            return
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+            self.reset = True
+        except OSError:
+            self.reset = False
+        self.start = proc_status("VmRSS")
+
+    def measured(self) -> dict:
+        """{"device", "start_gib", "peak_gib", "peak_over_start_gib", "since"}."""
+        peak = torch.cuda.max_memory_allocated() if self.cuda else proc_status("VmHWM")
+        return {
+            "device": "cuda allocator" if self.cuda else "resident set",
+            "start_gib": round(self.start / GB, 3),
+            "peak_gib": round(peak / GB, 3),
+            "peak_over_start_gib": round((peak - self.start) / GB, 3),
+            "since": "stage start" if self.cuda or self.reset else "process start",
+        }
+
+
+def proc_status(field: str) -> int:
+    """A byte count from /proc/self/status (VmRSS: now; VmHWM: the high-water mark); 0 off Linux."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0

@@ -14,12 +14,11 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from safetensors.torch import save_file
 
 from vista_exp.actions import Normalizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
-from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json
+from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json, write_safetensors
 from vista_exp.models.backbones import build_backbone
 from vista_exp.models.heads import build_head
 from vista_exp.models.lora import apply_lora, merge_adapter
@@ -92,8 +91,10 @@ def save_policy(
     data: dict | None = None,
     parent: str | None = None,
     adapter: DictConfig | None = None,
+    state: dict[str, torch.Tensor] | None = None,
 ) -> Path:
     """data: what evaluation must know about the training data (suite, tasks, render size, gripper convention).
+    state: the trained tensors (trained_state(vla) unless given: a sharded model's are gathered by the caller).
     parent/adapter: a later stage stores only its adapter; loading rebuilds the parent policy, merges its
     adapter and adds this one (so no stage stores a second copy of the weights)."""
     folder = Path(folder)
@@ -104,7 +105,7 @@ def save_policy(
         model["path"] = os.path.relpath(snapshot, folder.resolve())
         base = snapshot_fingerprint(snapshot)
     with atomic_path(folder, is_dir=True) as tmp:
-        save_file(trained_state(vla), str(tmp / "model.safetensors"))
+        write_safetensors(trained_state(vla) if state is None else state, tmp / "model.safetensors")
         vla.tokenizer.save(tmp)
         write_json(tmp / "normalizer.json", vla.normalizer.to_dict())
         write_json(

@@ -66,6 +66,12 @@ class StageModule(L.LightningModule):
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda step: self.lr_factor(step, total))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
+    def configure_model(self) -> None:
+        # trainer.strategy=fsdp shards the model here, where Lightning hands it over (strategies.ShardedStrategy)
+        shard = getattr(self.trainer.strategy, "shard", None)
+        if shard is not None:
+            shard(self.vla)
+
     def state_dict(self, *args, **kwargs):
         # checkpoints hold what trains, not the frozen base weights under an adapter
         full = super().state_dict(*args, **kwargs)

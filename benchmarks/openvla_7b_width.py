@@ -1,0 +1,107 @@
+"""OpenVLA-7B's width trained on the CPU: `model=openvla_7b_random model.text.num_layers=2` (both towers and the
+projector at full size, Llama-2 7B's embeddings, width and LM head, 2 decoder layers; float32, the all_linear
+adapter) through vista-run's VISTA pipeline, one optimizer step of each stage at per-device batch 1 (2 for
+Stage 1's pairs), with gradient checkpointing off and on. Each stage's measured peak (the resident set's
+high-water mark from the stage's start, train_summary.json's "memory") against models/memory.py's estimate
+for exactly that configuration.
+
+Each setting's pipeline is a resumable vista-run (a killed run reuses the stages it finished).
+Usage: MUJOCO_GL=egl python benchmarks/openvla_7b_width.py [--settings off on]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from common import OUT, bench_store, machine, write_section
+
+HERE = OUT / "openvla_7b_width"
+BIN = Path(sys.executable).parent
+STAGES = ("stage0", "stage1", "stage2")
+
+
+def pipeline(store: Path, checkpointing: bool) -> Path:
+    job = HERE / f"checkpointing_{'on' if checkpointing else 'off'}"
+    cmd = [
+        str(BIN / "vista-run"),
+        "profile=smoke",
+        "experiment=vista",
+        "model=openvla_7b_random",
+        "model.text.num_layers=2",
+        "model.dtype=float32",
+        f"model.gradient_checkpointing={str(checkpointing).lower()}",
+        f"data.path={store}",
+        "threads=2",
+        "trainer.max_steps=1",
+        "stage0.batch_size=1",
+        "stage1.batch_size=2",
+        "stage2.batch_size=1",
+        "data.val_batch_size=1",
+        "trainer.limit_val_batches=1",
+        "vc.enabled=false",
+        "pipeline.evaluate=false",
+        "logger=csv",
+        "trainer.progress_bar=none",
+        f"pipeline.artifacts={job / 'artifacts'}",
+        f"tracks.path={HERE / 'tracks'}",
+        "tracks.segment_length=8",
+        "tracks.segment_stride=4",
+        f"hydra.run.dir={job / 'job'}",
+    ]
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    print(f"checkpointing {'on' if checkpointing else 'off'}: {time.perf_counter() - start:.0f} s", flush=True)
+    return job
+
+
+def stage_summaries(job: Path) -> dict[str, dict]:
+    stages = json.loads((job / "job" / "pipeline.json").read_text())["stages"]
+    out = {}
+    for key, stage in zip(STAGES, stages, strict=True):
+        out[key] = json.loads((Path(stage["artifact"]) / "train_summary.json").read_text())
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--settings", nargs="+", default=["off", "on"], choices=["off", "on"])
+    args = parser.parse_args()
+    store = bench_store(n_episodes=4, image_size=224)
+    rows = []
+    for setting in args.settings:
+        job = pipeline(store, setting == "on")
+        for key, summary in stage_summaries(job).items():
+            memory, batch = summary["memory"], summary["batch"]
+            estimate, measured = memory["estimate_gib"], memory["measured"]
+            ratio = estimate["total"] / measured["peak_over_start_gib"]
+            rows.append(
+                f"| {key} ({summary['stage']}) | {setting} | {batch['per_device']} | {estimate['parameters']:.2f} | "
+                f"{estimate['adapter'] + estimate['gradients'] + estimate['optimizer']:.2f} | {estimate['activations']:.2f} | "
+                f"{estimate['total']:.2f} | {measured['peak_over_start_gib']:.2f} | {ratio:.2f} | {summary['train_seconds']:.0f} |"
+            )
+    write_section(
+        "openvla_7b_width",
+        "\n".join(
+            [
+                "## OpenVLA-7B's width trained on the CPU (`MUJOCO_GL=egl python benchmarks/openvla_7b_width.py`)\n",
+                f"{machine()}; `model=openvla_7b_random model.text.num_layers=2` (full towers and projector, Llama-2 7B's "
+                "width, embeddings and LM head, 2 decoder layers), float32, LoRA all_linear, one optimizer step per stage "
+                "through vista-run. Measured: the resident set's peak over its value at the stage's start "
+                "(train_summary.json); estimated: models/memory.py for the same configuration. GiB.\n",
+                "| stage | gradient checkpointing | per-device batch | weights | adapter + grads + Adam | activations | "
+                "estimate | measured | estimate / measured | stage seconds |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+                *rows,
+            ]
+        )
+        + "\n",
+    )
+
+
+if __name__ == "__main__":
+    main()
