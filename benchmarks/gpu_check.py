@@ -101,7 +101,7 @@ def run_stage(cfg, key: str, vla, store, batch: int, steps: int) -> dict:
     dm = build_datamodule(cfg, stage, vla, store)
     module = build_module(stage, vla)
     timer = StepTimer()
-    trainer = build_trainer(cfg, OUT / "gpu_check_run", steps, [timer], model=vla)
+    trainer = build_trainer(cfg, OUT / "gpu_check_run", steps, [timer])
     if torch.cuda.is_available():
         torch.cuda.reset_peak_memory_stats()
     trainer.fit(module, dm)

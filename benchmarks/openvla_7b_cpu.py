@@ -45,16 +45,19 @@ WORDS = "in what action should the robot take to pick up the black bowl between 
 
 
 def llama_sized_tokenizer():
-    """A tokenizer of Llama-2's size: <unk> <s> </s> and "▁", 31,996 metaspace word pieces (the instruction's
-    words among them), then <PAD> (id 32000), so action bins map to ids 31744..31999 as OpenVLA's do."""
+    """A tokenizer of Llama-2's size: <unk> <s> </s>, 31,997 metaspace word pieces (the instruction's words among
+    them) with "▁" at Llama-2's id 29871 (the id OpenVLA's predict_action appends), then <PAD> (id 32000), so
+    action bins map to ids 31744..31999 as OpenVLA's do."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers
     from transformers import PreTrainedTokenizerFast
 
-    vocab = {"<unk>": 0, "<s>": 1, "</s>": 2, "▁": 3}
+    SPACE = 29871
+    vocab = {"<unk>": 0, "<s>": 1, "</s>": 2}
     for word in dict.fromkeys(WORDS):  # in order, once each
         vocab[f"▁{word}"] = len(vocab)
-    for i in range(32000 - len(vocab)):
-        vocab[f"▁w{i}"] = len(vocab)
+    filler = (f"▁w{i}" for i in range(32000))
+    while len(vocab) < 32000:
+        vocab["▁" if len(vocab) == SPACE else next(filler)] = len(vocab)
     tok = Tokenizer(models.WordLevel(vocab, unk_token="<unk>"))
     tok.pre_tokenizer = pre_tokenizers.Metaspace(replacement="▁", prepend_scheme="always")
     tok.decoder = decoders.Metaspace(replacement="▁", prepend_scheme="always")

@@ -5,7 +5,8 @@ Stage 1's pairs), with gradient checkpointing off and on. Each stage's measured 
 high-water mark from the stage's start, train_summary.json's "memory") against models/memory.py's estimate
 for exactly that configuration.
 
-Each setting's pipeline is a resumable vista-run (a killed run reuses the stages it finished).
+Each stage trains in a vista-run process of its own (the earlier stages reused from the artifact store), so its
+process holds nothing of another stage's; a killed run reuses the stages it finished.
 Usage: MUJOCO_GL=egl python benchmarks/openvla_7b_width.py [--settings off on]
 """
 
@@ -26,36 +27,42 @@ STAGES = ("stage0", "stage1", "stage2")
 
 
 def pipeline(store: Path, checkpointing: bool) -> Path:
+    """The three stages, each trained in a vista-run of its own (the earlier ones reused from the artifact store),
+    so that each stage's process starts with nothing of another stage's in memory."""
     job = HERE / f"checkpointing_{'on' if checkpointing else 'off'}"
-    cmd = [
-        str(BIN / "vista-run"),
-        "profile=smoke",
-        "experiment=vista",
-        "model=openvla_7b_random",
-        "model.text.num_layers=2",
-        "model.dtype=float32",
-        f"model.gradient_checkpointing={str(checkpointing).lower()}",
-        f"data.path={store}",
-        "threads=2",
-        "trainer.max_steps=1",
-        "stage0.batch_size=1",
-        "stage1.batch_size=2",
-        "stage2.batch_size=1",
-        "data.val_batch_size=1",
-        "trainer.limit_val_batches=1",
-        "vc.enabled=false",
-        "pipeline.evaluate=false",
-        "logger=csv",
-        "trainer.progress_bar=none",
-        f"pipeline.artifacts={job / 'artifacts'}",
-        f"tracks.path={HERE / 'tracks'}",
-        "tracks.segment_length=8",
-        "tracks.segment_stride=4",
-        f"hydra.run.dir={job / 'job'}",
-    ]
-    start = time.perf_counter()
-    subprocess.run(cmd, check=True)
-    print(f"checkpointing {'on' if checkpointing else 'off'}: {time.perf_counter() - start:.0f} s", flush=True)
+    for last in range(len(STAGES)):
+        cmd = [
+            str(BIN / "vista-run"),
+            "profile=smoke",
+            "experiment=vista",
+            f"pipeline.stages=[{','.join(STAGES[: last + 1])}]",
+            "model=openvla_7b_random",
+            "model.text.num_layers=2",
+            "model.dtype=float32",
+            "model.image_size=224",
+            f"model.gradient_checkpointing={str(checkpointing).lower()}",
+            f"data.path={store}",
+            "threads=2",
+            "trainer.max_steps=1",
+            *(f"{key}.max_steps=1" for key in STAGES),
+            "stage0.batch_size=1",
+            "stage1.batch_size=2",
+            "stage2.batch_size=1",
+            "data.val_batch_size=1",
+            "trainer.limit_val_batches=1",
+            "vc.enabled=false",
+            "pipeline.evaluate=false",
+            "logger=csv",
+            "trainer.progress_bar=none",
+            f"pipeline.artifacts={job / 'artifacts'}",
+            f"tracks.path={HERE / 'tracks'}",
+            "tracks.segment_length=8",
+            "tracks.segment_stride=4",
+            f"hydra.run.dir={job / 'job'}",
+        ]
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True)
+        print(f"checkpointing {'on' if checkpointing else 'off'}, {STAGES[last]}: {time.perf_counter() - start:.0f} s", flush=True)
     return job
 
 
@@ -78,11 +85,12 @@ def main() -> None:
         for key, summary in stage_summaries(job).items():
             memory, batch = summary["memory"], summary["batch"]
             estimate, measured = memory["estimate_gib"], memory["measured"]
-            ratio = estimate["total"] / measured["peak_over_start_gib"]
+            training = measured["fit_peak_gib"] - measured["start_gib"]
             rows.append(
                 f"| {key} ({summary['stage']}) | {setting} | {batch['per_device']} | {estimate['parameters']:.2f} | "
                 f"{estimate['adapter'] + estimate['gradients'] + estimate['optimizer']:.2f} | {estimate['activations']:.2f} | "
-                f"{estimate['total']:.2f} | {measured['peak_over_start_gib']:.2f} | {ratio:.2f} | {summary['train_seconds']:.0f} |"
+                f"{estimate['total']:.2f} | {training:.2f} | {estimate['total'] / training:.2f} | "
+                f"{measured['setup_peak_gib'] - measured['start_gib']:.2f} | {summary['train_seconds']:.0f} |"
             )
     write_section(
         "openvla_7b_width",
@@ -91,11 +99,12 @@ def main() -> None:
                 "## OpenVLA-7B's width trained on the CPU (`MUJOCO_GL=egl python benchmarks/openvla_7b_width.py`)\n",
                 f"{machine()}; `model=openvla_7b_random model.text.num_layers=2` (full towers and projector, Llama-2 7B's "
                 "width, embeddings and LM head, 2 decoder layers), float32, LoRA all_linear, one optimizer step per stage "
-                "through vista-run. Measured: the resident set's peak over its value at the stage's start "
-                "(train_summary.json); estimated: models/memory.py for the same configuration. GiB.\n",
+                "through vista-run. Measured (train_summary.json): the resident set's peak during training (fit) over its "
+                "value at the stage's start, and the same for building the model before it (setup); estimated: "
+                "models/memory.py for the same configuration. GiB.\n",
                 "| stage | gradient checkpointing | per-device batch | weights | adapter + grads + Adam | activations | "
-                "estimate | measured | estimate / measured | stage seconds |",
-                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+                "estimate | measured (fit) | estimate / measured | setup peak | stage seconds |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
                 *rows,
             ]
         )

@@ -303,6 +303,7 @@ def train_stage(
     memory = PeakMemory(torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"))  # before the model exists
     vla, dm, module = setup_stage(cfg, stage, parent)
     estimated = check_memory(cfg, stage, vla, dm, module)
+    memory.mark("setup")  # building the model (and its parent's) is not the training the estimate counts
     plan = stage_plan(cfg, stage)
     checkpoints = StageCheckpoints(checkpoints_in or out, stage.get("checkpoint_every"), plan.accumulation, str(stage.name))
     trainer = build_trainer(
@@ -317,6 +318,7 @@ def train_stage(
     except SIGTERMException:
         stopped_by_sigterm(trainer, stage, checkpoints, f"at step {trainer.global_step}")
     seconds = time.perf_counter() - start
+    memory.mark("fit")
     checkpoints.take_spawned_progress(trainer)
     steps = trainer.global_step if checkpoints.spawned_steps is None else checkpoints.spawned_steps
     summary = {

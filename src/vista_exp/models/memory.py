@@ -151,33 +151,43 @@ def saved_activation_bytes(fn) -> int:
 
 
 class PeakMemory:
-    """The peak memory of a span of this process, from its start: the CUDA allocator's peak on a GPU, else the
-    resident set's high-water mark (Linux's VmHWM, reset at the start through /proc/self/clear_refs; where that
-    cannot be reset, the peak since the process started)."""
+    """Peak memory of the spans of this process between marks: the CUDA allocator's on a GPU, else the resident
+    set's high-water mark (Linux's VmHWM, reset at each mark through /proc/self/clear_refs; where it cannot be
+    reset, each span's peak is the peak since the process started)."""
 
     def __init__(self, cuda: bool):
-        self.cuda = cuda
-        if cuda:
+        self.cuda, self.reset = cuda, True
+        self.start = self.now()
+        self.marks: dict[str, float] = {}
+        self.restart()
+
+    def now(self) -> int:
+        return torch.cuda.memory_allocated() if self.cuda else proc_status("VmRSS")
+
+    def restart(self) -> None:
+        if self.cuda:
             torch.cuda.reset_peak_memory_stats()
-            self.start = torch.cuda.memory_allocated()
             return
         try:
             with open("/proc/self/clear_refs", "w") as f:
                 f.write("5")
-            self.reset = True
         except OSError:
             self.reset = False
-        self.start = proc_status("VmRSS")
+
+    def mark(self, span: str) -> None:
+        """End the span `span`: its peak and what is held at its end are recorded; the next span starts."""
+        peak = torch.cuda.max_memory_allocated() if self.cuda else proc_status("VmHWM")
+        self.marks[f"{span}_peak_gib"] = round(peak / GB, 3)
+        self.marks[f"after_{span}_gib"] = round(self.now() / GB, 3)
+        self.restart()
 
     def measured(self) -> dict:
-        """{"device", "start_gib", "peak_gib", "peak_over_start_gib", "since"}."""
-        peak = torch.cuda.max_memory_allocated() if self.cuda else proc_status("VmHWM")
+        """{"device", "start_gib", <span>_peak_gib and after_<span>_gib per mark, "peaks_since"}."""
         return {
             "device": "cuda allocator" if self.cuda else "resident set",
             "start_gib": round(self.start / GB, 3),
-            "peak_gib": round(peak / GB, 3),
-            "peak_over_start_gib": round((peak - self.start) / GB, 3),
-            "since": "stage start" if self.cuda or self.reset else "process start",
+            **self.marks,
+            "peaks_since": "each span's start" if self.reset else "the process start",
         }
 
 
