@@ -7,13 +7,16 @@ for exactly that configuration.
 
 Each stage trains in a vista-run process of its own (the earlier stages reused from the artifact store), so its
 process holds nothing of another stage's; a killed run reuses the stages it finished.
-Usage: MUJOCO_GL=egl python benchmarks/openvla_7b_width.py [--settings off on]
+Both with glibc's malloc as it comes and with its mmap threshold fixed at 128 KiB (MALLOC_MMAP_THRESHOLD_), which
+returns freed blocks to the system: the difference is memory the allocator keeps, not tensors the estimate misses.
+Usage: MUJOCO_GL=egl python benchmarks/openvla_7b_width.py [--settings off on] [--allocators glibc mmap>128K]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -26,10 +29,16 @@ BIN = Path(sys.executable).parent
 STAGES = ("stage0", "stage1", "stage2")
 
 
-def pipeline(store: Path, checkpointing: bool) -> Path:
+ALLOCATORS = {  # glibc's malloc as it comes, and with its mmap threshold fixed (the environment, before the process starts)
+    "glibc": {},
+    "mmap>128K": {"MALLOC_MMAP_THRESHOLD_": "131072"},
+}
+
+
+def pipeline(store: Path, checkpointing: bool, allocator: str) -> Path:
     """The three stages, each trained in a vista-run of its own (the earlier ones reused from the artifact store),
     so that each stage's process starts with nothing of another stage's in memory."""
-    job = HERE / f"checkpointing_{'on' if checkpointing else 'off'}"
+    job = HERE / f"checkpointing_{'on' if checkpointing else 'off'}_{allocator.replace('>', '_')}"
     for last in range(len(STAGES)):
         cmd = [
             str(BIN / "vista-run"),
@@ -61,8 +70,11 @@ def pipeline(store: Path, checkpointing: bool) -> Path:
             f"hydra.run.dir={job / 'job'}",
         ]
         start = time.perf_counter()
-        subprocess.run(cmd, check=True)
-        print(f"checkpointing {'on' if checkpointing else 'off'}, {STAGES[last]}: {time.perf_counter() - start:.0f} s", flush=True)
+        subprocess.run(cmd, check=True, env={**os.environ, **ALLOCATORS[allocator]})
+        print(
+            f"checkpointing {'on' if checkpointing else 'off'}, {allocator}, {STAGES[last]}: {time.perf_counter() - start:.0f} s",
+            flush=True,
+        )
     return job
 
 
@@ -77,17 +89,18 @@ def stage_summaries(job: Path) -> dict[str, dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--settings", nargs="+", default=["off", "on"], choices=["off", "on"])
+    parser.add_argument("--allocators", nargs="+", default=list(ALLOCATORS), choices=list(ALLOCATORS))
     args = parser.parse_args()
     store = bench_store(n_episodes=4, image_size=224)
     rows = []
-    for setting in args.settings:
-        job = pipeline(store, setting == "on")
+    for setting, allocator in [(s, a) for a in args.allocators for s in args.settings]:
+        job = pipeline(store, setting == "on", allocator)
         for key, summary in stage_summaries(job).items():
             memory, batch = summary["memory"], summary["batch"]
             estimate, measured = memory["estimate_gib"], memory["measured"]
             training = measured["fit_peak_gib"] - measured["start_gib"]
             rows.append(
-                f"| {key} ({summary['stage']}) | {setting} | {batch['per_device']} | {estimate['parameters']:.2f} | "
+                f"| {key} ({summary['stage']}) | {setting} | {allocator} | {batch['per_device']} | {estimate['parameters']:.2f} | "
                 f"{estimate['adapter'] + estimate['gradients'] + estimate['optimizer']:.2f} | {estimate['activations']:.2f} | "
                 f"{estimate['total']:.2f} | {training:.2f} | {estimate['total'] / training:.2f} | "
                 f"{measured['setup_peak_gib'] - measured['start_gib']:.2f} | {summary['train_seconds']:.0f} |"
@@ -101,10 +114,12 @@ def main() -> None:
                 "width, embeddings and LM head, 2 decoder layers), float32, LoRA all_linear, one optimizer step per stage "
                 "through vista-run. Measured (train_summary.json): the resident set's peak during training (fit) over its "
                 "value at the stage's start, and the same for building the model before it (setup); estimated: "
-                "models/memory.py for the same configuration. GiB.\n",
-                "| stage | gradient checkpointing | per-device batch | weights | adapter + grads + Adam | activations | "
+                "models/memory.py for the same configuration, which counts live tensors. malloc: glibc as it comes keeps "
+                "freed intermediates of the forward resident (its mmap threshold grows with each large free); with "
+                "`MALLOC_MMAP_THRESHOLD_=131072` in the environment, large blocks go back to the system when freed. GiB.\n",
+                "| stage | gradient checkpointing | malloc | per-device batch | weights | adapter + grads + Adam | activations | "
                 "estimate | measured (fit) | estimate / measured | setup peak | stage seconds |",
-                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+                "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
                 *rows,
             ]
         )

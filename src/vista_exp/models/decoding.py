@@ -184,9 +184,10 @@ class CompiledDecoder:
         cos, sin = self.lm.rotary_emb(keys[0], positions)  # [R, M-1, hd]
         tokens = [first]
         step_in = first.new_zeros(padded)
-        # read where a shape is compiled (its first call), not from compile()'s options: freezing, and no table of
-        # the autotuned kernels' timings on the terminal
-        with inductor_config.patch(freezing=not self.cuda, autotune_num_choices_displayed=0):
+        # read where a shape is compiled (its first call), not from compile()'s options: freezing, and neither the
+        # autotuned kernels' timing tables nor their stats lines on the terminal
+        quiet = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}
+        with inductor_config.patch(freezing=not self.cuda, **quiet):
             for i in range(n_tokens - 1):
                 t = length + i
                 step_in[:rows] = tokens[-1]

@@ -10,7 +10,10 @@
                  chunks; Stage 2: student and teacher; the reference and teacher keep nothing for backward)
 
 The activation coefficients are counted per layer from what each op saves (see `layer_activation_bytes`);
-`benchmarks/openvla_memory.py` compares them with the bytes actually saved on prismatic_tiny.
+`benchmarks/openvla_memory.py` compares them with the bytes actually saved on prismatic_tiny, and
+`benchmarks/openvla_7b_width.py` each stage's measured peak at OpenVLA-7B's width. The estimate counts live
+tensors: on the CPU, glibc's malloc keeps the forward's freed intermediates resident as well (about 1 GiB at
+7B width, batch 1), unless its mmap threshold is fixed (MALLOC_MMAP_THRESHOLD_=131072 in the environment).
 """
 
 from __future__ import annotations
