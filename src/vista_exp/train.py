@@ -261,7 +261,8 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModul
     activations = torch.bfloat16 if "bf16" in precision else torch.float16 if "16" in precision else weights
     per_device = stage_plan(cfg, stage).per_device
     checkpointing = bool(cfg.model.get("gradient_checkpointing"))
-    e = estimate(base, module.trained_passes, per_device, len(sample["input_ids"]), lora, weights, activations, checkpointing)
+    tokens, images = module.activation_load(len(sample["input_ids"]))
+    e = estimate(base, 1, per_device, tokens, lora, weights, activations, checkpointing, images)
     if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
         where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
     else:

@@ -89,8 +89,10 @@ def activation_bytes(
     vision_trains: bool,
     passes: int = 1,
     checkpointing: bool = False,
+    images: int | None = None,
 ) -> int:
-    """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`.
+    """Activations kept for backward by `passes` trained forward passes of `batch` sequences of `seq_len`, whose
+    images are encoded `images` times per sample with gradients (default: once per pass).
     checkpointing (model.gradient_checkpointing): each block keeps only its input, and the backward recomputes
     one block at a time, so one block's activations (the largest) are added once."""
     lm = model.model.language_model
@@ -98,16 +100,17 @@ def activation_bytes(
     kv = cfg.hidden_size // cfg.num_attention_heads * cfg.num_key_value_heads
     layer = layer_activation_bytes(cfg.hidden_size, cfg.intermediate_size, kv, lora_rank, dtype_bytes) * seq_len
     kept = cfg.hidden_size * dtype_bytes * seq_len if checkpointing else layer  # per decoder layer and sequence
-    total, largest = cfg.num_hidden_layers * kept, layer
+    language, vision, largest = cfg.num_hidden_layers * kept, 0, layer
     tower = model.model.vision_tower
     if vision_trains and hasattr(tower, "featurizer"):
         for vit in (tower.featurizer, tower.fused_featurizer):
             s = vit.spec
             tokens = s.patches + s.prefix_tokens
             block = tokens * vit_block_activation_bytes(s.dim, s.mlp, lora_rank, dtype_bytes)
-            total += (s.depth - 1) * (tokens * s.dim * dtype_bytes if checkpointing else block)
+            vision += (s.depth - 1) * (tokens * s.dim * dtype_bytes if checkpointing else block)
             largest = max(largest, block)
-    return total * batch * passes + (largest * batch if checkpointing else 0)
+    encodings = passes if images is None else images
+    return (language * passes + vision * encodings) * batch + (largest * batch if checkpointing else 0)
 
 
 def estimate(
@@ -119,11 +122,13 @@ def estimate(
     weight_dtype: torch.dtype,
     activation_dtype: torch.dtype | None = None,
     checkpointing: bool = False,
+    images: int | None = None,
 ) -> MemoryEstimate:
     """The memory one device needs to train `model` (a meta-device model is enough) in a stage that makes `passes`
     trained forward passes per step (StageModule.trained_passes; a frozen reference or teacher keeps nothing): batch sequences
     of seq_len tokens per device, weights in weight_dtype, activations in activation_dtype (default: the same),
-    each block's activations recomputed in the backward when checkpointing."""
+    each block's activations recomputed in the backward when checkpointing, each sample's image encoded with
+    gradients `images` times (default: once per pass)."""
     weight_bytes = torch.tensor([], dtype=weight_dtype).element_size()
     act_bytes = torch.tensor([], dtype=activation_dtype or weight_dtype).element_size()
     n_train = trainable_parameter_count(model, lora_cfg)
@@ -135,7 +140,9 @@ def estimate(
         adapter=n_train * 4 if lora else 0,
         gradients=n_train * 4,
         optimizer=2 * n_train * 4,
-        activations=activation_bytes(model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, passes, checkpointing),
+        activations=activation_bytes(
+            model, batch, seq_len, act_bytes, int(lora_cfg.r) if lora else 0, vision, passes, checkpointing, images
+        ),
     )
 
 

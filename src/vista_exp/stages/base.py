@@ -45,6 +45,11 @@ class StageModule(L.LightningModule):
         self.lr, self.weight_decay = float(lr), float(weight_decay)
         self.schedule, self.warmup_steps, self.min_lr_ratio = schedule, int(warmup_steps), float(min_lr_ratio)
 
+    def activation_load(self, seq_len: int) -> tuple[int, int]:
+        """(LM tokens, image encodings) per sample of seq_len tokens that keep activations for backward (the memory
+        estimate, models/memory.py): one trained pass."""
+        return seq_len, 1
+
     def trainable_parameters(self) -> list[torch.nn.Parameter]:
         return [p for p in self.vla.parameters() if p.requires_grad]
 

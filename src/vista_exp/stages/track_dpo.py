@@ -120,6 +120,12 @@ class TrackDPOModule(StageModule):
         logp = vla.chunk_logprob(both, image=image)
         return logp[: len(ids)], logp[len(ids) :]
 
+    def activation_load(self, seq_len: int) -> tuple[int, int]:
+        # prefix sharing: one pass over [prefix, chosen + stop, rejected[:-1]] with the image encoded once; else a
+        # batch of [chosen; rejected] sequences, each with its image (the reference keeps nothing)
+        m = self.vla.n_action_tokens
+        return (seq_len + m - 1, 1) if self.prefix_sharing else (2 * seq_len, 2)
+
     def logprobs(self, batch: dict) -> dict[str, torch.Tensor]:
         """Policy and reference log-likelihoods [B] of the chosen and the in-batch rejected chunks."""
         m = self.vla.n_action_tokens
