@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import re
 
+import torch
 from omegaconf import DictConfig
 from peft import LoraConfig, PeftModel, get_peft_model
 from torch import nn
@@ -80,24 +81,36 @@ def merge_adapter(model: nn.Module) -> nn.Module:
         return model
     from peft.tuners.lora import LoraLayer
 
-    for layer in model.modules():
-        if not isinstance(layer, LoraLayer):
-            continue
-        adapters = [a for a in layer.active_adapters if a in layer.lora_A]
-        if any(a in layer.lora_variant or layer.lora_bias[a] for a in adapters):
-            raise ValueError("merge_adapter folds plain LoRA only (no DoRA-style variants, no LoRA bias)")
-        weight = layer.get_base_layer().weight.data
-        factors = []
-        for adapter in adapters:
-            a, b = layer.lora_A[adapter].weight.float(), layer.lora_B[adapter].weight.float()
-            # the rows of the weight's delta: b @ a, or its transpose (a^T @ b^T) for a fan-in-fan-out layer
-            factors.append((a.T, b.T, layer.scaling[adapter]) if layer.fan_in_fan_out else (b, a, layer.scaling[adapter]))
-        for start in range(0, weight.shape[0], MERGE_ROWS):  # a few rows in float32 at a time, not the whole layer
-            rows = weight[start : start + MERGE_ROWS].float()
-            for left, right, scaling in factors:
-                rows += (left[start : start + MERGE_ROWS] @ right).mul_(scaling)
-            weight[start : start + MERGE_ROWS] = rows.to(weight.dtype)
+    layers = [m for m in model.modules() if isinstance(m, LoraLayer)]
+    widest = max((layer.get_base_layer().weight.shape[1] for layer in layers), default=0)
+    # two float32 blocks reused for every layer: per-block tensors would leave the allocator holding freed blocks
+    # (0.45 GiB more at the peak of OpenVLA-7B's merge)
+    block, delta = torch.empty(2, MERGE_ROWS * widest, dtype=torch.float32)
+    with torch.no_grad():
+        for layer in layers:
+            fold(layer, block, delta)
     return model.unload()
+
+
+def fold(layer, block: torch.Tensor, delta: torch.Tensor) -> None:
+    """One LoRA layer's adapters added to its base weight, MERGE_ROWS rows at a time in float32 in the buffers
+    block and delta (flat, at least MERGE_ROWS x in_features each), each block cast back to the weight's dtype."""
+    adapters = [a for a in layer.active_adapters if a in layer.lora_A]
+    if any(a in layer.lora_variant or layer.lora_bias[a] for a in adapters):
+        raise ValueError("merge_adapter folds plain LoRA only (no DoRA-style variants, no LoRA bias)")
+    weight = layer.get_base_layer().weight.data
+    factors = []
+    for adapter in adapters:
+        a, b = layer.lora_A[adapter].weight.float(), layer.lora_B[adapter].weight.float()
+        # the rows of the weight's delta: b @ a, or its transpose (a^T @ b^T) for a fan-in-fan-out layer
+        factors.append((a.T, b.T, layer.scaling[adapter]) if layer.fan_in_fan_out else (b, a, layer.scaling[adapter]))
+    for start in range(0, weight.shape[0], MERGE_ROWS):  # a few rows in float32 at a time, not the whole layer
+        part = weight[start : start + MERGE_ROWS]
+        rows = block[: part.numel()].view(part.shape).copy_(part)
+        for left, right, scaling in factors:
+            change = torch.matmul(left[start : start + MERGE_ROWS], right, out=delta[: part.numel()].view(part.shape))
+            rows += change.mul_(scaling)
+        part.copy_(rows)
 
 
 def next_stage_adapter(model: nn.Module, cfg: DictConfig, unused: tuple[str, ...] = ()) -> PeftModel:
