@@ -133,6 +133,7 @@ def phase_merge(folder: Path) -> dict:
     from vista_exp.models.backbones import build_backbone
     from vista_exp.models.hf_tokenizer import HFTokenizer
     from vista_exp.models.lora import MERGE_ROWS, apply_lora, merge_adapter
+    from vista_exp.models.memory import PeakMemory
 
     torch.set_num_threads(2)
     snapshot = folder / "snapshot"
@@ -157,11 +158,12 @@ def phase_merge(folder: Path) -> dict:
     # below needs no copy of the layers (lm_head's would be 0.25 GiB), and the blocks are those merge_adapter folds
     references = {name: merged_digests(layer) for name, layer in sampled}
     before = peak_rss()
-    reset_peak_rss()
+    memory = PeakMemory(cuda=False)  # the merge's own peak, from here
     start = time.perf_counter()
     merged = merge_adapter(peft)
     seconds = time.perf_counter() - start
-    during = current_peak_rss()
+    memory.mark("merge")
+    during = memory.marks["merge_peak_gib"] * GiB
     modules = dict(merged.named_modules())
     equal = {}
     for name, digests in references.items():
@@ -241,19 +243,6 @@ PHASES = {"write": phase_write, "predict": phase_predict, "merge": phase_merge, 
 def peak_rss() -> int:
     """This process's peak resident set size in bytes since it started (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-
-def reset_peak_rss() -> None:
-    """Start the high-water mark that current_peak_rss reads again from the present resident set."""
-    with open("/proc/self/clear_refs", "w") as f:
-        f.write("5")
-
-
-def current_peak_rss() -> int:
-    """The resident set's high-water mark since the last reset_peak_rss (VmHWM)."""
-    from vista_exp.models.memory import proc_status
-
-    return proc_status("VmHWM")
 
 
 def child(phase: str, folder: Path) -> None:

@@ -244,6 +244,10 @@ def data_info(cfg: DictConfig, store) -> dict:
     }
 
 
+def trains_on_cuda(cfg: DictConfig) -> bool:
+    return torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto")
+
+
 def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModule):
     """Print the stage's memory estimate per device and refuse a run that cannot fit the device (models/memory.py);
     the estimate is returned (a MemoryEstimate)."""
@@ -263,7 +267,7 @@ def check_memory(cfg: DictConfig, stage: DictConfig, vla, dm, module: StageModul
     checkpointing = bool(cfg.model.get("gradient_checkpointing"))
     tokens, images = module.activation_load(len(sample["input_ids"]))
     e = estimate(base, 1, per_device, tokens, lora, weights, activations, checkpointing, images)
-    if torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"):
+    if trains_on_cuda(cfg):
         where, capacity = torch.cuda.get_device_name(0), torch.cuda.get_device_properties(0).total_memory
     else:
         where, capacity = "this machine's RAM", psutil.virtual_memory().total
@@ -301,7 +305,7 @@ def train_stage(
     from vista_exp.models.memory import GB, PeakMemory
     from vista_exp.workers import Terminated, sigterm_interrupts
 
-    memory = PeakMemory(torch.cuda.is_available() and cfg.trainer.accelerator in ("gpu", "cuda", "auto"))  # before the model exists
+    memory = PeakMemory(trains_on_cuda(cfg))  # before the model exists
     vla, dm, module = setup_stage(cfg, stage, parent)
     estimated = check_memory(cfg, stage, vla, dm, module)
     memory.mark("setup")  # building the model (and its parent's) is not the training the estimate counts
@@ -332,8 +336,8 @@ def train_stage(
         "train_seconds": round(checkpoints.earlier_seconds + seconds, 2),
         "train_seconds_this_run": round(seconds, 2),
         "samples_per_second": round((steps - (checkpoints.resumed_step or 0)) * plan.global_batch / max(seconds, 1e-9), 2),
-        # this rank's measured peak against models/memory.py's estimate (the estimate counts the model, adapter,
-        # gradients, Adam and activations; the measurement everything the stage allocated after it started)
+        # this rank's measured peaks beside models/memory.py's estimate (the estimate counts the model, adapter,
+        # gradients, Adam and activations; the measurement, building the model and training it, from the stage's start)
         "memory": {
             "estimate_gib": {"total": round(estimated.total / GB, 3), **{k: round(v / GB, 3) for k, v in vars(estimated).items()}},
             "measured": memory.measured(),

@@ -78,11 +78,9 @@ def gather(image: np.ndarray, starts: np.ndarray, weights: np.ndarray, axis: int
     moved = np.moveaxis(image, axis, 0)
     out = np.zeros((len(starts), *moved.shape[1:]), f32)
     for k in range(weights.shape[1]):
-        rows = starts + k
-        valid = rows < size
-        taken = moved[np.minimum(rows, size - 1)]
-        w = np.where(valid, weights[:, k], f32(0)).reshape(-1, *([1] * (moved.ndim - 1)))
-        out = out + w * taken
+        # a span's weights are zero past its end, which is never past the image: clamping only keeps indices valid
+        taken = moved[np.minimum(starts + k, size - 1)]
+        out = out + weights[:, k].reshape(-1, *([1] * (moved.ndim - 1))) * taken
     return np.moveaxis(out, 0, axis)
 
 
