@@ -5,7 +5,9 @@ EXTRAS ?= test,plot,sim,import,cluster,docs
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1-8)
-DEMO_DIR ?= outputs/demo
+# quick: the study's seed 0 on its two tasks (about 20 min on 2 cores); full: four MT10 tasks at the cpu profile's steps
+DEMO ?= quick
+DEMO_DIR ?= outputs/demo$(if $(filter full,$(DEMO)),-full)
 LIBERO_DIR ?= outputs/libero_spatial
 STUDY_DIR ?= outputs/study
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (docs/running.md): 10 demonstrations
@@ -16,7 +18,6 @@ LIBERO_EPISODES ?= $(if $(filter cpu,$(PROFILE)),4,50)
 # with CUDA the single-GPU profile, without it the CPU profile; PROFILE=paper applies the appendix's settings
 PROFILE ?= $(shell $(BIN)/python -c "import torch; print('gpu' if torch.cuda.is_available() else 'cpu')" 2>/dev/null || echo cpu)
 export MUJOCO_GL ?= egl
-DEMO_TASKS ?= [reach-v3,drawer-close-v3,button-press-topdown-v3,window-open-v3]
 RUN_ARGS ?=
 
 TABLE_DIR ?= outputs/libero_table
@@ -64,12 +65,8 @@ coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses i
 	$(BIN)/python -m coverage report --skip-covered --sort=cover | tail -25; \
 	exit $$status
 
-demo: $(STAMP) ## Meta-World (4 MT10 tasks): demonstrations -> tracks -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8 -> report (CPU, ~40 min: training-bound)
-	$(BIN)/vista-demos data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 demos.per_task=20 data.path=$(DEMO_DIR)/store
-	$(BIN)/vista-run -m experiment=vista,openvla_8step data=metaworld_mt10 data.tasks=$(DEMO_TASKS) data.render_size=128 \
-		data.path=$(DEMO_DIR)/store pipeline.artifacts=$(DEMO_DIR)/artifacts profile=cpu logger=csv \
-		eval.execute_horizon=4,8 eval.episodes_per_task=10 eval.max_steps=200 eval.record_vc=true hydra.sweep.dir=$(DEMO_DIR)/runs $(RUN_ARGS)
-	$(BIN)/vista-report $(DEMO_DIR)/runs
+demo: $(STAMP) ## Meta-World (2 tasks): demonstrations -> tracks -> Stages 0-2 -> VISTA and OpenVLA-8step (+ blind) at RHC 8-4 and 8-8 -> report -> README table (CPU, ~20 min; DEMO=full: 4 tasks, ~40 min); resumable
+	$(BIN)/python experiments/metaworld_demo/run_demo.py --design $(DEMO) --out $(DEMO_DIR) $(if $(filter quick,$(DEMO)),--publish) $(if $(RUN_ARGS),-- $(RUN_ARGS))
 
 study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable
 	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR) --publish
