@@ -9,6 +9,7 @@ import clis
 import numpy as np
 import pytest
 
+from vista_exp import campaign
 from vista_exp.report.study import (
     Claim,
     Interval,
@@ -218,17 +219,17 @@ def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(run_study, tmp
     assert "unknown phase" in capsys.readouterr().err and not any(tmp_path.iterdir())
 
 
-def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(run_study, tmp_path):
+def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(tmp_path):
     log = tmp_path / "phases.json"
-    run_study.record_phase(log, "methods", 100.0, finished=False)
-    run_study.record_phase(log, "report", 2.0, finished=True)  # e.g. `--only report` while methods runs
-    run_study.record_phase(log, "methods", 50.5, finished=True)
+    campaign.record_phase(log, "methods", 100.0, finished=False)
+    campaign.record_phase(log, "report", 2.0, finished=True)  # e.g. `--only report` while methods runs
+    campaign.record_phase(log, "methods", 50.5, finished=True)
     times = json.loads(log.read_text())
     assert times["methods"] == {"seconds": 150.5, "invocations": 2, "finished": True}
     assert times["report"] == {"seconds": 2.0, "invocations": 1, "finished": True}
 
 
-def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(run_study, tmp_path):
+def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(tmp_path):
     stage = tmp_path / "artifacts" / "stage0-sft-abc"
     stage.mkdir(parents=True)
     (stage / "train_summary.json").write_text(json.dumps({"train_seconds": 600.0}))
@@ -240,9 +241,9 @@ def test_time_split_adds_the_parts_the_artifacts_recorded_and_lists_the_phases(r
         (tmp_path / "runs" / "p" / job / "results.json").write_text(
             json.dumps({"pipeline": {"stages": [{"artifact": str(stage)}]}, "evaluation": str(evaluation)})
         )
-    run_study.record_phase(tmp_path / "phases.json", "demonstrations", 60.0, finished=True)
-    run_study.record_phase(tmp_path / "phases.json", "p", 840.0, finished=False)
-    text = run_study.time_split(tmp_path)
+    campaign.record_phase(tmp_path / "phases.json", "demonstrations", 60.0, finished=True)
+    campaign.record_phase(tmp_path / "phases.json", "p", 840.0, finished=False)
+    text = campaign.time_split(tmp_path)
     assert "| Stage 0 (SFT) | 1 | 10.0 |" in text and "| evaluation | 1 | 2.0 |" in text
     assert "| **total** | | **15.0** |" in text and "| p | 1 | 14.0 | no |" in text and "saved 50%" in text
 
@@ -264,12 +265,51 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
     readme, main_readme = tmp_path / "README.md", tmp_path / "MAIN.md"
     readme.write_text("# Study\n\n<!-- verdicts:start -->\nold\n<!-- verdicts:end -->\n\nkept\n<!-- time:start -->\n<!-- time:end -->\n")
     main_readme.write_text("# Main\n<!-- verdicts:start -->\n<!-- verdicts:end -->\n")
-    run_study.publish(tmp_path / "out", tmp_path / "results", (readme, main_readme))
+    markers = run_study.STUDY.markers
+    campaign.publish(tmp_path / "out", tmp_path / "results", (readme, main_readme), markers)
     assert "| VISTA beats OpenVLA-8step, RHC 8-4 |" in main_readme.read_text()
     assert "| part | runs | minutes |" not in main_readme.read_text()  # it has no time markers
     text = readme.read_text()
     assert "old" not in text and "| VISTA beats OpenVLA-8step, RHC 8-4 |" in text and "kept" in text
     assert "| part | runs | minutes |" in text and text.count("<!-- verdicts:start -->") == 1
     assert (tmp_path / "results" / "report.md").exists() and (tmp_path / "results" / "forest_plot.png").exists()
-    run_study.publish(tmp_path / "out", tmp_path / "results", (readme,))
+    campaign.publish(tmp_path / "out", tmp_path / "results", (readme,), markers)
     assert readme.read_text() == text  # publishing again changes nothing
+    demo_readme = tmp_path / "DEMO.md"  # the demo's marker takes the methods table, blind baseline included
+    demo_readme.write_text("<!-- demo:start -->\n<!-- demo:end -->\n")
+    campaign.publish(tmp_path / "out", tmp_path / "results", (demo_readme,), run_demo().campaign("quick", []).markers)
+    table = demo_readme.read_text()
+    assert "| method | RHC 8-4 |" in table and "| openvla_8step (blind) | 0.0 [0, " in table and "| vista |" in table
+    assert "\n## " not in table  # the section's body, not the next heading
+
+
+def run_demo():
+    """experiments/metaworld_demo/run_demo.py as a module."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_demo"))
+    try:
+        import run_demo
+    finally:
+        sys.path.pop(0)
+    return run_demo
+
+
+def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baseline_alone(run_study, tmp_path, capsys):
+    demo_driver = run_demo()
+    demo = dict(demo_driver.quick_phases(tmp_path, []))
+    study = dict(run_study.phases(tmp_path))
+    assert list(demo) == ["demonstrations", "openvla_8step", "vista", "report"]
+
+    def training(argv):  # what decides the stages' hashes: everything but the evaluation's keys and the sweep folder
+        return sorted(a for a in argv[2:] if not a.startswith(("eval.", "hydra.", "experiment=", "seed=")))
+
+    assert training(demo["openvla_8step"]) == training(demo["vista"])  # one Stage 0 for both methods
+    assert training(demo["vista"]) == training(study["methods"])  # the study's scale
+    assert "eval.blind_baseline=true" in demo["openvla_8step"] and "eval.blind_baseline=true" not in demo["vista"]
+    assert demo_driver.main(["--out", str(tmp_path), "--list", "--", "seed=3"]) == 0
+    listed = capsys.readouterr().out
+    assert listed.count("seed=3") == 2 and "vista-report" in listed
+    assert demo_driver.main(["--design", "full", "--out", str(tmp_path), "--list"]) == 0
+    assert "reach-v3,drawer-close-v3,button-press-topdown-v3,window-open-v3" in capsys.readouterr().out
+    assert demo_driver.main(["--out", str(tmp_path), "--only", "nope"]) == 2 and not any(tmp_path.iterdir())
+    for readme in demo_driver.campaign("quick", []).readmes:  # where make demo writes its table
+        assert readme.read_text().count("<!-- demo:start -->") == 1

@@ -251,7 +251,9 @@ class StageCheckpoints(L.Callback):
             self.path.parent.mkdir(parents=True, exist_ok=True)
         trainer.strategy.barrier()
         try:
-            trainer.save_checkpoint(tmp)  # every rank takes part (FSDP gathers); rank 0 writes
+            # every rank takes part (FSDP gathers); rank 0 writes. weights_only=False: the optimizer and the loops
+            # too, for resume (said, so that Lightning does not print its default at every save)
+            trainer.save_checkpoint(tmp, weights_only=False)
         except BaseException as err:
             written = tmp.stat().st_size if tmp.exists() else 0
             tmp.unlink(missing_ok=True)  # the last whole checkpoint stays the resume point
