@@ -200,15 +200,24 @@ def test_report_prints_the_study_tables_and_the_forest_plot(tmp_path):
     assert r"openvla\_8step & 8-4 & 50 & 50 & 50 & 50.0 (30/60) \\" in tex
 
 
-@pytest.fixture(scope="module")
-def run_study():
-    """experiments/metaworld_study/run_study.py as a module (it is a script, not part of the package)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_study"))
+def experiment_script(folder: str, name: str):
+    """experiments/<folder>/<name>.py as a module (the drivers are scripts, not part of the package)."""
+    import importlib
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / folder))
     try:
-        import run_study
+        return importlib.import_module(name)
     finally:
         sys.path.pop(0)
-    return run_study
+
+
+@pytest.fixture(scope="module")
+def run_study():
+    return experiment_script("metaworld_study", "run_study")
+
+
+def run_demo():
+    return experiment_script("metaworld_demo", "run_demo")
 
 
 def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(run_study, tmp_path, capsys):
@@ -281,16 +290,6 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
     table = demo_readme.read_text()
     assert "| method | RHC 8-4 |" in table and "| openvla_8step (blind) | 0.0 [0, " in table and "| vista |" in table
     assert "\n## " not in table  # the section's body, not the next heading
-
-
-def run_demo():
-    """experiments/metaworld_demo/run_demo.py as a module."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments" / "metaworld_demo"))
-    try:
-        import run_demo
-    finally:
-        sys.path.pop(0)
-    return run_demo
 
 
 def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baseline_alone(run_study, tmp_path, capsys):
