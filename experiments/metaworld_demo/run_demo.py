@@ -112,9 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     overrides = argv[argv.index("--") + 1 :] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--design", choices=("quick", "full"), default="quick")
-    known, rest = pre.parse_known_args(argv)
-    return run(campaign(known.design, overrides), rest, __doc__)
+    pre.add_argument("--design", choices=("quick", "full"), default="quick", help="quick (about 20 min) or full (about 40)")
+    known, _ = pre.parse_known_args(argv)
+    return run(campaign(known.design, overrides), argv, __doc__, parents=[pre])
 
 
 if __name__ == "__main__":

@@ -190,10 +190,13 @@ def record_phase(log: Path, name: str, seconds: float, finished: bool) -> None:
         write_json(log, times)
 
 
-def run(campaign: Campaign, argv: list[str] | None = None, description: str | None = None) -> int:
+def run(
+    campaign: Campaign, argv: list[str] | None = None, description: str | None = None, parents: Sequence[argparse.ArgumentParser] = ()
+) -> int:
     """The driver's command line: run the phases (or --only some, or --list them), then the time split, then
-    --publish. Returns the exit code: 0, 2 for an unknown phase, else the failed or stopped phase's."""
-    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    --publish. `parents`: the driver's own options (already read by it; listed by --help, accepted here).
+    Returns the exit code: 0, 2 for an unknown phase, else the failed or stopped phase's."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter, parents=list(parents))
     parser.add_argument("--out", default=campaign.default_out, help=f"the {campaign.title}'s folder (store, artifacts, runs, phases.json)")
     parser.add_argument("--only", nargs="*", default=None, help="run only these phases (names as --list prints them)")
     parser.add_argument("--list", action="store_true", help="print the phases and their commands, run nothing")
