@@ -25,7 +25,7 @@ def vista_eval(policy, out, *extra):
         str(BIN / "vista-eval"),
         f"policy={policy}",
         "eval.episodes_per_task=3",
-        "eval.max_steps=60",
+        "eval.max_steps=24",  # 6 queries at 8-4: the smoke policy plays each episode to this budget
         "eval.video=false",
         f"hydra.run.dir={out}",
         *extra,

@@ -5,6 +5,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -63,16 +64,31 @@ def vista_run(store, artifacts, sweep_dir, *args, env=None):
     return clis.run(cmd, capture_output=True, text=True, timeout=900, env=env)
 
 
-@pytest.mark.slow
-def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store, tmp_path):
+@pytest.fixture(scope="module")
+def head_sweep(demo_store, tmp_path_factory) -> SimpleNamespace:
+    """`head=discrete,oft` at RHC 8-4 into a fresh artifact tree, at the digests' thread count: the tree, the
+    sweep folder, and the trained counts and digests taken at once (later sweeps add to the tree)."""
     from vista_exp.pipeline import trained_counts
 
-    artifacts = tmp_path / "artifacts"
+    root = tmp_path_factory.mktemp("head_sweep")
+    artifacts, sweep = root / "artifacts", root / "sweep"
+    proc = vista_run(demo_store, artifacts, sweep, "head=discrete,oft", "eval.execute_horizon=4", env={**os.environ, **PINNED})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return SimpleNamespace(artifacts=artifacts, sweep=sweep, counts=trained_counts(artifacts), digests=results_digests(artifacts, sweep))
+
+
+@pytest.mark.slow
+def test_a_sweep_trains_each_stage_once_and_stage2_per_setting(demo_store, head_sweep, tmp_path):
+    """A gamma x loss x RHC sweep on the head sweep's tree: its Stage 0 and Stage 1 serve all 8 jobs, and
+    each Stage 2 setting is trained once (gamma 0.1 cosine, the head sweep's discrete student, is reused)."""
+    from vista_exp.pipeline import trained_counts
+
+    artifacts = head_sweep.artifacts
     proc = vista_run(
         demo_store, artifacts, tmp_path / "sweep", "stage2.gamma=0.01,0.1", "distill_loss=cosine,l2", "eval.execute_horizon=4,8"
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}
+    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 2 + 3}
     results = sorted((tmp_path / "sweep").rglob("results.json"))
     assert len(results) == 8
     trained = 0
@@ -81,11 +97,12 @@ def test_a_sweep_trains_stage0_and_stage1_once_and_stage2_per_setting(demo_store
         assert 0.0 <= r["success_rate"] <= 1.0 and r["rhc"] in ("8-4", "8-8")
         trained += sum(s["trained"] for s in r["pipeline"]["stages"])
         assert (path.parent / "pipeline.json").exists()
-    assert trained == 6  # 1 + 1 + 4 trainings over the 8 jobs, every other stage reused
+    assert trained == 3  # three new Stage 2 settings over the 8 jobs, every other stage reused
+    assert proc.stdout.count("evaluation: reused ") == 1  # the head sweep evaluated gamma 0.1 cosine at 8-4
     # a second sweep over RHC only trains nothing
     proc = vista_run(demo_store, artifacts, tmp_path / "again", "eval.execute_horizon=4,8")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 4}  # gamma 0.1 cosine was trained above
+    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 5}
     assert proc.stdout.count("): reused ") == 6 and not list(artifacts.glob(".*.tmp"))
     assert proc.stdout.count("evaluation: reused ") == 2  # gamma 0.1 cosine at 8-4 and 8-8 were evaluated above
     # the report renders the sweep
@@ -105,16 +122,10 @@ def test_bad_pipeline_input_is_refused(demo_store, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(demo_store, tmp_path):
-    from vista_exp.pipeline import trained_counts
-
-    artifacts = tmp_path / "artifacts"
-    pinned = {**os.environ, **PINNED}
-    proc = vista_run(demo_store, artifacts, tmp_path / "sweep", "head=discrete,oft", "eval.execute_horizon=4", env=pinned)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert trained_counts(artifacts) == {"stage0": 1, "stage1": 1, "stage2": 2}
+def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(head_sweep, tmp_path):
+    assert head_sweep.counts == {"stage0": 1, "stage1": 1, "stage2": 2}
     heads = {}
-    for path in (tmp_path / "sweep").rglob("results.json"):
+    for path in head_sweep.sweep.rglob("results.json"):
         r = json.loads(path.read_text())
         heads[r["pipeline"]["settings"]["head"]] = r
     assert set(heads) == {"discrete", "oft"} and heads["oft"]["rhc"] == "8-4"
@@ -136,10 +147,10 @@ def test_a_head_sweep_shares_stage0_and_stage1_and_evaluates_the_oft_student(dem
         capture_output=True,
         text=True,
         timeout=600,
-        env=pinned,
+        env={**os.environ, **PINNED},
     )
     assert vc.returncode == 0, vc.stderr[-3000:]
-    digests = results_digests(artifacts, tmp_path / "sweep")
+    digests = dict(head_sweep.digests)
     digests["vc_episodes"] = episode_digests(measured / "episodes.jsonl")
     assert all(row[-1] != NO_VC for row in digests["vc_episodes"])
     same_numbers_as_recorded(digests)
