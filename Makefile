@@ -48,9 +48,10 @@ docs: $(STAMP) ## the documentation site from docs/ into site/ (mkdocs.yml; --st
 	$(BIN)/mkdocs build --strict
 
 # two pytest-xdist workers, one core and one torch thread each (tests/conftest.py), a test file per worker at a time
-# (its module fixtures are built once): 1.41x the serial suite on 2 cores (docs/tests.md)
+# (its module fixtures are built once), the longest files first (tests/file_seconds.json): 1.41x the serial suite on
+# 2 cores (docs/tests.md)
 test: $(STAMP) ## run the whole test suite (slow tests included) on 2 workers; the 15 slowest are listed at the end
-	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
+	$(BIN)/python -m pytest -n 2 --dist loadfile --no-loadscope-reorder --durations=15
 
 test-slurm: $(STAMP) ## the real-SLURM tests alone, after starting a one-node SLURM here (scripts/slurm_local.sh: root, apt, about a minute)
 	bash scripts/slurm_local.sh start

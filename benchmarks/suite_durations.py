@@ -2,14 +2,18 @@
 (`pytest --junitxml=FILE`; a test's time there is its setup, call and teardown together, so the first user
 of a session fixture carries that fixture's build).
 
-    python benchmarks/suite_durations.py before.xml after.xml [--slowest 40]
+    python benchmarks/suite_durations.py before.xml after.xml [--slowest 40] [--file-seconds tests/file_seconds.json]
 
 Prints markdown: the whole suite, each test file, and the slowest tests of the first report beside their
-time in the second (a test merged into another or renamed shows as absent)."""
+time in the second (a test merged into another or renamed shows as absent). --file-seconds writes the
+second report's seconds per test file, which tests/conftest.py orders the files by (the longest first, so
+the two workers end together)."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
@@ -59,8 +63,15 @@ def main() -> None:
     parser.add_argument("before", type=Path, help="JUnit XML of the suite before the change")
     parser.add_argument("after", type=Path, help="JUnit XML of the suite after it")
     parser.add_argument("--slowest", type=int, default=40, help="how many of the slowest tests to list")
+    parser.add_argument("--file-seconds", type=Path, help="write the second report's seconds per test file here (JSON)")
     args = parser.parse_args()
-    print(table(durations(args.before), durations(args.after), args.slowest))
+    before, after = durations(args.before), durations(args.after)
+    print(table(before, after, args.slowest))
+    if args.file_seconds:
+        seconds = {name: round(total) for name, total in sorted(per_file(after).items())}
+        partial = args.file_seconds.with_name(f".{args.file_seconds.name}.tmp")
+        partial.write_text(json.dumps(seconds, indent=1) + "\n")
+        os.replace(partial, args.file_seconds)
 
 
 if __name__ == "__main__":

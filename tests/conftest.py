@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -64,6 +66,26 @@ def batch(tiny):
 MW_TASKS = ["reach-v3", "drawer-close-v3"]
 
 
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """build(folder) into a folder that every pytest-xdist worker of this run shares (the first worker to ask
+    builds it under a file lock, the others wait and reuse it), or into this process's own folder without xdist.
+    Only for what is the same whoever builds it: seeded, and trained at a pinned thread count."""
+    from filelock import FileLock
+
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        folder = tmp_path_factory.mktemp(name)
+        build(folder)
+        return folder
+    folder = tmp_path_factory.getbasetemp().parent / name  # the run's folder, above each worker's own
+    with FileLock(f"{folder}.lock"):
+        if not (folder / ".built").exists():
+            shutil.rmtree(folder, ignore_errors=True)  # what a worker that failed mid-build left
+            folder.mkdir()
+            build(folder)
+            (folder / ".built").touch()
+    return folder
+
+
 def compose_named(name: str, *overrides: str):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name=name, overrides=list(overrides))
@@ -76,19 +98,21 @@ def mw_store(tmp_path_factory) -> Path:
     from vista_exp.demos import run
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    path = tmp_path_factory.mktemp("mw") / "store"
-    run(
-        compose_named(
-            "demos",
-            f"data.path={path}",
-            "data.render_size=32",
-            "demos.per_task=2",
-            "demos.block=1",
-            "demos.workers=2",  # in parallel, as users run it
-            f"data.tasks=[{','.join(MW_TASKS)}]",
+
+    def build(folder: Path) -> None:
+        run(
+            compose_named(
+                "demos",
+                f"data.path={folder / 'store'}",
+                "data.render_size=32",
+                "demos.per_task=2",
+                "demos.block=1",
+                "demos.workers=2",  # in parallel, as users run it
+                f"data.tasks=[{','.join(MW_TASKS)}]",
+            )
         )
-    )
-    return path
+
+    return built_once(tmp_path_factory, "mw", build) / "store"
 
 
 # the trained fixtures' episodes are recorded (tests/fixtures/runner_episodes.json): they train at one thread
@@ -111,23 +135,35 @@ def train_pinned(cfg):
 def mw_policies(mw_store, tmp_path_factory) -> dict[str, Path]:
     """head -> a smoke Stage 0 policy folder trained on mw_store (vista-train's entry point, in this process):
     the one trained Meta-World policy per head that evaluation tests share."""
-    root = tmp_path_factory.mktemp("mw_policies")
-    policies = {}
-    for head in ("discrete", "oft"):
-        train_pinned(
-            compose_named(
-                "train",
-                "profile=smoke",
-                f"threads={PINNED_THREADS}",
-                "data=metaworld_mt10",
-                f"data.path={mw_store}",
-                f"data.tasks=[{','.join(MW_TASKS)}]",
-                "data.render_size=32",
-                f"head={head}",
-                "logger=csv",
-                "trainer.progress_bar=none",
-                f"output_dir={root}/{head}",
+    heads = ("discrete", "oft")
+
+    def build(root: Path) -> None:
+        for head in heads:
+            train_pinned(
+                compose_named(
+                    "train",
+                    "profile=smoke",
+                    f"threads={PINNED_THREADS}",
+                    "data=metaworld_mt10",
+                    f"data.path={mw_store}",
+                    f"data.tasks=[{','.join(MW_TASKS)}]",
+                    "data.render_size=32",
+                    f"head={head}",
+                    "logger=csv",
+                    "trainer.progress_bar=none",
+                    f"output_dir={root}/{head}",
+                )
             )
-        )
-        policies[head] = root / head / "policy"
-    return policies
+
+    root = built_once(tmp_path_factory, "mw_policies", build)
+    return {head: root / head / "policy" for head in heads}
+
+
+# seconds per test file under `make test` (benchmarks/suite_durations.py --file-seconds): pytest-xdist hands
+# whole files out in collection order (Makefile: --no-loadscope-reorder), so the longest go first and the two
+# workers end together; a file not measured yet goes first, since it may be long
+FILE_SECONDS = json.loads((Path(__file__).parent / "file_seconds.json").read_text())
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: -FILE_SECONDS.get(f"tests/{item.path.name}", float("inf")))
