@@ -8,10 +8,18 @@ import shutil
 from pathlib import Path
 
 import pytest
-import torch
-from hydra import compose, initialize_config_dir
 
-import vista_exp  # noqa: F401  (importing it registers the config schema that every group file starts from)
+# OpenMP threads that finish a parallel region sleep at once instead of spinning (libgomp spins by default):
+# a command pinned at 2 threads on one worker's core otherwise keeps both cores busy between its small ops and
+# starves the other worker (tests/test_pipeline.py beside tests/test_eval_cli.py: 188-303 s against 107 s on
+# 2 cores). The sums' order follows the thread count, not the wait policy, so every recorded digest holds.
+# Set before torch loads libgomp, which reads it once; the commands the tests start inherit it.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import torch  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+
+import vista_exp  # noqa: E402, F401  (importing it registers the config schema that every group file starts from)
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
