@@ -12,11 +12,11 @@ the two workers end together)."""
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
+
+from vista_exp.fileio import write_json
 
 
 def durations(report: Path) -> dict[str, float]:
@@ -68,10 +68,7 @@ def main() -> None:
     before, after = durations(args.before), durations(args.after)
     print(table(before, after, args.slowest))
     if args.file_seconds:
-        seconds = {name: round(total) for name, total in sorted(per_file(after).items())}
-        partial = args.file_seconds.with_name(f".{args.file_seconds.name}.tmp")
-        partial.write_text(json.dumps(seconds, indent=1) + "\n")
-        os.replace(partial, args.file_seconds)
+        write_json(args.file_seconds, {name: round(total) for name, total in sorted(per_file(after).items())})
 
 
 if __name__ == "__main__":
