@@ -65,7 +65,13 @@ def main() -> None:
     parser.add_argument("--slowest", type=int, default=40, help="how many of the slowest tests to list")
     parser.add_argument("--file-seconds", type=Path, help="write the second report's seconds per test file here (JSON)")
     args = parser.parse_args()
-    before, after = durations(args.before), durations(args.after)
+    for report in (args.before, args.after):
+        if not report.is_file():
+            parser.error(f"no JUnit report at {report}: write one with `pytest --junitxml={report}`")
+    try:
+        before, after = durations(args.before), durations(args.after)
+    except ET.ParseError as err:
+        parser.error(f"a report is not JUnit XML ({err}): pass the files `pytest --junitxml=FILE` writes")
     print(table(before, after, args.slowest))
     if args.file_seconds:
         write_json(args.file_seconds, {name: round(total) for name, total in sorted(per_file(after).items())})
