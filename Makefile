@@ -10,6 +10,7 @@ DEMO ?= quick
 DEMO_DIR ?= outputs/demo$(if $(filter full,$(DEMO)),-full)
 LIBERO_DIR ?= outputs/libero_spatial
 STUDY_DIR ?= outputs/study
+PRIOR_DIR ?= outputs/prior
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (docs/running.md): 10 demonstrations
 # and 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks: a LIBERO simulator holds about
 # 2.3 GiB, so 10 do not fit 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
@@ -26,7 +27,7 @@ TABLE_DEMOS ?= 50
 LIBERO_RENDER ?= $(if $(filter paper,$(PROFILE)),256,128)
 LIBERO_SUITES ?= libero_spatial libero_object libero_goal libero_10
 
-.PHONY: help install lint docs test test-slurm coverage demo study libero-spatial libero-table bench faults mutants clean
+.PHONY: help install lint docs test test-slurm coverage demo study pretrain libero-spatial libero-table bench faults mutants clean
 
 help: ## show this help
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  %-16s %s\n", $$1, $$2}'
@@ -71,6 +72,9 @@ demo: $(STAMP) ## Meta-World (2 tasks): demonstrations -> tracks -> Stages 0-2 -
 
 study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable
 	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR) --publish
+
+pretrain: $(STAMP) ## the prior (experiments/metaworld_prior): MT50 demonstrations -> multi-task Stage 0 from a random snapshot -> held-out check -> snapshot in OpenVLA's layout; resumable
+	$(BIN)/python experiments/metaworld_prior/run_pretrain.py --out $(PRIOR_DIR) --publish
 
 libero-spatial: $(STAMP) ## LIBERO-Spatial: demonstrations -> tracks -> VISTA and OpenVLA-8step at 8-4 and 8-8 -> report
 	@echo "profile: $(PROFILE) ($(if $(filter command line,$(origin PROFILE)),set on the command line,$(if $(filter gpu,$(PROFILE)),CUDA is available,no CUDA device: the CPU profile; PROFILE=paper for the appendix's settings)))"

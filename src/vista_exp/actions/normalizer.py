@@ -165,3 +165,9 @@ class Normalizer:
         )
         # no mask: every dimension un-normalised, as OpenVLA's predict_action defaults (np.ones_like(q01, bool))
         return cls(stats, [bool(m) for m in a.get("mask", [True] * len(a["q01"]))])
+
+    def to_openvla(self) -> dict:
+        """This normalizer as one entry of OpenVLA's dataset_statistics.json (what from_openvla reads back)."""
+        s = self.stats
+        action = {"mean": s.mean, "std": s.std, "max": s.max, "min": s.min, "q01": s.q01, "q99": s.q99, "mask": self.mask.tolist()}
+        return {"action": action, "num_transitions": s.num_transitions, "num_trajectories": s.num_episodes}

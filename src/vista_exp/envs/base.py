@@ -110,6 +110,15 @@ class SimEnv:
         raise NotImplementedError
 
     @classmethod
+    def instructions(cls, suite: str) -> dict[str, str]:
+        """task -> its language instruction, without building a simulator (a snapshot's vocabulary covers every
+        task of a suite: vista-snapshot init)."""
+        raise VistaError(
+            f"{cls.__name__} knows its tasks' instructions only once it builds them",
+            "make the snapshot's vocabulary from a simulator whose adapter lists its instructions (Meta-World's does)",
+        )
+
+    @classmethod
     def default_max_steps(cls, suite: str) -> int:
         """The suite's step limit per episode (the policy's budget under the evaluation protocol)."""
         raise NotImplementedError

@@ -167,6 +167,10 @@ class MetaWorldEnv(SimEnv):
         return list(SUITES[suite])
 
     @classmethod
+    def instructions(cls, suite: str) -> dict[str, str]:
+        return {task: INSTRUCTIONS[task] for task in cls.task_names(suite)}
+
+    @classmethod
     def default_max_steps(cls, suite: str) -> int:
         return 500
 

@@ -72,3 +72,27 @@ class HFTokenizer:
     @classmethod
     def load(cls, folder: str | os.PathLike) -> HFTokenizer:
         return cls.from_folder(folder)
+
+
+def llama_style_word_tokenizer(texts: list[str], n_action_bins: int = 256):
+    """A transformers tokenizer with Llama's conventions over the pieces of `texts` (for a snapshot of our own:
+    vista_exp.models.released): metaspace pieces ("▁what", punctuation apart), <unk> <s> </s> and "▁" first, the
+    pieces in sorted order, then `n_action_bins` reserved tokens that no text produces (the ids the action bins
+    take, the last of the base vocabulary as in Llama's), and <PAD> added on top as OpenVLA's. The same texts give
+    the same ids on every machine; a piece it never saw encodes as <unk>."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    pre = pre_tokenizers.Sequence(
+        [pre_tokenizers.Metaspace(replacement=SPACE, prepend_scheme="first"), pre_tokenizers.Punctuation("isolated")]
+    )
+    pieces = sorted({piece for text in texts for piece, _ in pre.pre_tokenize_str(text)} - {SPACE})
+    specials = ["<unk>", "<s>", "</s>", SPACE]
+    reserved = [f"<action_{i}>" for i in range(n_action_bins)]  # "<", "action", ... pieces never make one
+    vocab = {token: i for i, token in enumerate(specials + pieces + reserved)}
+    tok = Tokenizer(models.WordLevel(vocab, unk_token="<unk>"))
+    tok.pre_tokenizer = pre
+    tok.decoder = decoders.Metaspace(replacement=SPACE, prepend_scheme="first")
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, bos_token="<s>", eos_token="</s>", unk_token="<unk>")
+    fast.add_special_tokens({"pad_token": "<PAD>"})
+    return fast

@@ -174,7 +174,7 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
     key = unnorm_key or default_unnorm_key(statistics, suite)
     normalizer = Normalizer.from_openvla(statistics, key)
     data_suite = key.removesuffix("_no_noops")
-    return {
+    info = {
         "format": "openvla-snapshot",
         "horizon": 1,
         "action_dim": normalizer.action_dim,
@@ -200,6 +200,9 @@ def snapshot_info(path: Path, unnorm_key: str | None = None, suite: str | None =
             "image_pipeline": "openvla_rlds",
         },
     }
+    # a snapshot of our own (vista-snapshot export) says how it was trained: its chunk, head, prompt and data
+    own = config.get("vista_policy") or {}
+    return {**info, **{k: own[k] for k in ("horizon", "head", "prompt", "data") if own.get(k) is not None}}
 
 
 def policy_info(path: str | Path, unnorm_key: str | None = None, suite: str | None = None) -> dict:
