@@ -9,8 +9,12 @@ STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1
 DEMO ?= quick
 DEMO_DIR ?= outputs/demo$(if $(filter full,$(DEMO)),-full)
 LIBERO_DIR ?= outputs/libero_spatial
-STUDY_DIR ?= outputs/study
 PRIOR_DIR ?= outputs/prior
+# the study's starting point: from scratch (default), from the prior (PRIOR=1), or from scratch on MODEL
+PRIOR ?=
+MODEL ?=
+STUDY_START := $(if $(PRIOR),--prior $(PRIOR_DIR)/prior,$(if $(MODEL),--model $(MODEL)))
+STUDY_DIR ?= outputs/study$(if $(PRIOR),-prior,$(if $(MODEL),-$(MODEL)))
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (docs/running.md): 10 demonstrations
 # and 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks: a LIBERO simulator holds about
 # 2.3 GiB, so 10 do not fit 24 GiB); with a GPU, 20 demonstrations and the suite's 50 episodes
@@ -70,8 +74,8 @@ coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses i
 demo: $(STAMP) ## Meta-World (2 tasks): demonstrations -> tracks -> Stages 0-2 -> VISTA and OpenVLA-8step (+ blind) at RHC 8-4 and 8-8 -> report -> README table (CPU, ~20 min; DEMO=full: 4 tasks, ~40 min); resumable
 	$(BIN)/python experiments/metaworld_demo/run_demo.py --design $(DEMO) --out $(DEMO_DIR) $(if $(filter quick,$(DEMO)),--publish) $(if $(RUN_ARGS),-- $(RUN_ARGS))
 
-study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable
-	$(BIN)/python experiments/metaworld_study/run_study.py --out $(STUDY_DIR) --publish
+study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable; PRIOR=1: Stage 0 from make pretrain's prior; MODEL=prismatic_cpu: from scratch on the prior's architecture
+	$(BIN)/python experiments/metaworld_study/run_study.py $(STUDY_START) --out $(STUDY_DIR) --publish
 
 pretrain: $(STAMP) ## the prior (experiments/metaworld_prior): MT50 demonstrations -> multi-task Stage 0 from a random snapshot -> held-out check -> snapshot in OpenVLA's layout; resumable
 	$(BIN)/python experiments/metaworld_prior/run_pretrain.py --out $(PRIOR_DIR) --publish

@@ -228,6 +228,29 @@ def test_study_driver_lists_its_phases_and_refuses_an_unknown_one(run_study, tmp
     assert "unknown phase" in capsys.readouterr().err and not any(tmp_path.iterdir())
 
 
+def test_each_starting_point_is_the_same_study_with_its_own_folder_and_readme_tables(run_study, tmp_path, capsys):
+    snapshot = tmp_path / "prior"
+    snapshot.mkdir()
+    assert run_study.main(["--prior", str(snapshot), "--list"]) == 2  # no config.json: not a snapshot
+    assert "make pretrain" in capsys.readouterr().err
+    (snapshot / "config.json").write_text("{}")
+    scratch = dict(run_study.phases(tmp_path))
+    for prior, model, start in (
+        (str(snapshot), None, ["model=prismatic_cpu", f"model.path={snapshot}"]),
+        (None, "prismatic_cpu", ["model=prismatic_cpu"]),
+    ):
+        study = run_study.campaign(prior, model)
+        phases = dict(study.phases(tmp_path))
+        assert list(phases) == list(scratch) and phases["demonstrations"] == scratch["demonstrations"]
+        for name in list(scratch)[1:-1]:  # every sweep: the start's overrides, and nothing else changed
+            assert [a for a in phases[name] if a not in start] == scratch[name] and all(a in phases[name] for a in start)
+        readme = study.readmes[0].read_text()
+        for marker in [*study.markers, study.time_marker]:
+            assert readme.count(f"<!-- {marker}:start -->") == 1 and marker not in run_study.STUDY.markers
+        assert study.default_out != run_study.STUDY.default_out and study.results != run_study.STUDY.results
+    assert run_study.campaign(None, None) is run_study.STUDY
+
+
 def test_phase_times_add_up_and_keep_an_entry_written_beside_the_running_driver(tmp_path):
     log = tmp_path / "phases.json"
     campaign.record_phase(log, "methods", 100.0, finished=False)
@@ -290,6 +313,10 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
     table = demo_readme.read_text()
     assert "| method | RHC 8-4 |" in table and "| openvla_8step (blind) | 0.0 [0, " in table and "| vista |" in table
     assert "\n## " not in table  # the section's body, not the next heading
+    both = tmp_path / "BOTH.md"  # two campaigns' time splits in one README: each between its own markers
+    both.write_text("<!-- time:start -->\nscratch\n<!-- time:end -->\n<!-- time_prior:start -->\n<!-- time_prior:end -->\n")
+    campaign.publish(tmp_path / "out", tmp_path / "results", (both,), {}, time_marker="time_prior")
+    assert "scratch" in both.read_text() and both.read_text().count("| part | runs | minutes |") == 1
 
 
 def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baseline_alone(run_study, tmp_path, capsys):

@@ -5,11 +5,18 @@ vista_exp.campaign: a study stopped anywhere is finished by running the same com
 time of every phase is summed over invocations in <out>/phases.json. `vista-report <out>/runs` turns the
 runs into the study's tables, the forest plot and the verdicts.
 
-Usage: python experiments/metaworld_study/run_study.py [--out outputs/study] [--only PHASE ...] [--list] [--publish]
+The starting point of Stage 0 is the study's other axis: from scratch on the cpu profile's tiny model (the
+default), from scratch on the prior's architecture (`--model prismatic_cpu`), or fine-tuned from the
+pretrained prior (`--prior outputs/prior/prior`, which `make pretrain` writes). Each has its own folder,
+results and README tables; everything else (seeds, tasks, methods, steps, episodes) is the same.
+
+Usage: python experiments/metaworld_study/run_study.py [--prior SNAPSHOT | --model NAME] [--out DIR] [--only PHASE ...]
+       [--list] [--publish]
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -25,12 +32,21 @@ TASKS = "[button-press-topdown-v3,window-open-v3]"
 SEEDS = "0,1,2"
 
 
-def phases(out: Path) -> list[tuple[str, list[str]]]:
+def start_overrides(prior: str | None, model: str | None) -> list[str]:
+    """Stage 0's starting point: the prior snapshot (on its architecture), another backbone from scratch, or
+    the config's own (the tiny model, from scratch)."""
+    if prior:
+        return ["model=prismatic_cpu", f"model.path={Path(prior).resolve()}"]
+    return [f"model={model}"] if model else []
+
+
+def phases(out: Path, start: list[str] = ()) -> list[tuple[str, list[str]]]:
     """(name, argv) of every phase, in the order they run: all three seeds of the baseline first, so a study
-    cut short still pairs what it has."""
+    cut short still pairs what it has. start: start_overrides()."""
     store, artifacts = out / "store", out / "artifacts"
     data = [f"data.tasks={TASKS}", "data=metaworld_mt10", "data.render_size=128", f"data.path={store}"]
     common = data + [
+        *start,
         f"pipeline.artifacts={artifacts}",
         "profile=cpu",
         "logger=csv",
@@ -81,8 +97,32 @@ STUDY = Campaign(
 )
 
 
+def campaign(prior: str | None, model: str | None) -> Campaign:
+    """The study from one starting point (its own folder, results and README markers; the default is STUDY)."""
+    if not prior and not model:
+        return STUDY
+    label = "prior" if prior else model
+    return Campaign(
+        title=f"study ({'from the prior' if prior else f'{model} from scratch'})",
+        phases=lambda out: phases(out, start_overrides(prior, model)),
+        results=HERE / f"results-{label}",
+        readmes=STUDY.readmes,
+        markers={f"{name}_{label}": heading for name, heading in STUDY.markers.items()},
+        default_out=f"outputs/study-{label}",
+        time_marker=f"time_{label}",
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run(STUDY, argv, __doc__)
+    start = argparse.ArgumentParser(add_help=False)
+    where = start.add_mutually_exclusive_group()
+    where.add_argument("--prior", help="fine-tune Stage 0 from this snapshot (make pretrain: outputs/prior/prior)")
+    where.add_argument("--model", help="train Stage 0 from scratch on this model config instead (e.g. prismatic_cpu)")
+    known, _ = start.parse_known_args(argv)
+    if known.prior and not Path(known.prior, "config.json").is_file():
+        print(f"error: no snapshot at '{known.prior}'; make it first: make pretrain (it writes outputs/prior/prior)", file=sys.stderr)
+        return 2
+    return run(campaign(known.prior, known.model), argv, __doc__, parents=[start])
 
 
 if __name__ == "__main__":

@@ -38,8 +38,9 @@ class Campaign:
     phases: Callable[[Path], list[Phase]]  # <out> -> every phase in the order it runs
     results: Path  # where --publish copies the report, its figures and the time split
     readmes: tuple[Path, ...]  # where --publish splices the tables between <!-- NAME:start/end --> markers
-    markers: Mapping[str, str]  # marker NAME -> the report's `## ` heading whose section goes there; "time" is the split
+    markers: Mapping[str, str]  # marker NAME -> the report's `## ` heading whose section goes there
     default_out: str  # the campaign's folder (store, artifacts, runs, phases.json) unless --out says otherwise
+    time_marker: str = "time"  # the marker NAME the time split goes between (two campaigns sharing a README differ)
 
 
 def section(markdown: str, heading: str) -> str | None:
@@ -61,7 +62,7 @@ def splice(text: str, blocks: Mapping[str, str | None]) -> str:
     return text
 
 
-def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str, str]) -> None:
+def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str, str], time_marker: str = "time") -> None:
     """Copy the generated report, figures and time split into `dest` and put the generated tables into each
     README between its markers (a README with only some of the markers gets those)."""
     report = out / "runs" / "report.md"
@@ -75,7 +76,7 @@ def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str
                 shutil.copyfile(f, tmp)
     md = report.read_text()
     blocks = {name: section(md, heading) for name, heading in markers.items()}
-    blocks["time"] = (out / "time.md").read_text() if (out / "time.md").exists() else None
+    blocks[time_marker] = (out / "time.md").read_text() if (out / "time.md").exists() else None
     for readme in readmes:
         text = splice(readme.read_text(), blocks)
         with atomic_path(readme) as tmp:
@@ -237,5 +238,5 @@ def run(
         tmp.write_text(split)
     print(split)
     if args.publish:
-        publish(out, campaign.results, campaign.readmes, campaign.markers)
+        publish(out, campaign.results, campaign.readmes, campaign.markers, campaign.time_marker)
     return 0
