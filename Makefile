@@ -10,10 +10,12 @@ DEMO ?= quick
 DEMO_DIR ?= outputs/demo$(if $(filter full,$(DEMO)),-full)
 LIBERO_DIR ?= outputs/libero_spatial
 PRIOR_DIR ?= outputs/prior
-# the study's starting point: from scratch (default), from the prior (PRIOR=1), or from scratch on MODEL
+# the study's starting point: from scratch (default), from the prior (PRIOR=1), or from scratch on MODEL; the prior
+# is the repository's copy (experiments/metaworld_prior/prior, which make pretrain publishes) or make pretrain's own
 PRIOR ?=
 MODEL ?=
-STUDY_START := $(if $(PRIOR),--prior $(PRIOR_DIR)/prior,$(if $(MODEL),--model $(MODEL)))
+PRIOR_SNAPSHOT ?= $(if $(wildcard experiments/metaworld_prior/prior/config.json),experiments/metaworld_prior/prior,$(PRIOR_DIR)/prior)
+STUDY_START := $(if $(PRIOR),--prior $(PRIOR_SNAPSHOT),$(if $(MODEL),--model $(MODEL)))
 STUDY_DIR ?= outputs/study$(if $(PRIOR),-prior,$(if $(MODEL),-$(MODEL)))
 # the CPU profile's size, chosen to finish in about 90 minutes on 2 cores (docs/running.md): 10 demonstrations
 # and 4 evaluation episodes per task, 5 simulators (two rounds of 5 tasks: a LIBERO simulator holds about
@@ -65,6 +67,7 @@ test-slurm: $(STAMP) ## the real-SLURM tests alone, after starting a one-node SL
 # the report comes even when a test fails (coverage's own tracebacks and signal handling fail a few); the exit code is the tests'
 coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses included (pyproject's [tool.coverage]); slower than make test
 	rm -rf .coverage-data && mkdir -p .coverage-data
+	export VISTA_COVERAGE_DIR=$(CURDIR)/.coverage-data; \
 	$(BIN)/python -m coverage run -m pytest -q; status=$$?; \
 	$(BIN)/python -m coverage combine -q; \
 	$(BIN)/python -m coverage report --format=total | sed 's/^/line coverage of src\/vista_exp (%): /'; \

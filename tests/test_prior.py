@@ -150,3 +150,27 @@ def test_the_prior_split_is_mt50_without_the_study_tasks_and_the_held_out_ones()
     assert train | held | set(study) == set(SUITES["metaworld_mt50"])
     readme = (ROOT / "experiments" / "metaworld_prior" / "README.md").read_text()
     assert all(f"`{task}`" in readme for task in [*held, *study])
+
+
+def test_the_shipped_prior_is_the_recorded_snapshot_and_a_starting_point(mw_store):
+    """experiments/metaworld_prior/prior: the files make pretrain published (their digests as it recorded them),
+    a policy as trained (H = 8, its prompt, its 43 tasks' statistics), and any stage's start by model.path=."""
+    sys.path.insert(0, str(ROOT / "experiments" / "metaworld_prior"))
+    try:
+        import run_pretrain
+    finally:
+        sys.path.pop(0)
+    record = read_json(run_pretrain.RECORD)
+    assert run_pretrain.snapshot_digests(run_pretrain.SHIPPED) == record["snapshot"]
+    assert record["steps"] == run_pretrain.FIRST_STEPS and len(record["weights_sha256"]) == 64
+    assert sum(f.stat().st_size for f in run_pretrain.SHIPPED.iterdir()) <= 20e6  # what the repository may carry
+    prior = load_policy(run_pretrain.SHIPPED)
+    assert (prior.horizon, prior.head.name, prior.data_info["suite"]) == (8, "discrete", "metaworld_mt50")
+    assert prior.data_info["tasks"] == run_pretrain.TRAIN and "store" not in prior.data_info
+    from vista_exp.train import setup
+
+    overrides = ["profile=smoke", "data=metaworld_mt50", f"data.path={mw_store}", "data.render_size=32", "model=prismatic_cpu"]
+    cfg = compose_named("train", *overrides, f"model.path={run_pretrain.SHIPPED}", "model.image_size=64", "output_dir=/tmp/x")
+    started = setup(cfg)[0]
+    for (name, a), (_, b) in zip(sorted(started.llava.state_dict().items()), sorted(prior.llava.state_dict().items())):
+        assert torch.equal(a, b), name

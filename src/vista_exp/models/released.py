@@ -198,7 +198,8 @@ def export_snapshot(policy: str | Path, out: str | Path) -> Path:
             "horizon": vla.horizon,
             "head": info["head"],
             "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper, "cleaning": vla.prompt.cleaning},
-            "data": dict(vla.data_info),
+            # where the training store was on the exporting machine means nothing elsewhere
+            "data": {k: v for k, v in vla.data_info.items() if k != "store"},
         },
     }
     return save_released(vla.backbone, out, config, vla.tokenizer, statistics)
