@@ -105,6 +105,11 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def recorded() -> dict:
+    """first_steps.json here, or nothing yet."""
+    return read_json(RECORD) if RECORD.exists() else {}
+
+
 def snapshot_digests(folder: Path) -> dict[str, str]:
     return {f.name: sha256(f) for f in sorted(folder.iterdir()) if f.is_file()}
 
@@ -124,8 +129,7 @@ def ship(out: Path) -> None:
     with atomic_path(SHIPPED, is_dir=True) as tmp:
         for f in sorted(snapshot.iterdir()):
             shutil.copyfile(f, tmp / f.name)
-    record = read_json(RECORD) if RECORD.exists() else {}
-    write_json(RECORD, {**record, "snapshot": snapshot_digests(SHIPPED)})
+    write_json(RECORD, {**recorded(), "snapshot": snapshot_digests(SHIPPED)})
     print(f"shipped: {SHIPPED} ({sum(f.stat().st_size for f in SHIPPED.iterdir()) / 1e6:.1f} MB)")
 
 
@@ -147,10 +151,10 @@ def check_first_steps(out: Path, record: bool) -> int:
         return 1
     digest = sha256(Path(read_json(check / "runs" / "0" / "pipeline.json")["policy"]) / "model.safetensors")
     if record:
-        write_json(RECORD, {**(read_json(RECORD) if RECORD.exists() else {}), "steps": FIRST_STEPS, "weights_sha256": digest})
+        write_json(RECORD, {**recorded(), "steps": FIRST_STEPS, "weights_sha256": digest})
         print(f"recorded the first {FIRST_STEPS} steps' weights, sha256 {digest}, in {RECORD}")
         return 0
-    want = (read_json(RECORD) if RECORD.exists() else {}).get("weights_sha256")
+    want = recorded().get("weights_sha256")
     print(json.dumps({"steps": FIRST_STEPS, "weights_sha256": digest, "recorded": want, "same": digest == want}))
     return 0 if digest == want else 1
 

@@ -143,38 +143,40 @@ def init_snapshot(model_cfg: DictConfig, texts: list[str], out: str | Path, seed
     return save_released(model, out, config, HFTokenizer(tokenizer, tokenizer.vocab_size, n_bins))
 
 
-def root_policy(path: Path) -> tuple[Path, dict]:
-    """The first policy of an adapter chain (the one trained on the snapshot itself) and its policy.json."""
+def policy_chain(path: Path) -> list[tuple[Path, dict]]:
+    """(folder, policy.json) of a policy and of every policy it is an adapter on, leaf to root (the root was
+    trained on the snapshot itself)."""
     from vista_exp.models.policy import parent_folder
 
-    meta = read_json(path / "policy.json")
-    while parent_folder(path, meta) is not None:
-        path = parent_folder(path, meta)
-        meta = read_json(path / "policy.json")
-    return path, meta
+    chain: list[tuple[Path, dict]] = []
+    folder: Path | None = path
+    while folder is not None:
+        meta = read_json(folder / "policy.json")
+        chain.append((folder, meta))
+        folder = parent_folder(folder, meta)
+    return chain
 
 
 def export_snapshot(policy: str | Path, out: str | Path) -> Path:
     """The policy at `policy` (adapters merged) as a snapshot at `out`, its statistics under its suite's name
     (kept if it is already that policy's snapshot)."""
     from vista_exp.models.checkpoint import read_config, save_released
-    from vista_exp.models.policy import base_snapshot, is_snapshot, load_policy, parent_folder
+    from vista_exp.models.policy import base_snapshot, is_snapshot, load_policy
 
     policy, out = Path(policy), Path(out)
     if (policy / "pipeline.json").is_file():  # a vista-run job folder: the policy its last stage trained
         policy = Path(read_json(policy / "pipeline.json")["policy"])
     if is_snapshot(policy) or not (policy / "policy.json").exists():
         raise VistaError(f"'{policy}' is not a policy folder of ours", "pass the policy/ folder a training run saved")
-    chain, folder = [], policy
-    while folder is not None:  # every file that decides the exported weights, leaf to root
-        chain += [
-            (folder / name).read_bytes() for name in ("policy.json", "normalizer.json", "model.safetensors") if (folder / name).exists()
-        ]
-        folder = parent_folder(folder, read_json(folder / "policy.json"))
-    made_from = {"command": "export", "policy": digest(chain)}
+    chain = policy_chain(policy)
+    files = ("policy.json", "normalizer.json", "model.safetensors")  # what decides the exported weights
+    made_from = {
+        "command": "export",
+        "policy": digest([(f / name).read_bytes() for f, _ in chain for name in files if (f / name).exists()]),
+    }
     if already_made(out, made_from):
         return out
-    root, meta = root_policy(policy)
+    root, meta = chain[-1]
     base = base_snapshot(root, meta, None)
     if base is None:
         raise VistaError(
@@ -187,7 +189,6 @@ def export_snapshot(policy: str | Path, out: str | Path) -> Path:
             f"the policy at '{policy}' acts through a {vla.head.name} head, which OpenVLA's layout has no place for",
             "export a policy with the discrete head (its actions are the LM's tokens)",
         )
-    info = read_json(policy / "policy.json")
     key = str(vla.data_info.get("suite") or "vista")
     statistics = {key: vla.normalizer.to_openvla()}
     config = {
@@ -196,7 +197,7 @@ def export_snapshot(policy: str | Path, out: str | Path) -> Path:
         "norm_stats": statistics,
         POLICY_KEY: {
             "horizon": vla.horizon,
-            "head": info["head"],
+            "head": chain[0][1]["head"],
             "prompt": {"template": vla.prompt.template, "wrapper": vla.prompt.wrapper, "cleaning": vla.prompt.cleaning},
             # where the training store was on the exporting machine means nothing elsewhere
             "data": {k: v for k, v in vla.data_info.items() if k != "store"},
