@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from vista_exp import campaign
+from vista_exp.errors import VistaError
 from vista_exp.report.study import (
     Claim,
     Interval,
@@ -339,3 +340,92 @@ def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baselin
     assert demo_driver.main(["--out", str(tmp_path), "--only", "nope"]) == 2 and not any(tmp_path.iterdir())
     for readme in demo_driver.campaign("quick", []).readmes:  # where make demo writes its table
         assert readme.read_text().count("<!-- demo:start -->") == 1
+
+
+def write_study(root: Path, base_wins: int, vista_wins: int, stage0_vc: tuple[float, ...]) -> Path:
+    """Three seeds of OpenVLA-8step (with its blind baseline and Stage 0's VC on the fixed frames, one value per
+    seed) and VISTA, each winning the first `*_wins` of 10 episodes per task; the runs folder."""
+    runs = root / "runs"
+    for s, vc in enumerate(stage0_vc):
+        artifact = root / "artifacts" / f"stage0-{s}"
+        artifact.mkdir(parents=True)
+        (artifact / "visual_conditioning.json").write_text(
+            json.dumps({"curves": [{"step": 0, "vc": [vc, vc]}], "action_dim": 1, "view": "plain"})
+        )
+        stage = {"stage": "stage0", "name": "sft", "artifact": str(artifact)}
+        write_run(runs / f"b{s}", "openvla_8step", s, 4, all_tasks(range(base_wins)), blind_wins=all_tasks([]), stages=[stage])
+        write_run(runs / f"v{s}", "vista", s, 4, all_tasks(range(vista_wins)), stages=[stage])
+    return runs
+
+
+def test_a_summary_keeps_the_claims_and_episodes_of_its_runs(tmp_path):
+    from vista_exp.report.compare import load_summary
+    from vista_exp.report.study import outcomes
+
+    runs = write_study(tmp_path, 5, 6, (0.5, 0.6, 0.7))
+    assert clis.run([str(BIN / "vista-report"), str(runs)], capture_output=True).returncode == 0
+    kept, fresh = load_summary(runs / "summary.json"), load_summary(runs)  # the file, and the runs folder itself
+    assert kept == fresh
+    results = collect(runs)
+    assert kept.outcomes[("vista", "8-4")] == outcomes(results, "vista", "8-4") and len(kept.outcomes[("vista", "8-4")]) == 60
+    assert kept.stage_vc["openvla_8step"]["stage0"] == pytest.approx({0: 0.5, 1: 0.6, 2: 0.7})
+    claim = next(c for c in kept.claims if c["text"] == "VISTA beats OpenVLA-8step, RHC 8-4")
+    assert claim["verdict"] == "reproduced" and claim["measured"]["mean"] == pytest.approx(10.0)
+    (runs / "summary.json").write_text(json.dumps({"format": 0}))
+    with pytest.raises(VistaError, match="not a study summary of format 1"):
+        load_summary(runs)
+
+
+def test_starting_points_are_compared_as_independent_studies(tmp_path):
+    from scipy.stats import ttest_ind
+
+    from vista_exp.report.compare import _success, difference, load_summary, premise_side_by_side
+
+    scratch = load_summary(write_study(tmp_path / "scratch", 3, 4, (0.2, 0.3, 0.25)))
+    prior = load_summary(write_study(tmp_path / "prior", 8, 8, (0.6, 0.8, 0.7)))
+    d = difference(_success(prior, "openvla_8step", "8-4"), _success(scratch, "openvla_8step", "8-4"), np.random.default_rng(0))
+    # 80% against 30% over 60 episodes each, resampled on each side: the normal approximation's half-width
+    half = 1.96 * 100 * math.sqrt(0.8 * 0.2 / 60 + 0.3 * 0.7 / 60)
+    assert d.mean == pytest.approx(50.0) and d.lo == pytest.approx(50 - half, abs=2) and d.hi == pytest.approx(50 + half, abs=2)
+    table = premise_side_by_side([("from scratch", scratch), ("from the prior", prior)])
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()[2:]]
+    rows = {c[0]: c[1:] for c in cells}
+    assert rows["OpenVLA-8step success, RHC 8-4"][:2] == [
+        "30.0% [18.3, 41.7]",
+        "80.0% [70.0, 90.0]",
+    ]  # the normal approximation: +-11.6, +-10.1
+    assert rows["OpenVLA-8step minus its blind baseline, RHC 8-4"][2].endswith(": higher")
+    assert rows["VISTA minus OpenVLA-8step, RHC 8-4"][2].startswith("-10.0 pts [")  # the margin shrinks from +10 to 0
+    ci = ttest_ind([0.6, 0.8, 0.7], [0.2, 0.3, 0.25], equal_var=False).confidence_interval()
+    vc = rows["VC on the fixed frames, Stage 0 (OpenVLA-8step)"]
+    assert vc[:2] == ["0.250 [0.126, 0.374]", "0.700 [0.452, 0.948]"]
+    assert vc[2] == f"+0.450 [{ci.low:+.3f}, {ci.high:+.3f}]: higher"  # Welch's t over the two studies' seeds
+    assert "not run" not in table  # both studies ran every row that is there
+    assert "VISTA minus DPO-then-SFT" not in table  # neither study ran DPO-then-SFT: the row is left out
+
+
+def test_compare_cli_and_the_study_driver_publish_the_side_by_side_tables(run_study, tmp_path):
+    here = tmp_path / "study"
+    for folder, wins in (("results-prismatic_cpu", 3), ("results-prior", 8)):
+        runs = write_study(tmp_path / folder, wins, wins, (0.2, 0.3, 0.4))
+        assert clis.run([str(BIN / "vista-report"), str(runs), "--out", str(here / folder)], capture_output=True).returncode == 0
+    marks = "".join(f"<!-- {m}:start -->\nold\n<!-- {m}:end -->\n" for m in run_study.SIDE_BY_SIDE)
+    (here / "README.md").write_text("# Study\n" + marks)
+    out = run_study.publish_comparison(here)
+    md = out.read_text()
+    assert "| claim | the paper | from scratch, prismatic_cpu | from the prior |" in md
+    assert "| quantity | from scratch, prismatic_cpu | from the prior | from the prior minus from scratch, prismatic_cpu |" in md
+    readme = (here / "README.md").read_text()
+    assert "old" not in readme and "| VISTA beats OpenVLA-8step, RHC 8-4 |" in readme and "| OpenVLA-8step success, RHC 8-4 |" in readme
+    (here / "results-prior" / "summary.json").unlink()
+    assert run_study.publish_comparison(here) is None  # one starting point: nothing to put beside it
+    report = str(BIN / "vista-report")
+    for argv, message in (
+        ([report, "--compare", "A=" + str(here / "results-prismatic_cpu")], "--out"),
+        ([report, "--compare", "A=" + str(here / "results-prismatic_cpu"), "--out", str(tmp_path / "c")], "at least two studies"),
+        ([report, "--compare", "nolabel", "B=x", "--out", str(tmp_path / "c")], "'nolabel' is not LABEL=PATH"),
+        ([report, "--compare", "A=" + str(tmp_path / "nowhere"), "B=x", "--out", str(tmp_path / "c")], "no study at"),
+    ):
+        proc = clis.run(argv, capture_output=True, text=True)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "c").exists()  # a refused comparison writes nothing

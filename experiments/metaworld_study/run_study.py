@@ -8,7 +8,9 @@ runs into the study's tables, the forest plot and the verdicts.
 The starting point of Stage 0 is the study's other axis: from scratch on the cpu profile's tiny model (the
 default), from scratch on the prior's architecture (`--model prismatic_cpu`), or fine-tuned from the
 pretrained prior (`--prior outputs/prior/prior`, which `make pretrain` writes). Each has its own folder,
-results and README tables; everything else (seeds, tasks, methods, steps, episodes) is the same.
+results and README tables; everything else (seeds, tasks, methods, steps, episodes) is the same. Every
+--publish also puts the published starting points side by side (`vista-report --compare` of their
+summary.json files) into results-compare/ and the README.
 
 Usage: python experiments/metaworld_study/run_study.py [--prior SNAPSHOT | --model NAME] [--out DIR] [--only PHASE ...]
        [--list] [--publish]
@@ -20,7 +22,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from vista_exp.campaign import Campaign, run
+from vista_exp.campaign import Campaign, run, section, splice
+from vista_exp.fileio import atomic_path
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
@@ -87,6 +90,34 @@ def phases(out: Path, start: list[str] = ()) -> list[tuple[str, list[str]]]:
     ]
 
 
+# The starting points in the side-by-side tables, the reference first: every other column is compared with
+# it. From scratch on the prior's architecture isolates the prior; the tiny model's column then shows what
+# the architecture alone changes.
+STARTS = (
+    ("from scratch, prismatic_cpu", "results-prismatic_cpu"),
+    ("from scratch, tiny", "results"),
+    ("from the prior", "results-prior"),
+)
+SIDE_BY_SIDE = {"side_by_side_claims": "## The paper's claims, side by side", "side_by_side_premise": "## The premise, side by side"}
+
+
+def publish_comparison(here: Path = HERE) -> Path | None:
+    """The published starting points (those with a results*/summary.json) side by side, in results-compare/
+    and between the README's side_by_side markers; nothing while fewer than two are published."""
+    from vista_exp.report.compare import write_comparison
+
+    pairs = [(label, here / folder / "summary.json") for label, folder in STARTS if (here / folder / "summary.json").exists()]
+    if len(pairs) < 2:
+        print(f"side by side: {len(pairs)} starting point(s) published, the comparison needs two")
+        return None
+    md = write_comparison(pairs, here / "results-compare").read_text()
+    readme = here / "README.md"
+    text = splice(readme.read_text(), {name: section(md, heading) for name, heading in SIDE_BY_SIDE.items()})
+    with atomic_path(readme) as tmp:
+        tmp.write_text(text)
+    return here / "results-compare" / "comparison.md"
+
+
 STUDY = Campaign(
     title="study",
     phases=phases,
@@ -94,6 +125,7 @@ STUDY = Campaign(
     readmes=(HERE / "README.md",),
     markers={"verdicts": "## The paper's claims", "comparisons": "## The study's own comparisons"},
     default_out="outputs/study",
+    after_publish=publish_comparison,
 )
 
 
@@ -110,6 +142,7 @@ def campaign(prior: str | None, model: str | None) -> Campaign:
         markers={f"{name}_{label}": heading for name, heading in STUDY.markers.items()},
         default_out=f"outputs/study-{label}",
         time_marker=f"time_{label}",
+        after_publish=publish_comparison,
     )
 
 

@@ -41,6 +41,7 @@ class Campaign:
     markers: Mapping[str, str]  # marker NAME -> the report's `## ` heading whose section goes there
     default_out: str  # the campaign's folder (store, artifacts, runs, phases.json) unless --out says otherwise
     time_marker: str = "time"  # the marker NAME the time split goes between (two campaigns sharing a README differ)
+    after_publish: Callable[[], object] | None = None  # run after --publish: what spans campaigns (a comparison)
 
 
 def section(markdown: str, heading: str) -> str | None:
@@ -63,14 +64,14 @@ def splice(text: str, blocks: Mapping[str, str | None]) -> str:
 
 
 def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str, str], time_marker: str = "time") -> None:
-    """Copy the generated report, figures and time split into `dest` and put the generated tables into each
+    """Copy the generated report, its summary.json, the figures and the time split into `dest` and put the generated tables into each
     README between its markers (a README with only some of the markers gets those)."""
     report = out / "runs" / "report.md"
     if not report.exists():
         print(f"nothing to publish: {report} is missing (the report phase writes it)", file=sys.stderr)
         return
     dest.mkdir(parents=True, exist_ok=True)
-    for f in [report, *sorted((out / "runs").glob("*.png")), out / "time.md"]:
+    for f in [report, out / "runs" / "summary.json", *sorted((out / "runs").glob("*.png")), out / "time.md"]:
         if f.exists():
             with atomic_path(dest / f.name) as tmp:
                 shutil.copyfile(f, tmp)
@@ -239,4 +240,6 @@ def run(
     print(split)
     if args.publish:
         publish(out, campaign.results, campaign.readmes, campaign.markers, campaign.time_marker)
+        if campaign.after_publish:
+            campaign.after_publish()
     return 0

@@ -1,4 +1,7 @@
-"""`vista-report <run or multirun folder> [--out DIR]`: report.md and report.tex from every results.json below it."""
+"""`vista-report <run or multirun folder> [--out DIR]`: report.md, report.tex and summary.json from every
+results.json below it. `vista-report --compare LABEL=PATH LABEL=PATH ... --out DIR`: comparison.md, one study
+design from several starting points side by side (PATH: a summary.json, the folder holding one, or a runs
+folder)."""
 
 from __future__ import annotations
 
@@ -86,6 +89,10 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
         tmp.write_text(text)
     with atomic_path(out / "report.tex") as tmp:
         tmp.write_text("\n".join(tex) + "\n")
+    if results:
+        from vista_exp.report.compare import SUMMARY_NAME, write_summary
+
+        write_summary(results, out / SUMMARY_NAME)
     print(text)
     return out / "report.md"
 
@@ -93,10 +100,20 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
 @exit_on_user_error
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="vista-report", description=__doc__)
-    parser.add_argument("root", help="a vista-run job folder or multirun folder")
-    parser.add_argument("--out", default=None, help="where report.md / report.tex go (default: the folder itself)")
+    parser.add_argument("root", nargs="?", help="a vista-run job folder or multirun folder")
+    parser.add_argument("--out", default=None, help="where the report goes (default: the folder itself; with --compare: required)")
+    parser.add_argument("--compare", nargs="+", metavar="LABEL=PATH", help="studies to put side by side (summary.json or runs folder)")
     args = parser.parse_args(argv)
-    write_report(args.root, args.out)
+    if args.compare:
+        from vista_exp.report.compare import parse_pairs, write_comparison
+
+        if args.root or not args.out:
+            parser.error("--compare takes no run folder and needs --out DIR (where comparison.md goes)")
+        write_comparison(parse_pairs(args.compare), Path(args.out))
+    elif args.root:
+        write_report(args.root, args.out)
+    else:
+        parser.error("pass a run folder, or --compare LABEL=PATH ... --out DIR")
 
 
 if __name__ == "__main__":

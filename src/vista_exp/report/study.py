@@ -60,28 +60,42 @@ def outcomes(results: list[Result], method: str, rhc: str) -> dict[tuple[int, st
     return out
 
 
+def paired_episodes(x: dict, y: dict) -> dict[int, np.ndarray]:
+    """Training seed -> per-episode success of `x` minus `y` ([n] in {-1, 0, 1}) on the (seed, task, episode
+    seed) keys both played; x, y: outcomes(). Empty when they share none."""
+    keys = sorted(set(x) & set(y))
+    return {s: np.array([x[k] - y[k] for k in keys if k[0] == s]) for s in sorted({k[0] for k in keys})}
+
+
+def two_level_means(per_seed: list[np.ndarray], rng: np.random.Generator, resamples: int = BOOTSTRAP) -> np.ndarray:
+    """[resamples] bootstrap means (in %) of per-episode values grouped by training seed: draw the seeds with
+    replacement, then each drawn seed's episodes with replacement."""
+    picks = rng.integers(0, len(per_seed), size=(resamples, len(per_seed)))
+    means = np.zeros(resamples)
+    for j in range(len(per_seed)):  # each drawn seed gets its own resample of its episodes
+        for i, d in enumerate(per_seed):
+            rows = np.flatnonzero(picks[:, j] == i)
+            if len(rows):
+                means[rows] += d[rng.integers(0, len(d), size=(len(rows), len(d)))].mean(1)
+    return means * 100.0 / len(per_seed)
+
+
+def seed_interval(per_seed: dict[int, np.ndarray], resamples: int = BOOTSTRAP, rng_seed: int = BOOTSTRAP_SEED) -> Interval | None:
+    """The mean (in %) of per-episode values grouped by seed with its two-level bootstrap 95% interval."""
+    if not per_seed:
+        return None
+    values = list(per_seed.values())
+    lo, hi = np.percentile(two_level_means(values, np.random.default_rng(rng_seed), resamples), [2.5, 97.5])
+    total = 100.0 * float(np.mean(np.concatenate(values)))
+    n = sum(len(v) for v in values)
+    return Interval(total, float(lo), float(hi), len(values), n, tuple(100.0 * float(v.mean()) for v in values))
+
+
 def paired_difference(
     results: list[Result], a: str, b: str, rhc: str, resamples: int = BOOTSTRAP, rng_seed: int = BOOTSTRAP_SEED
 ) -> Interval | None:
     """Success of `a` minus `b` in percentage points on their common episodes; None when they share none."""
-    x, y = outcomes(results, a, rhc), outcomes(results, b, rhc)
-    keys = sorted(set(x) & set(y))
-    if not keys:
-        return None
-    seeds = sorted({k[0] for k in keys})
-    diffs = [np.array([x[k] - y[k] for k in keys if k[0] == s]) for s in seeds]
-    rng = np.random.default_rng(rng_seed)
-    picks = rng.integers(0, len(seeds), size=(resamples, len(seeds)))
-    means = np.zeros(resamples)
-    for j in range(len(seeds)):  # each drawn seed gets its own resample of its episodes
-        for i, d in enumerate(diffs):
-            rows = np.flatnonzero(picks[:, j] == i)
-            if len(rows):
-                means[rows] += d[rng.integers(0, len(d), size=(len(rows), len(d)))].mean(1)
-    means *= 100.0 / len(seeds)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    total = 100.0 * float(np.mean(np.concatenate(diffs)))
-    return Interval(total, float(lo), float(hi), len(seeds), len(keys), tuple(100.0 * float(d.mean()) for d in diffs))
+    return seed_interval(paired_episodes(outcomes(results, a, rhc), outcomes(results, b, rhc)), resamples, rng_seed)
 
 
 def over_seeds(values: dict[int, float]) -> Interval | None:
