@@ -5,9 +5,10 @@ EXTRAS ?= test,plot,sim,import,cluster,docs
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell echo '$(TORCH) $(EXTRAS)' | md5sum | cut -c1-8)
-# quick: the study's seed 0 on its two tasks (about 20 min on 2 cores); full: four MT10 tasks at the cpu profile's steps
+# quick: seed 0 of the study from the shipped prior, on its two tasks (about 20 min on 2 cores); scratch: the same
+# from random weights; full: four MT10 tasks from scratch at the cpu profile's steps
 DEMO ?= quick
-DEMO_DIR ?= outputs/demo$(if $(filter full,$(DEMO)),-full)
+DEMO_DIR ?= outputs/demo$(if $(filter-out quick,$(DEMO)),-$(DEMO))
 LIBERO_DIR ?= outputs/libero_spatial
 PRIOR_DIR ?= outputs/prior
 # the study's starting point: from scratch (default), from the prior (PRIOR=1), or from scratch on MODEL; the prior
@@ -74,7 +75,7 @@ coverage: $(STAMP) ## line coverage of src/ over the whole suite, subprocesses i
 	$(BIN)/python -m coverage report --skip-covered --sort=cover | tail -25; \
 	exit $$status
 
-demo: $(STAMP) ## Meta-World (2 tasks): demonstrations -> tracks -> Stages 0-2 -> VISTA and OpenVLA-8step (+ blind) at RHC 8-4 and 8-8 -> report -> README table (CPU, ~20 min; DEMO=full: 4 tasks, ~40 min); resumable
+demo: $(STAMP) ## Meta-World (2 tasks): demonstrations -> tracks -> Stages 0-2 -> VISTA and OpenVLA-8step (+ blind) at RHC 8-4 and 8-8 -> report -> README table (CPU, ~20 min, Stage 0 from the shipped prior; DEMO=scratch: from random weights; DEMO=full: 4 tasks, ~40 min); resumable
 	$(BIN)/python experiments/metaworld_demo/run_demo.py --design $(DEMO) --out $(DEMO_DIR) $(if $(filter quick,$(DEMO)),--publish) $(if $(RUN_ARGS),-- $(RUN_ARGS))
 
 study: $(STAMP) ## the multi-seed Meta-World study (experiments/metaworld_study): 3 seeds x 4 methods x RHC 8-4/8-8, ablations, verdicts; resumable; PRIOR=1: Stage 0 from make pretrain's prior; MODEL=prismatic_cpu: from scratch on the prior's architecture

@@ -322,8 +322,11 @@ def test_publish_copies_the_report_and_splices_its_tables_into_the_readme(run_st
 
 def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baseline_alone(run_study, tmp_path, capsys):
     demo_driver = run_demo()
-    demo = dict(demo_driver.quick_phases(tmp_path, []))
-    study = dict(run_study.phases(tmp_path))
+    demo = dict(demo_driver.campaign("quick", []).phases(tmp_path))
+    study = dict(run_study.campaign(str(demo_driver.PRIOR), None).phases(tmp_path))  # the study from the prior
+    assert (demo_driver.PRIOR / "config.json").is_file()  # the shipped snapshot: a fresh clone runs the demo
+    scratch = dict(demo_driver.campaign("scratch", []).phases(tmp_path))
+    assert not any("model" in a for a in scratch["vista"]) and "model=prismatic_cpu" in demo["vista"]
     assert list(demo) == ["demonstrations", "openvla_8step", "vista", "report"]
 
     def training(argv):  # what decides the stages' hashes: everything but the evaluation's keys and the sweep folder
@@ -331,6 +334,7 @@ def test_the_demo_is_the_studys_seed_zero_with_the_blind_baseline_on_the_baselin
 
     assert training(demo["openvla_8step"]) == training(demo["vista"])  # one Stage 0 for both methods
     assert training(demo["vista"]) == training(study["methods"])  # the study's scale
+    assert training(scratch["vista"]) == training(dict(run_study.phases(tmp_path))["methods"])  # and from scratch
     assert "eval.blind_baseline=true" in demo["openvla_8step"] and "eval.blind_baseline=true" not in demo["vista"]
     assert demo_driver.main(["--out", str(tmp_path), "--list", "--", "seed=3"]) == 0
     listed = capsys.readouterr().out

@@ -1,15 +1,17 @@
 """`make demo`: the whole pipeline on two Meta-World tasks in about 20 minutes on 2 CPU cores, resumable.
 
-Scripted demonstrations -> LK tracks -> Stage 0 (shared) -> Stage 1 -> Stage 2 -> VISTA and OpenVLA-8step
-at RHC 8-4 and 8-8, with OpenVLA-8step's blind baseline and visual conditioning recorded at every query ->
-`vista-report`. It is the study's seed 0 (experiments/metaworld_study: the same tasks, steps and episodes),
-run by vista_exp.campaign: stopped anywhere, the same command finishes it. `--publish` (what `make demo`
-passes) puts the generated methods table into README.md and this folder's README.
+Scripted demonstrations -> LK tracks -> Stage 0 (shared), fine-tuned from the repository's pretrained prior
+(experiments/metaworld_prior/prior) -> Stage 1 -> Stage 2 -> VISTA and OpenVLA-8step at RHC 8-4 and 8-8, with
+OpenVLA-8step's blind baseline and visual conditioning recorded at every query -> `vista-report`. It is seed 0
+of the study from the prior (experiments/metaworld_study, `make study PRIOR=1`: the same tasks, steps and
+episodes), run by vista_exp.campaign: stopped anywhere, the same command finishes it. `--publish` (what `make
+demo` passes) puts the generated methods table into README.md and this folder's README.
 
-`--design full` is the earlier, larger demo (four MT10 tasks, the cpu profile's steps, batch 32, 10
-episodes per task; about 40 minutes): `make demo DEMO=full`. Overrides after `--` reach every vista-run.
+`--design scratch` is the same from random weights (the tiny model: seed 0 of `make study`); `--design full`
+the earlier, larger demo from scratch (four MT10 tasks, the cpu profile's steps, batch 32, 10 episodes per
+task; about 40 minutes): `make demo DEMO=scratch|full`. Overrides after `--` reach every vista-run.
 
-Usage: python experiments/metaworld_demo/run_demo.py [--design quick|full] [--out DIR] [--only PHASE ...]
+Usage: python experiments/metaworld_demo/run_demo.py [--design quick|scratch|full] [--out DIR] [--only PHASE ...]
        [--list] [--publish] [-- KEY=VALUE ...]
 """
 
@@ -27,14 +29,18 @@ BIN = Path(sys.executable).parent
 
 # the study's two tasks, where a blind policy fails (experiments/metaworld_study/README.md: the pilot)
 QUICK_TASKS = "[button-press-topdown-v3,window-open-v3]"
+PRIOR = ROOT / "experiments" / "metaworld_prior" / "prior"  # make pretrain's snapshot, shipped in the repository
+FROM_PRIOR = ["model=prismatic_cpu", f"model.path={PRIOR}"]  # its architecture, its weights
 FULL_TASKS = "[reach-v3,drawer-close-v3,button-press-topdown-v3,window-open-v3]"
 
 
-def quick_phases(out: Path, overrides: list[str]) -> list[tuple[str, list[str]]]:
-    """The study's seed-0 runs of OpenVLA-8step (with its blind baseline) and VISTA."""
+def quick_phases(out: Path, overrides: list[str], start: list[str] = ()) -> list[tuple[str, list[str]]]:
+    """The study's seed-0 runs of OpenVLA-8step (with its blind baseline) and VISTA; start: Stage 0's starting
+    point (FROM_PRIOR, or nothing: the tiny model from scratch)."""
     store = out / "store"
     data = [f"data.tasks={QUICK_TASKS}", "data=metaworld_mt10", "data.render_size=128", f"data.path={store}"]
     common = data + [
+        *start,
         f"pipeline.artifacts={out / 'artifacts'}",
         "profile=cpu",
         "logger=csv",
@@ -88,6 +94,15 @@ def full_phases(out: Path, overrides: list[str]) -> list[tuple[str, list[str]]]:
 
 
 def campaign(design: str, overrides: list[str]) -> Campaign:
+    if design == "scratch":
+        return Campaign(
+            title="demo (from scratch)",
+            phases=lambda out: quick_phases(out, overrides),
+            results=HERE / "results-scratch",
+            readmes=(),
+            markers={},
+            default_out="outputs/demo-scratch",
+        )
     if design == "full":
         return Campaign(
             title="demo (full)",
@@ -99,7 +114,7 @@ def campaign(design: str, overrides: list[str]) -> Campaign:
         )
     return Campaign(
         title="demo",
-        phases=lambda out: quick_phases(out, overrides),
+        phases=lambda out: quick_phases(out, overrides, FROM_PRIOR),
         results=HERE / "results",
         readmes=(ROOT / "README.md", HERE / "README.md"),
         markers={"demo": "## Methods by receding horizon control"},
@@ -112,7 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     overrides = argv[argv.index("--") + 1 :] if "--" in argv else []
     argv = argv[: argv.index("--")] if "--" in argv else argv
     pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--design", choices=("quick", "full"), default="quick", help="quick (about 20 min) or full (about 40)")
+    pre.add_argument(
+        "--design",
+        choices=("quick", "scratch", "full"),
+        default="quick",
+        help="quick: from the prior (about 20 min); scratch: the same from random weights; full: 4 tasks from scratch (about 40)",
+    )
     known, _ = pre.parse_known_args(argv)
     return run(campaign(known.design, overrides), argv, __doc__, parents=[pre])
 
