@@ -205,7 +205,9 @@ def _value_text(iv: Interval | None, kind: str) -> str:
 
 def claims_side_by_side(studies: list[tuple[str, Summary]]) -> str:
     """Every claim any study measured, one column per study: its measurement and its own verdict."""
-    texts = list(dict.fromkeys(c["text"] for _, s in studies for c in s.claims))
+    # in the order of the study that measured the most (the report's order), then any the others add
+    fullest = sorted(studies, key=lambda study: -len(study[1].claims))
+    texts = list(dict.fromkeys(c["text"] for _, s in fullest for c in s.claims))
     rows = []
     for text in texts:
         paper = next(c["paper"] for _, s in studies for c in s.claims if c["text"] == text)
