@@ -94,31 +94,24 @@ def full_phases(out: Path, overrides: list[str]) -> list[tuple[str, list[str]]]:
 
 
 def campaign(design: str, overrides: list[str]) -> Campaign:
-    if design == "scratch":
+    """quick: from the prior, published into the READMEs; scratch and full: their own folders, not published."""
+    if design == "quick":
         return Campaign(
-            title="demo (from scratch)",
-            phases=lambda out: quick_phases(out, overrides),
-            results=HERE / "results-scratch",
-            readmes=(),
-            markers={},
-            default_out="outputs/demo-scratch",
+            title="demo",
+            phases=lambda out: quick_phases(out, overrides, FROM_PRIOR),
+            results=HERE / "results",
+            readmes=(ROOT / "README.md", HERE / "README.md"),
+            markers={"demo": "## Methods by receding horizon control"},
+            default_out="outputs/demo",
         )
-    if design == "full":
-        return Campaign(
-            title="demo (full)",
-            phases=lambda out: full_phases(out, overrides),
-            results=HERE / "results-full",
-            readmes=(),
-            markers={},
-            default_out="outputs/demo-full",
-        )
+    phases = {"scratch": lambda out: quick_phases(out, overrides), "full": lambda out: full_phases(out, overrides)}[design]
     return Campaign(
-        title="demo",
-        phases=lambda out: quick_phases(out, overrides, FROM_PRIOR),
-        results=HERE / "results",
-        readmes=(ROOT / "README.md", HERE / "README.md"),
-        markers={"demo": "## Methods by receding horizon control"},
-        default_out="outputs/demo",
+        title=f"demo ({'from scratch' if design == 'scratch' else design})",
+        phases=phases,
+        results=HERE / f"results-{design}",
+        readmes=(),
+        markers={},
+        default_out=f"outputs/demo-{design}",
     )
 
 
