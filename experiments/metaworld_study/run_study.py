@@ -22,8 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from vista_exp.campaign import Campaign, run, section, splice
-from vista_exp.fileio import atomic_path
+from vista_exp.campaign import Campaign, run, section, splice_into
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
@@ -110,12 +109,10 @@ def publish_comparison(here: Path = HERE) -> Path | None:
     if len(pairs) < 2:
         print(f"side by side: {len(pairs)} starting point(s) published, the comparison needs two")
         return None
-    md = write_comparison(pairs, here / "results-compare").read_text()
-    readme = here / "README.md"
-    text = splice(readme.read_text(), {name: section(md, heading) for name, heading in SIDE_BY_SIDE.items()})
-    with atomic_path(readme) as tmp:
-        tmp.write_text(text)
-    return here / "results-compare" / "comparison.md"
+    written = write_comparison(pairs, here / "results-compare")
+    md = written.read_text()
+    splice_into([here / "README.md"], {name: section(md, heading) for name, heading in SIDE_BY_SIDE.items()})
+    return written
 
 
 STUDY = Campaign(

@@ -63,6 +63,14 @@ def splice(text: str, blocks: Mapping[str, str | None]) -> str:
     return text
 
 
+def splice_into(readmes: Sequence[Path], blocks: Mapping[str, str | None]) -> None:
+    """splice() each README in place, atomically."""
+    for readme in readmes:
+        text = splice(readme.read_text(), blocks)
+        with atomic_path(readme) as tmp:
+            tmp.write_text(text)
+
+
 def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str, str], time_marker: str = "time") -> None:
     """Copy the generated report, its summary.json, the figures and the time split into `dest` and put the generated tables into each
     README between its markers (a README with only some of the markers gets those)."""
@@ -78,10 +86,7 @@ def publish(out: Path, dest: Path, readmes: Sequence[Path], markers: Mapping[str
     md = report.read_text()
     blocks = {name: section(md, heading) for name, heading in markers.items()}
     blocks[time_marker] = (out / "time.md").read_text() if (out / "time.md").exists() else None
-    for readme in readmes:
-        text = splice(readme.read_text(), blocks)
-        with atomic_path(readme) as tmp:
-            tmp.write_text(text)
+    splice_into(readmes, blocks)
     print(f"published: {dest} and the tables in {', '.join(map(str, readmes))}")
 
 
