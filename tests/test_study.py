@@ -387,7 +387,7 @@ def test_starting_points_are_compared_as_independent_studies(tmp_path):
 
     scratch = load_summary(write_study(tmp_path / "scratch", 3, 4, (0.2, 0.3, 0.25)))
     prior = load_summary(write_study(tmp_path / "prior", 8, 8, (0.6, 0.8, 0.7)))
-    d = difference(_success(prior, "openvla_8step", "8-4"), _success(scratch, "openvla_8step", "8-4"), np.random.default_rng(0))
+    d = difference(_success(prior, "openvla_8step", "8-4"), _success(scratch, "openvla_8step", "8-4"), "rate", np.random.default_rng(0))
     # 80% against 30% over 60 episodes each, resampled on each side: the normal approximation's half-width
     half = 1.96 * 100 * math.sqrt(0.8 * 0.2 / 60 + 0.3 * 0.7 / 60)
     assert d.mean == pytest.approx(50.0) and d.lo == pytest.approx(50 - half, abs=2) and d.hi == pytest.approx(50 + half, abs=2)

@@ -25,7 +25,8 @@ from vista_exp.report.tables import (
 def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     """report.md, report.tex and the PNG figures for every vista-run result below `root`."""
     from vista_exp.report.chains import chain_sections, collect_chains
-    from vista_exp.report.study import study_sections
+    from vista_exp.report.compare import SUMMARY_NAME, write_summary
+    from vista_exp.report.study import claims, study_sections
 
     results, chains = collect(root, required=False), collect_chains(root)
     if not results and not chains:
@@ -54,7 +55,8 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
             ("Distillation weight gamma", None, lambda latex: gamma_table(results, latex)),
         ]
     )
-    study_md, study_tex, forest = study_sections(results, out) if results else ([], [], None)
+    found = claims(results) if results else []  # the tables and summary.json share one computation (10,000 resamples each)
+    study_md, study_tex, forest = study_sections(results, out, found) if results else ([], [], None)
     chain_md, chain_tex = render_sections(chain_sections(chains))
     md += paper_md + study_md + chain_md
     tex += paper_tex + study_tex + chain_tex
@@ -90,9 +92,7 @@ def write_report(root: str | Path, out: str | Path | None = None) -> Path:
     with atomic_path(out / "report.tex") as tmp:
         tmp.write_text("\n".join(tex) + "\n")
     if results:
-        from vista_exp.report.compare import SUMMARY_NAME, write_summary
-
-        write_summary(results, out / SUMMARY_NAME)
+        write_summary(results, found, out / SUMMARY_NAME)
     print(text)
     return out / "report.md"
 

@@ -34,7 +34,6 @@ from vista_exp.report.study import (
     outcomes,
     over_seeds,
     paired_episodes,
-    questions,
     seed_interval,
     stage_vc,
     two_level_means,
@@ -54,7 +53,6 @@ class Summary:
 
     jobs: int
     claims: tuple[dict, ...]  # {text, paper, measured (Interval fields; NaN as null), verdict, unit, digits}
-    comparisons: tuple[dict, ...]  # {text, measured}
     outcomes: dict
     stage_vc: dict
 
@@ -67,9 +65,8 @@ def _interval(d: dict) -> Interval:
     return Interval(**{k: (math.nan if v is None else v) for k, v in d.items() if k != "per_seed"}, per_seed=tuple(d["per_seed"]))
 
 
-def summarize(results: list[Result]) -> dict:
-    """The JSON form of a study's Summary, from its collected results."""
-    found: list[Claim] = claims(results)
+def summarize(results: list[Result], found: list[Claim]) -> dict:
+    """The JSON form of a study's Summary, from its collected results and their claims(results)."""
     rows = []
     for method in sorted({r.method for r in results}):
         for rhc in sorted({r.rhc for r in results if r.method == method}):
@@ -89,15 +86,14 @@ def summarize(results: list[Result]) -> dict:
             }
             for c in found
         ],
-        "comparisons": [{"text": text, "measured": _interval_json(d)} for text, d in questions(results)],
         "outcomes": rows,  # [method, rhc, training seed, task, episode seed, success]
         "stage_vc": {m: stages for m, stages in vc.items() if stages},
     }
 
 
-def write_summary(results: list[Result], path: Path) -> Path:
+def write_summary(results: list[Result], found: list[Claim], path: Path) -> Path:
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(summarize(results), separators=(",", ":")) + "\n")
+        tmp.write_text(json.dumps(summarize(results, found), separators=(",", ":")) + "\n")
     return path
 
 
@@ -108,7 +104,8 @@ def load_summary(path: str | Path) -> Summary:
     path = Path(path)
     file = path / SUMMARY_NAME if path.is_dir() else path
     if path.is_dir() and not file.exists():
-        return _parse(summarize(collect(path)), path)
+        results = collect(path)
+        return _parse(summarize(results, claims(results)), path)
     return _parse(read_json(file, fix="run `vista-report <runs folder>` again (it writes summary.json beside report.md)"), file)
 
 
@@ -124,7 +121,7 @@ def _parse(d: dict, where: Path) -> Summary:
     vc = {
         m: {stage: {int(s): float(v) for s, v in seeds.items()} for stage, seeds in stages.items()} for m, stages in d["stage_vc"].items()
     }
-    return Summary(int(d["jobs"]), tuple(d["claims"]), tuple(d["comparisons"]), out, vc)
+    return Summary(int(d["jobs"]), tuple(d["claims"]), out, vc)
 
 
 def _success(summary: Summary, method: str, rhc: str) -> dict[int, np.ndarray]:
@@ -152,21 +149,19 @@ PREMISE = [
 ]
 
 
-def measure(values: dict) -> Interval | None:
-    """One study's value of a premise row: a two-level bootstrap over per-episode arrays, or Student's t over
-    one value per seed."""
+def measure(values: dict, kind: str) -> Interval | None:
+    """One study's value of a premise row of `kind`: a two-level bootstrap over per-episode arrays (rate, pts),
+    or Student's t over one value per seed (vc)."""
     if not values:
         return None
-    if isinstance(next(iter(values.values())), np.ndarray):
-        return seed_interval(values)
-    return over_seeds(values)
+    return over_seeds(values) if kind == "vc" else seed_interval(values)
 
 
-def difference(x: dict, y: dict, rng: np.random.Generator, resamples: int = BOOTSTRAP) -> Interval | None:
-    """`x` minus `y` for two independent studies' values of one premise row, with its 95% interval."""
+def difference(x: dict, y: dict, kind: str, rng: np.random.Generator, resamples: int = BOOTSTRAP) -> Interval | None:
+    """`x` minus `y` for two independent studies' values of one premise row of `kind`, with its 95% interval."""
     if not x or not y:
         return None
-    if isinstance(next(iter(x.values())), np.ndarray):
+    if kind != "vc":
         draws = two_level_means(list(x.values()), rng, resamples) - two_level_means(list(y.values()), rng, resamples)
         lo, hi = np.percentile(draws, [2.5, 97.5])
         mean = 100.0 * (np.mean(np.concatenate(list(x.values()))) - np.mean(np.concatenate(list(y.values()))))
@@ -232,9 +227,9 @@ def premise_side_by_side(studies: list[tuple[str, Summary]], rng_seed: int = BOO
         per = [values(s) for _, s in studies]
         if not any(per):
             continue
-        cells = [_value_text(measure(v), kind) for v in per]
+        cells = [_value_text(measure(v, kind), kind) for v in per]
         for v in per[1:]:
-            d = difference(v, per[0], rng)
+            d = difference(v, per[0], kind, rng)
             cells.append("not run" if d is None else f"{d.text(3, '') if kind == 'vc' else d.text(1, ' pts')}: {reading(d)}")
         rows.append((text, cells))
     header = ["quantity", *(label for label, _ in studies), *(f"{label} minus {ref_label}" for label, _ in others)]

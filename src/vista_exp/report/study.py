@@ -343,10 +343,10 @@ def forest_plot(found: list[Claim], extra: list[tuple[str, Interval]], path: Pat
     return _save(fig, path)
 
 
-def study_sections(results: list[Result], out: Path) -> tuple[list[str], list[str], Path | None]:
+def study_sections(results: list[Result], out: Path, found: list[Claim]) -> tuple[list[str], list[str], Path | None]:
     """The report's study part (Markdown lines, LaTeX lines) and the forest plot, or nothing when no two
-    runs pair up."""
-    found, extra = claims(results), questions(results)
+    runs pair up. found: claims(results), which the report also writes into summary.json."""
+    extra = questions(results)
     if not found and not extra:
         return [], [], None
     md, tex = render_sections(
