@@ -7,8 +7,10 @@ against preallocated key/value tensors [R, H_kv, C, hd], compiled by torch.compi
   - the batch R is padded up to a power of two and the cache length C, rounded up to a multiple of 64, is a
     dynamic dimension, so each batch size is compiled once per process whatever the prompt length (inductor's
     caches on disk make later processes start faster);
-  - attention runs over all C slots with a boolean mask [R, 1, 1, C] (the prompt's left padding and the slots
-    not written yet are masked), so the shapes stay the same while the sequence grows;
+  - step t attends to the cache's slots 0..t only, with a boolean mask [R, 1, 1, t + 1] (the prompt's left
+    padding is masked); that length is a dynamic dimension too, so the one graph serves every step while the
+    reads of the cache, which bound attention's time, grow with the sequence instead of always covering C
+    (1.1x per chunk at batch 16; on CUDA, where a graph is recorded per shape, every step reads all C slots);
   - the prompt and image pass (prefill) stays transformers' own; its keys and values are copied into the cache.
 
 On the CPU the inductor generates C++ and needs a C compiler (gcc). With freezing and max-autotune it picks, per
@@ -33,7 +35,7 @@ CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
 # (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
 # a chain evaluation), where a chunk decodes 3-4x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
-# batch 16 a chunk decodes only 1.5-2.0x faster, and the five batch sizes of a vectorised evaluation take minutes
+# batch 16 a chunk decodes only 2.0-2.3x faster, and the five batch sizes of a vectorised evaluation take minutes
 # to compile, more than a few thousand chunks save.
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
@@ -144,11 +146,12 @@ class CompiledDecoder:
     ) -> torch.Tensor:
         """tokens [R] at cache slot `slot` ([1]) -> logits [R, V]; writes the slot's keys and values.
 
-        cos, sin [R, 1, hd]: the rotary embedding at each row's position; visible [R, 1, 1, C]: the slots each
-        row attends to (its unpadded prompt and the tokens decoded so far, this one included)."""
+        cos, sin [R, 1, hd]: the rotary embedding at each row's position; visible [R, 1, 1, T], T = slot + 1: which
+        of the slots 0..slot each row attends to (its unpadded prompt and the tokens decoded so far, this one
+        included); the slots past `slot` hold nothing yet and are not read."""
         from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
 
-        rows = tokens.shape[0]
+        rows, seen = tokens.shape[0], visible.shape[-1]
         h = self.embed(tokens[:, None])
         for j, layer in enumerate(self.lm.layers):
             attn = layer.self_attn
@@ -160,7 +163,7 @@ class CompiledDecoder:
             q, k = apply_rotary_pos_emb(q, k, cos, sin)
             keys[j].index_copy_(2, slot, k)
             values[j].index_copy_(2, slot, v)
-            o = attention(q, keys[j], values[j], visible, attn.scaling)
+            o = attention(q, keys[j][:, :, :seen], values[j][:, :, :seen], visible, attn.scaling)
             h = h + attn.o_proj(o.transpose(1, 2).reshape(rows, 1, -1))
             h = h + layer.mlp(layer.post_attention_layernorm(h))
         return self.lm_head(self.lm.norm(h)[:, -1])
@@ -179,6 +182,10 @@ class CompiledDecoder:
         prompt[:rows, :length] = mask.bool()
         prompt[rows:, 0] = True
         slots = torch.arange(size, device=mask.device)
+        written = torch.arange(length, length + n_tokens - 1, device=mask.device)  # the slot each step writes
+        # per step: the prompt and the tokens decoded so far, this one included, over the slots 0..t only (the
+        # step reads no slot past t); one tensor for all steps, so the loop only takes views of it
+        visible = prompt[None] | ((slots >= length) & (slots <= written[:, None]))[:, None]  # [M-1, R, C]
         positions = torch.zeros(padded, n_tokens - 1, dtype=last_pos.dtype, device=mask.device)
         positions[:rows] = last_pos + torch.arange(1, n_tokens, device=mask.device)
         cos, sin = self.lm.rotary_emb(keys[0], positions)  # [R, M-1, hd]
@@ -189,11 +196,10 @@ class CompiledDecoder:
         quiet = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}
         with inductor_config.patch(freezing=not self.cuda, **quiet):
             for i in range(n_tokens - 1):
-                t = length + i
                 step_in[:rows] = tokens[-1]
-                visible = (prompt | ((slots >= length) & (slots <= t)))[:, None, None, :]
-                torch._dynamo.mark_dynamic(visible, 3)
-                slot = torch.tensor([t], device=mask.device)
-                logits = self.step(step_in.clone(), keys, values, slot, cos[:, i : i + 1], sin[:, i : i + 1], visible)
+                # a CUDA graph is recorded per shape: there every step reads all C slots, the unwritten ones masked
+                seen = visible[i, :, None, None, : size if self.cuda else length + i + 1]
+                torch._dynamo.mark_dynamic(seen, 3)
+                logits = self.step(step_in.clone(), keys, values, written[i : i + 1], cos[:, i : i + 1], sin[:, i : i + 1], seen)
                 tokens.append(pick(logits[:rows]))
         return torch.stack(tokens, 1)
