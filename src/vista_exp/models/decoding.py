@@ -146,9 +146,9 @@ class CompiledDecoder:
     ) -> torch.Tensor:
         """tokens [R] at cache slot `slot` ([1]) -> logits [R, V]; writes the slot's keys and values.
 
-        cos, sin [R, 1, hd]: the rotary embedding at each row's position; visible [R, 1, 1, T], T = slot + 1: which
-        of the slots 0..slot each row attends to (its unpadded prompt and the tokens decoded so far, this one
-        included); the slots past `slot` hold nothing yet and are not read."""
+        cos, sin [R, 1, hd]: the rotary embedding at each row's position; visible [R, 1, 1, T]: which of the
+        slots 0..T-1 each row attends to (its unpadded prompt and the tokens decoded so far, this one included).
+        T = slot + 1 on the CPU, where the slots past `slot` hold nothing yet and are not read; T = C on CUDA."""
         from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
 
         rows, seen = tokens.shape[0], visible.shape[-1]
@@ -198,8 +198,8 @@ class CompiledDecoder:
             for i in range(n_tokens - 1):
                 step_in[:rows] = tokens[-1]
                 # a CUDA graph is recorded per shape: there every step reads all C slots, the unwritten ones masked
-                seen = visible[i, :, None, None, : size if self.cuda else length + i + 1]
-                torch._dynamo.mark_dynamic(seen, 3)
-                logits = self.step(step_in.clone(), keys, values, written[i : i + 1], cos[:, i : i + 1], sin[:, i : i + 1], seen)
+                attended = visible[i, :, None, None, : size if self.cuda else length + i + 1]
+                torch._dynamo.mark_dynamic(attended, 3)
+                logits = self.step(step_in.clone(), keys, values, written[i : i + 1], cos[:, i : i + 1], sin[:, i : i + 1], attended)
                 tokens.append(pick(logits[:rows]))
         return torch.stack(tokens, 1)
