@@ -5,8 +5,9 @@ by concatenation, rebuilds the attention mask and walks the model's wrappers for
 runs the same Llama decoder layers (their own modules: norms, projections, MLP, rotary embedding) on one token
 against preallocated key/value tensors [R, H_kv, C, hd], compiled by torch.compile:
   - the batch R is padded up to a power of two and the cache length C, rounded up to a multiple of 64, is a
-    dynamic dimension, so each batch size is compiled once per process whatever the prompt length (inductor's
-    caches on disk make later processes start faster);
+    dynamic dimension, so each batch size is compiled once per process whatever the prompt length (a later
+    process reads the products' autotuning from inductor's disk cache, 40 -> 20 s, but compiles the frozen graph
+    again: its MKL-DNN-packed weights cannot be stored there);
   - step t attends to the cache's slots 0..t only, with a boolean mask [R, 1, 1, t + 1] (the prompt's left
     padding is masked); that length is a dynamic dimension too, so the one graph serves every step while the
     reads of the cache, which bound attention's time, grow with the sequence instead of always covering C
