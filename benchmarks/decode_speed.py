@@ -1,8 +1,10 @@
 """Decoding speed: the compiled one-token step on a cache sized once (models/decoding.py, `eval.compile`)
 against the reference loop (transformers' language model called once per token with its DynamicCache), per
 action chunk of M = 56 greedy tokens, prefill included, at batch 1 and batch 16. The variants are timed in
-turn, round after round, in one process; the table gives medians, the compilation time of each shape (the
-first call; inductor's caches on disk were emptied first) and whether the tokens equal the reference's.
+turn, round after round, in one process. The table gives medians; the median of each round's speed-up (a
+round's variants run within seconds of each other, so a machine's drift over minutes cancels); the compilation
+time of each shape (the first call; inductor's caches on disk were emptied first); and whether the tokens equal
+the reference's.
 
 Usage: python benchmarks/decode_speed.py [--rounds 7] [--size 64]
 """
@@ -54,18 +56,21 @@ def main() -> None:
                     start = time.perf_counter()
                     vla.decode(batch, pick)
                     times[name].append(time.perf_counter() - start)
-        base = statistics.median(times[next(iter(variants))])
-        ref_tokens = tokens[next(iter(variants))]
+        reference_name = next(iter(variants))
+        ref_tokens = tokens[reference_name]
         for name in variants:
             ms = statistics.median(times[name])
+            # each round's own ratio: a machine's speed can drift over minutes, alike for the variants of one round
+            speedup = statistics.median(r / t for r, t in zip(times[reference_name], times[name]))
             same = bool(torch.equal(tokens[name], ref_tokens))
-            rows.append(f"| {b} | {name} | {1000 * ms:.0f} | {base / ms:.2f}x | {first[name]:.1f} | {same} |")
+            rows.append(f"| {b} | {name} | {1000 * ms:.0f} | {speedup:.2f}x | {first[name]:.1f} | {same} |")
     md = [
         f"## Decoding speed: the compiled step against the reference loop (`python benchmarks/decode_speed.py --size {args.size}`)",
         "",
         f"Tiny Llava at {args.size} px ({cfg.model.text.num_layers} Llama layers of width {cfg.model.text.hidden_size}), "
         f"{reference.n_action_tokens} greedy tokens per chunk, prefill included; medians of {args.rounds} rounds, the variants "
-        f"alternating; {machine()}. First call: the compilation of that shape from cold caches.",
+        f"alternating; {machine()}. Speed-up: the median over the rounds of the reference loop's time over the variant's "
+        "in the same round. First call: the compilation of that shape from cold caches.",
         "",
         "| batch | decoding | ms per chunk | speed-up | first call (s) | same tokens |",
         "|---:|---|---:|---:|---:|---|",
