@@ -36,8 +36,8 @@ CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
 # (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
 # a chain evaluation), where a chunk decodes 3-4x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
-# batch 16 a chunk decodes only 2.0-2.3x faster, and the five batch sizes of a vectorised evaluation take minutes
-# to compile, more than a few thousand chunks save.
+# batch 16 a chunk decodes only 2.1-2.6x faster (median 2.3), and the five batch sizes of a vectorised evaluation
+# take minutes to compile, more than a few thousand chunks save.
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
 
