@@ -223,14 +223,10 @@ class VLA(nn.Module):
             logits = logits / temperature - torch.log(-torch.log(u))
         return logits.argmax(-1) + offset
 
-    def decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
-        """Autoregressive decoding of M tokens with the KV cache: ids [R, M], `pick(logits [R, V]) -> ids [R]`.
-
-        batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values [B, 3, S, S].
-        rows [R]: the prompt each decoded sequence continues (default: each prompt once). The prompt and image
-        pass runs once per prompt, and sequences that share a prompt start from copies of its KV cache."""
-        core, head = self.llava.model, self.llava.lm_head
-        embed, lm = core.get_input_embeddings(), core.language_model
+    def prefill(self, batch: dict):
+        """The prompt and image pass, which every decoding shares: (its DynamicCache, keys [B, H_kv, L', hd] per
+        layer; positions [B, L']; the last prompt position's hidden state [B, D])."""
+        core = self.llava.model
         mask = batch["attention_mask"]
         pos = position_ids(mask)
         out = core(
@@ -240,7 +236,19 @@ class VLA(nn.Module):
             position_ids=pos,
             use_cache=True,
         )
-        cache, last_pos, last = out.cache, pos[:, -1:], out.last_hidden_state[:, -1]
+        return out.cache, pos, out.last_hidden_state[:, -1]
+
+    def decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Autoregressive decoding of M tokens with the KV cache: ids [R, M], `pick(logits [R, V]) -> ids [R]`.
+
+        batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values [B, 3, S, S].
+        rows [R]: the prompt each decoded sequence continues (default: each prompt once). The prompt and image
+        pass runs once per prompt, and sequences that share a prompt start from copies of its KV cache."""
+        core, head = self.llava.model, self.llava.lm_head
+        embed, lm = core.get_input_embeddings(), core.language_model
+        mask = batch["attention_mask"]
+        cache, pos, last = self.prefill(batch)
+        last_pos = pos[:, -1:]
         if rows is not None:
             cache.reorder_cache(rows)
             mask, last_pos, last = mask[rows], last_pos[rows], last[rows]
