@@ -2,23 +2,24 @@
 
 VLA.decode's reference loop calls transformers' language model once per action token: it grows a DynamicCache
 by concatenation, rebuilds the attention mask and walks the model's wrappers for every token. CompiledDecoder
-runs the same Llama decoder layers (their own modules: norms, projections, MLP, rotary embedding) on one token
-against preallocated key/value tensors [R, H_kv, C, hd], compiled by torch.compile:
+runs the same Llama decoder layers (their own modules: norms, projections, MLP, rotary embedding; OneTokenStep)
+on one token against preallocated key/value tensors [R, H_kv, C, hd]:
+  - on the CPU the step is exported (torch.export) and compiled ahead of time by AOTInductor into a shared
+    library with a C++ wrapper, so that a call evaluates no guards and runs no Python per kernel: at batch 1
+    that is a third of the step's time, which Dynamo's torch.compile spends around the same kernels;
   - the batch R is padded up to a power of two and the cache length C, rounded up to a multiple of 64, is a
-    dynamic dimension, so each batch size is compiled once per process whatever the prompt length (a later
-    process reads the products' autotuning from inductor's disk cache, 40 -> 20 s, but compiles the frozen graph
-    again: its MKL-DNN-packed weights cannot be stored there);
+    dynamic dimension, so each batch size is compiled once per process whatever the prompt length;
   - step t attends to the cache's slots 0..t only, with a boolean mask [R, 1, 1, t + 1] (the prompt's left
-    padding is masked); that length is a dynamic dimension too, so the one graph serves every step while the
+    padding is masked); that length is a dynamic dimension too, so the one library serves every step while the
     reads of the cache, which bound attention's time, grow with the sequence instead of always covering C
-    (1.1x per chunk at batch 16; on CUDA, where a graph is recorded per shape, every step reads all C slots);
+    (on CUDA, where a graph is recorded per shape, every step reads all C slots);
   - the prompt and image pass (prefill) stays transformers' own; its keys and values are copied into the cache.
 
 On the CPU the inductor generates C++ and needs a C compiler (gcc). With freezing and max-autotune it picks, per
 matrix product, between MKL and its own small-GEMM kernels, which win for this model's matrix-vector products
 (benchmarks/decode_speed.py). Freezing folds the weights into the compiled code, so a decoder is only built for
-a policy whose weights no longer change (evaluation: VLA.compile_decoding). On CUDA the step is captured as a
-CUDA graph (mode="reduce-overhead"), the cache tensors at static addresses.
+a policy whose weights no longer change (evaluation: VLA.compile_decoding). On CUDA the step is compiled by
+torch.compile and captured as a CUDA graph (mode="reduce-overhead"), the cache tensors at static addresses.
 
 The greedy tokens equal the reference loop's on the prompts of tests/test_decoding.py; the compiled kernels
 sum in another order than MKL, so a near-tie between two logits could in principle pick the other token.
@@ -98,60 +99,27 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, visible: torch.
     return scores.masked_fill(~visible, float("-inf")).softmax(-1) @ v
 
 
-class CompiledDecoder:
-    """Greedy or sampled decoding of M tokens after a prefill, one compiled step per token.
+class OneTokenStep(torch.nn.Module):
+    """The language model's Llama decoder layers on one token per row, against key/value caches sized once.
 
-    lm: the Llama language model (LlamaModel); embed, lm_head: its input embedding and vocabulary projection."""
+    lm: the Llama language model (LlamaModel); embed, lm_head: its input embedding and vocabulary projection.
+    A module of its own, so that torch.export traces the step with the weights as its parameters."""
 
-    def __init__(self, lm, embed, lm_head, device: torch.device, autotune: bool = True):
-        if not llama_layers(lm):
-            raise ValueError(f"the compiled decode step runs Llama decoder layers, not {type(lm).__name__}'s")
+    def __init__(self, lm, embed, lm_head):
+        super().__init__()
         self.lm, self.embed, self.lm_head = lm, embed, lm_head
-        self.caches: dict[int, list[torch.Tensor]] = {}  # batch size -> its layers' keys, then values
-        self.cuda = device.type == "cuda"
-        # every batch size is its own graph; an evaluation meets a handful of them
-        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
-        if self.cuda:
-            self.step = torch.compile(self._step, dynamic=False, fullgraph=True, mode="reduce-overhead")
-        else:
-            # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer)
-            mode = "max-autotune" if autotune else None
-            self.step = torch.compile(self._step, dynamic=False, fullgraph=True, mode=mode)
 
-    def cache(self, rows: int, length: int, like: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Key and value tensors [rows, H_kv, length, hd] per layer, kept for the next call of the same shape
-        (one per batch size: a new length replaces it, so that a 7B model's caches never pile up)."""
-        kept = self.caches.get(rows)
-        if kept is None or kept[0].shape[2] != length:
-            _, heads, _, dim = like.shape
-            n = len(self.lm.layers)
-            kept = [like.new_zeros(rows, heads, length, dim) for _ in range(2 * n)]
-            for t in kept:
-                # one graph per batch size, whatever the cache length: only attention's loops depend on it
-                torch._dynamo.mark_dynamic(t, 2)
-                if self.cuda:
-                    torch._dynamo.mark_static_address(t)
-            self.caches[rows] = kept
-        n = len(kept) // 2
-        return kept[:n], kept[n:]
-
-    def _step(
-        self,
-        tokens: torch.Tensor,
-        keys: list[torch.Tensor],
-        values: list[torch.Tensor],
-        slot: torch.Tensor,
-        cos: torch.Tensor,
-        sin: torch.Tensor,
-        visible: torch.Tensor,
-    ) -> torch.Tensor:
+    def forward(self, tokens, slot, cos, sin, visible, *caches: torch.Tensor) -> torch.Tensor:
         """tokens [R] at cache slot `slot` ([1]) -> logits [R, V]; writes the slot's keys and values.
 
         cos, sin [R, 1, hd]: the rotary embedding at each row's position; visible [R, 1, 1, T]: which of the
         slots 0..T-1 each row attends to (its unpadded prompt and the tokens decoded so far, this one included).
-        T = slot + 1 on the CPU, where the slots past `slot` hold nothing yet and are not read; T = C on CUDA."""
+        T = slot + 1 on the CPU, where the slots past `slot` hold nothing yet and are not read; T = C on CUDA.
+        caches: the layers' keys, then their values, each [R, H_kv, C, hd]."""
         from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
 
+        n = len(self.lm.layers)
+        keys, values = caches[:n], caches[n:]
         rows, seen = tokens.shape[0], visible.shape[-1]
         h = self.embed(tokens[:, None])
         for j, layer in enumerate(self.lm.layers):
@@ -169,6 +137,72 @@ class CompiledDecoder:
             h = h + layer.mlp(layer.post_attention_layernorm(h))
         return self.lm_head(self.lm.norm(h)[:, -1])
 
+
+# inductor's options for the step: freezing folds the weights into the compiled code (evaluation only), and
+# neither the autotuned kernels' timing tables nor their stats lines reach the terminal
+QUIET = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}
+
+
+class CompiledDecoder:
+    """Greedy or sampled decoding of M tokens after a prefill, one compiled step per token.
+
+    lm: the Llama language model (LlamaModel); embed, lm_head: its input embedding and vocabulary projection."""
+
+    def __init__(self, lm, embed, lm_head, device: torch.device, autotune: bool = True):
+        if not llama_layers(lm):
+            raise ValueError(f"the compiled decode step runs Llama decoder layers, not {type(lm).__name__}'s")
+        self.lm = lm
+        self.module = OneTokenStep(lm, embed, lm_head)
+        self.autotune = autotune
+        self.caches: dict[int, list[torch.Tensor]] = {}  # batch size -> its layers' keys, then values
+        self.steps: dict[int, Callable] = {}  # batch size -> its step compiled ahead of time (CPU)
+        self.cuda = device.type == "cuda"
+        if self.cuda:
+            # every batch size is its own CUDA graph; an evaluation meets a handful of them
+            torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
+            self.cuda_step = torch.compile(self.module, dynamic=False, fullgraph=True, mode="reduce-overhead")
+
+    def cache(self, rows: int, length: int, like: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Key and value tensors [rows, H_kv, length, hd] per layer, kept for the next call of the same shape
+        (one per batch size: a new length replaces it, so that a 7B model's caches never pile up)."""
+        kept = self.caches.get(rows)
+        if kept is None or kept[0].shape[2] != length:
+            _, heads, _, dim = like.shape
+            n = len(self.lm.layers)
+            kept = [like.new_zeros(rows, heads, length, dim) for _ in range(2 * n)]
+            if self.cuda:
+                for t in kept:
+                    torch._dynamo.mark_dynamic(t, 2)  # one graph per batch size, whatever the cache length
+                    torch._dynamo.mark_static_address(t)
+            self.caches[rows] = kept
+        n = len(kept) // 2
+        return kept[:n], kept[n:]
+
+    def cpu_step(self, args: tuple[torch.Tensor, ...]) -> Callable:
+        """The step for args' batch size, compiled on its first call by AOTInductor into a shared library whose
+        C++ wrapper runs the kernels: a call costs no guard evaluation and no Python per kernel, a third of the
+        one-token step at batch 1 (benchmarks/decode_speed.py). The cache length C and the attended length T
+        are dynamic dimensions, so one library serves every prompt length and every step. Its inputs must be
+        contiguous: the library assumes the strides it was compiled for and does not check them."""
+        step = self.steps.get(args[0].shape[0])
+        if step is None:
+            import tempfile
+
+            from torch._inductor import aoti_compile_and_package, aoti_load_package
+
+            length, seen = torch.export.Dim("cache_length", min=2), torch.export.Dim("attended", min=2)
+            shapes = ({}, {}, {}, {}, {3: seen}, tuple({2: length} for _ in args[5:]))
+            program = torch.export.export(self.module, args, dynamic_shapes=shapes)
+            # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer)
+            options = {"freezing": True, "max_autotune": self.autotune, **QUIET}
+            with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
+                package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
+                loaded = aoti_load_package(package)
+            # the loader's own run, without the per-call parsing of the call spec in the loaded model's __call__
+            run = loaded.loader.boxed_run
+            step = self.steps[args[0].shape[0]] = lambda *inputs: run(list(inputs))[0]
+        return step
+
     def decode(self, cache, first: torch.Tensor, mask: torch.Tensor, last_pos: torch.Tensor, n_tokens: int, pick: Callable) -> torch.Tensor:
         """After the prefill: `cache` its DynamicCache (keys [R, H_kv, L, hd] per layer), first [R] the token it
         picked, mask [R, L] the prompt's padding, last_pos [R, 1] the last prompt position -> ids [R, n_tokens]."""
@@ -185,22 +219,22 @@ class CompiledDecoder:
         slots = torch.arange(size, device=mask.device)
         written = torch.arange(length, length + n_tokens - 1, device=mask.device)  # the slot each step writes
         # per step: the prompt and the tokens decoded so far, this one included, over the slots 0..t only (the
-        # step reads no slot past t); one tensor for all steps, so the loop only takes views of it
+        # step reads no slot past t); built once for all steps
         visible = prompt[None] | ((slots >= length) & (slots <= written[:, None]))[:, None]  # [M-1, R, C]
         positions = torch.zeros(padded, n_tokens - 1, dtype=last_pos.dtype, device=mask.device)
         positions[:rows] = last_pos + torch.arange(1, n_tokens, device=mask.device)
         cos, sin = self.lm.rotary_emb(keys[0], positions)  # [R, M-1, hd]
+        cos, sin = cos.transpose(0, 1).contiguous(), sin.transpose(0, 1).contiguous()  # [M-1, R, hd]: a step's is contiguous
         tokens = [first]
         step_in = first.new_zeros(padded)
-        # read where a shape is compiled (its first call), not from compile()'s options: freezing, and neither the
-        # autotuned kernels' timing tables nor their stats lines on the terminal
-        quiet = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}
-        with inductor_config.patch(freezing=not self.cuda, **quiet):
-            for i in range(n_tokens - 1):
-                step_in[:rows] = tokens[-1]
-                # a CUDA graph is recorded per shape: there every step reads all C slots, the unwritten ones masked
-                attended = visible[i, :, None, None, : size if self.cuda else length + i + 1]
-                torch._dynamo.mark_dynamic(attended, 3)
-                logits = self.step(step_in.clone(), keys, values, written[i : i + 1], cos[:, i : i + 1], sin[:, i : i + 1], attended)
-                tokens.append(pick(logits[:rows]))
+        for i in range(n_tokens - 1):
+            step_in[:rows] = tokens[-1]
+            args = (step_in, written[i : i + 1], cos[i, :, None], sin[i, :, None])
+            if self.cuda:  # a CUDA graph is recorded per shape: there every step reads all C slots, the unwritten ones masked
+                with inductor_config.patch(**QUIET):
+                    logits = self.cuda_step(step_in.clone(), *args[1:], visible[i, :, None, None], *keys, *values)
+            else:
+                args = (*args, visible[i, :, None, None, : length + i + 1].contiguous(), *keys, *values)
+                logits = self.cpu_step(args)(*args)
+            tokens.append(pick(logits[:rows]))
         return torch.stack(tokens, 1)
