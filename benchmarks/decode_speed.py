@@ -13,8 +13,10 @@ Usage: python benchmarks/decode_speed.py [--rounds 7] [--size 64]
 from __future__ import annotations
 
 import argparse
+import atexit
 import copy
 import os
+import shutil
 import statistics
 import tempfile
 import time
@@ -28,7 +30,9 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--size", type=int, default=64)
     args = p.parse_args()
-    os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor-")  # a cold start, as on a new machine
+    cold = tempfile.mkdtemp(prefix="inductor-")  # a cold start, as on a new machine
+    atexit.register(shutil.rmtree, cold, ignore_errors=True)
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = cold
     from vista_exp.data.samples import collate
     from vista_exp.stages.sft import prompt_part
 

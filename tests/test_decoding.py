@@ -66,3 +66,17 @@ def test_the_compiled_step_decodes_the_reference_tokens_and_vc(tiny, mw_store):
     got_chunks, got_vc = compiled.act_and_measure(images, texts, measured, gens())
     assert np.array_equal(want_chunks, got_chunks)
     torch.testing.assert_close(got_vc, want_vc, rtol=1e-4, atol=1e-5)
+
+
+def test_compile_true_without_a_c_compiler_is_refused_with_the_fix_and_auto_stays_off(monkeypatch, tmp_path):
+    from vista_exp.errors import VistaError
+    from vista_exp.models.decoding import wanted
+
+    cpu = torch.device("cpu")
+    assert wanted("auto", cpu, planned_chunks=10_000, max_batch=1)  # gcc is on this machine
+    monkeypatch.setenv("PATH", str(tmp_path))  # no compiler on PATH
+    with pytest.raises(VistaError, match="no C compiler") as refused:
+        wanted("true", cpu, planned_chunks=10, max_batch=16)
+    assert "install gcc" in refused.value.fix and "eval.compile=false" in refused.value.fix
+    assert not wanted("auto", cpu, planned_chunks=10_000, max_batch=1)
+    assert not wanted(False, cpu, planned_chunks=10_000, max_batch=1)

@@ -33,6 +33,8 @@ from collections.abc import Callable
 import torch
 from torch._inductor import config as inductor_config
 
+from vista_exp.errors import VistaError
+
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
 # (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
@@ -60,6 +62,11 @@ def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int) -
     the CPU with a C compiler for an evaluation of at least AUTO_MIN_CHUNKS chunks queried at most AUTO_MAX_BATCH
     at a time (CUDA graphs are not measured by the benchmarks: `true` turns them on)."""
     setting = str(setting).lower()
+    if setting == "true" and device.type == "cpu" and c_compiler() is None:
+        raise VistaError(
+            "eval.compile=true on the CPU, but no C compiler (gcc, cc or clang) is on PATH: AOTInductor builds the decode step with one",
+            "install gcc (e.g. apt-get install gcc), or pass eval.compile=auto (compiles only where it can) or eval.compile=false",
+        )
     if setting in ("true", "false"):
         return setting == "true"
     return device.type == "cpu" and c_compiler() is not None and max_batch <= AUTO_MAX_BATCH and planned_chunks >= AUTO_MIN_CHUNKS
