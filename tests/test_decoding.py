@@ -68,12 +68,14 @@ def test_the_compiled_step_decodes_the_reference_tokens_and_vc(tiny, mw_store):
     torch.testing.assert_close(got_vc, want_vc, rtol=1e-4, atol=1e-5)
 
 
-def test_compile_true_without_a_c_compiler_is_refused_with_the_fix_and_auto_stays_off(monkeypatch, tmp_path):
+def test_auto_compiles_only_where_measured_and_true_without_a_c_compiler_is_refused_with_the_fix(monkeypatch, tmp_path):
     from vista_exp.errors import VistaError
     from vista_exp.models.decoding import wanted
 
     cpu = torch.device("cpu")
     assert wanted("auto", cpu, planned_chunks=10_000, max_batch=1)  # gcc is on this machine
+    assert not wanted("auto", cpu, planned_chunks=10_000, max_batch=1, weight_bytes=14 << 30)  # a 7B model in bf16
+    assert not wanted("auto", cpu, planned_chunks=10_000, max_batch=16) and not wanted("auto", cpu, planned_chunks=999, max_batch=1)
     monkeypatch.setenv("PATH", str(tmp_path))  # no compiler on PATH
     with pytest.raises(VistaError, match="no C compiler") as refused:
         wanted("true", cpu, planned_chunks=10, max_batch=16)

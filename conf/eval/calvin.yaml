@@ -15,4 +15,4 @@ steps_per_subtask: 360          # CALVIN's EP_LEN
 execute_horizon: 4              # actions executed per predicted chunk (8 = "8-8", 4 = "8-4")
 render_size: null               # rendered image side; null = the training store's (CALVIN's static camera: 200)
 device: auto                    # where the policy runs: auto = cuda when available, else cpu
-compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains) and at least 1000 chunks are decoded; true; false = the reference loop
+compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains), at least 1000 chunks are decoded and the policy holds at most 1 GiB of weights; true; false = the reference loop

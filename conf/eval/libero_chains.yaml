@@ -20,4 +20,4 @@ env_seed: 0                     # seeds the scene's simulator once, at creation
 fast_render: true               # the project's fast render settings (the scripted stores' default)
 render_size: null               # rendered image side; null = the training store's (policy=expert: 128)
 device: auto                    # where the policy runs: auto = cuda when available, else cpu
-compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains) and at least 1000 chunks are decoded; true; false = the reference loop
+compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains), at least 1000 chunks are decoded and the policy holds at most 1 GiB of weights; true; false = the reference loop

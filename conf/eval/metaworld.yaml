@@ -20,7 +20,7 @@ num_envs: 16                    # simulators side by side: > 1 in subprocesses (
 batch_size: null                # most environments served by one policy call; null = num_envs
 shard: null                     # i/n: only shard i of n of the episodes (launcher jobs split one evaluation; vista-report merges them)
 device: auto                    # where the policy runs: auto = cuda when available, else cpu
-compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains) and at least 1000 chunks are decoded; true; false = the reference loop
+compile: auto                   # the discrete policy's decode step compiled (models/decoding.py): auto = on the CPU with a C compiler when queries come one at a time (num_envs <= 1, chains), at least 1000 chunks are decoded and the policy holds at most 1 GiB of weights; true; false = the reference loop
 video: true                     # write one rollout video per task
 video_failures: false           # also write every failed episode to videos/failures/ (renders every frame of every episode)
 blind_baseline: false           # also evaluate with the image replaced by a fixed blank frame

@@ -28,7 +28,9 @@ sum in another order than MKL, so a near-tie between two logits could in princip
 from __future__ import annotations
 
 import shutil
+import zipfile
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from torch._inductor import config as inductor_config
@@ -37,12 +39,15 @@ from vista_exp.errors import VistaError
 
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
-# (10-40 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
-# a chain evaluation), where a chunk decodes 3-4x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
-# batch 16 a chunk decodes only 2.1-2.6x faster (median 2.3), and the five batch sizes of a vectorised evaluation
-# take minutes to compile, more than a few thousand chunks save.
+# (10-35 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
+# a chain evaluation), where a chunk decodes 3-5x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
+# batch 16 a chunk decodes about 2.2x faster, and the five batch sizes of a vectorised evaluation take about
+# 2 minutes to compile, which about 700 Meta-World episodes pay back.
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
+# nor for a policy of more weights than this: it spends longer reading them for each token (1 GiB at ~50 GB/s,
+# 20 ms) than the ~1 ms of overhead per token that compiling removes, and the library would hold a second copy
+AUTO_MAX_WEIGHT_BYTES = 1 << 30
 
 
 def c_compiler() -> str | None:
@@ -57,10 +62,11 @@ def llama_layers(lm) -> bool:
     return bool(layers) and hasattr(lm, "rotary_emb") and hasattr(lm, "norm") and all(hasattr(layer, n) for layer in layers for n in needed)
 
 
-def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int) -> bool:
+def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int, weight_bytes: int = 0) -> bool:
     """eval.compile (auto, true or false; YAML may give a bool) -> whether to compile: as said, or with `auto` on
     the CPU with a C compiler for an evaluation of at least AUTO_MIN_CHUNKS chunks queried at most AUTO_MAX_BATCH
-    at a time (CUDA graphs are not measured by the benchmarks: `true` turns them on)."""
+    at a time, by a policy of at most AUTO_MAX_WEIGHT_BYTES (CUDA graphs are not measured by the benchmarks:
+    `true` turns them on)."""
     setting = str(setting).lower()
     if setting == "true" and device.type == "cpu" and c_compiler() is None:
         raise VistaError(
@@ -69,7 +75,8 @@ def wanted(setting, device: torch.device, planned_chunks: int, max_batch: int) -
         )
     if setting in ("true", "false"):
         return setting == "true"
-    return device.type == "cpu" and c_compiler() is not None and max_batch <= AUTO_MAX_BATCH and planned_chunks >= AUTO_MIN_CHUNKS
+    measured = device.type == "cpu" and c_compiler() is not None and weight_bytes <= AUTO_MAX_WEIGHT_BYTES
+    return measured and max_batch <= AUTO_MAX_BATCH and planned_chunks >= AUTO_MIN_CHUNKS
 
 
 def compile_for_evaluation(policy, setting, planned_chunks: int, max_batch: int, record_vc: bool) -> None:
@@ -79,7 +86,8 @@ def compile_for_evaluation(policy, setting, planned_chunks: int, max_batch: int,
 
     if not hasattr(policy, "compile_decoding"):  # the scripted expert decodes nothing
         return
-    if wanted(setting, next(policy.parameters()).device, planned_chunks, max_batch) and policy.compile_decoding():
+    weight_bytes = sum(p.numel() * p.element_size() for p in policy.parameters())
+    if wanted(setting, next(policy.parameters()).device, planned_chunks, max_batch, weight_bytes) and policy.compile_decoding():
         rows = max_batch * (3 if record_vc else 1)
         print(f"decoding: compiling the one-token step for batches up to {rows} (eval.compile={setting}) ...", flush=True)
         start = time.monotonic()
@@ -104,6 +112,18 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, visible: torch.
         k, v = k.repeat_interleave(groups, 1), v.repeat_interleave(groups, 1)
     scores = (q @ k.transpose(-1, -2)) * scale
     return scores.masked_fill(~visible, float("-inf")).softmax(-1) @ v
+
+
+def drop_build(package: str) -> None:
+    """Remove an AOTInductor package's build folder from inductor's disk cache once the package is loaded: the
+    library in it holds the frozen weights (a 7B model's 28 GB), and every policy and batch size would leave one."""
+    from torch._inductor.runtime.cache_dir_utils import cache_dir
+
+    with zipfile.ZipFile(package) as archive:
+        libraries = [Path(name).name for name in archive.namelist() if name.endswith(".wrapper.so")]
+    for library in libraries:
+        for built in Path(cache_dir()).glob(f"*/{library}"):
+            shutil.rmtree(built.parent, ignore_errors=True)
 
 
 class OneTokenStep(torch.nn.Module):
@@ -205,6 +225,7 @@ class CompiledDecoder:
             with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
                 package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
                 loaded = aoti_load_package(package)
+                drop_build(package)
             # the loader's own run, without the per-call parsing of the call spec in the loaded model's __call__
             run = loaded.loader.boxed_run
             step = self.steps[args[0].shape[0]] = lambda *inputs: run(list(inputs))[0]
