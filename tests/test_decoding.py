@@ -1,5 +1,6 @@
 """The compiled decode step (models/decoding.py, eval.compile) picks the same greedy tokens as the reference
-loop, and records the same visual conditioning, on 200+ prompts: Meta-World frames from the demonstrations and
+loop (a chunk may differ only where the reference's two best logits nearly tie, and the test says how often),
+and records the same visual conditioning, on 200+ prompts: Meta-World frames from the demonstrations and
 LIBERO-Spatial frames from its simulator, at the batch sizes an evaluation queries (padded to the compiled
 shapes), with instructions of both suites (so the prompts are left-padded to different lengths)."""
 
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -28,6 +30,24 @@ def libero_frames(n: int) -> tuple[list[np.ndarray], str]:
         return frames, env.instruction
 
 
+def first_difference_gaps(reference, batch: dict, want: torch.Tensor, got: torch.Tensor) -> list[float]:
+    """For each row whose tokens differ (want, got [B, M]): the reference's logit of its own token minus its logit
+    of the compiled path's token, at the first position where they differ (the prefixes before it are equal)."""
+    logits: list[torch.Tensor] = []
+
+    def forced(step_logits: torch.Tensor) -> torch.Tensor:  # the reference loop, fed its own tokens back
+        logits.append(step_logits.float())
+        return want[:, len(logits) - 1]
+
+    with torch.no_grad():
+        reference.decode(batch, forced)
+    gaps = []
+    for row in torch.nonzero((want != got).any(1)).flatten().tolist():
+        k = int(torch.nonzero(want[row] != got[row])[0])
+        gaps.append(float(logits[k][row, want[row, k]] - logits[k][row, got[row, k]]))
+    return gaps
+
+
 @pytest.mark.slow
 def test_the_compiled_step_decodes_the_reference_tokens_and_vc(tiny, mw_store):
     from vista_exp.data.store import EpisodeStore
@@ -47,16 +67,23 @@ def test_the_compiled_step_decodes_the_reference_tokens_and_vc(tiny, mw_store):
     order = rng.permutation(len(prompts))
     # batches of 16 (a full evaluation) and 11 (padded to 16: 5 rows are padding), so that one compiled shape
     # serves the whole test (each costs 10-40 s of compilation; other batch sizes are the same code)
-    sizes, start, picked, differing = [16, 11], 0, 0, 0
+    sizes, start, picked, gaps = [16, 11], 0, 0, []
     while start < len(order):
         rows = [prompts[i] for i in order[start : start + sizes[picked % 2]]]
         start, picked = start + len(rows), picked + 1
         images, texts = [r[0] for r in rows], [r[1] for r in rows]
         batch = reference.prompt_batch(images, texts)
         want, got = reference.predict_tokens(batch), compiled.predict_tokens(batch)
-        differing += int((want != got).any(1).sum())
+        gaps += first_difference_gaps(reference, batch, want, got)
         assert padded_batch(len(rows)) == 16
-    assert differing == 0, f"{differing} of {len(prompts)} chunks differ from the reference loop's"
+    # max-autotune picks each product's kernel by timing it, so on a busy machine another kernel, summing in
+    # another order, can win: a near-tie between the two best logits may then fall the other way. A wrong step
+    # (a rotary position, a mask, a cache slot) moves logits by far more, in most chunks.
+    if gaps:
+        warnings.warn(
+            f"{len(gaps)} of {len(prompts)} chunks differ from the reference loop's, first at a logit gap of {max(gaps):.2e}", stacklevel=1
+        )
+    assert len(gaps) <= 4 and all(gap < 1e-4 for gap in gaps), f"{len(gaps)} of {len(prompts)} chunks differ, at logit gaps {gaps}"
     # VC-recording queries decode each measured observation twice more (clean and noised images): the same
     # tokens and the same VC as the reference loop, with the episode's own seeded draws (10 + 2 x 3 rows)
     images, texts = [p[0] for p in prompts[175:185]], [p[1] for p in prompts[175:185]]

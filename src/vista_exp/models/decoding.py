@@ -28,11 +28,13 @@ sum in another order than MKL, so a near-tie between two logits could in princip
 from __future__ import annotations
 
 import shutil
+import tempfile
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from torch._inductor import aoti_compile_and_package, aoti_load_package
 from torch._inductor import config as inductor_config
 
 from vista_exp.errors import VistaError
@@ -165,8 +167,7 @@ class OneTokenStep(torch.nn.Module):
         return self.lm_head(self.lm.norm(h)[:, -1])
 
 
-# inductor's options for the step: freezing folds the weights into the compiled code (evaluation only), and
-# neither the autotuned kernels' timing tables nor their stats lines reach the terminal
+# inductor's options that keep the autotuned kernels' timing tables and stats lines off the terminal
 QUIET = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats": False}
 
 
@@ -213,10 +214,6 @@ class CompiledDecoder:
         contiguous: the library assumes the strides it was compiled for and does not check them."""
         step = self.steps.get(args[0].shape[0])
         if step is None:
-            import tempfile
-
-            from torch._inductor import aoti_compile_and_package, aoti_load_package
-
             length, seen = torch.export.Dim("cache_length", min=2), torch.export.Dim("attended", min=2)
             shapes = ({}, {}, {}, {}, {3: seen}, tuple({2: length} for _ in args[5:]))
             program = torch.export.export(self.module, args, dynamic_shapes=shapes)
