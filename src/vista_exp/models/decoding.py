@@ -21,8 +21,9 @@ matrix product, between MKL and its own small-GEMM kernels, which win for this m
 a policy whose weights no longer change (evaluation: VLA.compile_decoding). On CUDA the step is compiled by
 torch.compile and captured as a CUDA graph (mode="reduce-overhead"), the cache tensors at static addresses.
 
-The greedy tokens equal the reference loop's on the prompts of tests/test_decoding.py; the compiled kernels
-sum in another order than MKL, so a near-tie between two logits could in principle pick the other token.
+The compiled kernels sum in another order than MKL, so a near-tie between the two best logits can pick the
+other token: on tests/test_decoding.py's 216 prompts all greedy tokens equal the reference loop's on a quiet
+machine, and one chunk differed (a logit gap of 4.8e-7) where max-autotune timed its kernels on a busy one.
 """
 
 from __future__ import annotations
