@@ -7,6 +7,11 @@ seconds of each other, so a machine's drift over minutes cancels); the time of e
 after the prefill; the compilation time of each shape (the first call; inductor's caches on disk were emptied
 first); and whether the tokens equal the reference's.
 
+A roofline row per batch bounds what any decoder of the same arithmetic can reach on this machine: the chunk's
+matrix products (counted by torch's FlopCounterMode on the reference's own prefill and chunk) at the rate of a
+large float32 GEMM, and each step's reads (the language model's weights and the key/value cache up to that
+step) at the read rate of a buffer of their size, whichever takes longer, with nothing else costing time.
+
 Usage: python benchmarks/decode_speed.py [--rounds 7] [--size 64]
 """
 
@@ -23,6 +28,54 @@ import time
 
 import torch
 from common import machine, tiny_stage0, write_section
+from torch.utils.flop_counter import FlopCounterMode
+
+
+def best_time(fn, repeats: int) -> float:
+    """The fastest of `repeats` timed calls of fn(), after one untimed call."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def gemm_rate(n: int = 2048) -> float:
+    """FLOP/s of an n x n x n float32 matrix product at torch's thread count: the machine's arithmetic peak."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return 2 * n**3 / best_time(lambda: a @ b, 5)
+
+
+def read_rate(n_bytes: int) -> float:
+    """Bytes/s of a sum over a float32 buffer of n_bytes: reading data of that size where it lives (L3 for a few MB)."""
+    x = torch.randn(max(n_bytes // 4, 1))
+    return x.numel() * 4 / best_time(x.sum, 20)
+
+
+def chunk_work(vla, batch, pick, steps: int) -> tuple[float, float, list[int]]:
+    """What a chunk must compute and read: (the prefill's FLOPs, each one-token step's FLOPs, each step's bytes
+    read: the language model's weights and the key/value cache of the prompt and the tokens so far), the FLOPs
+    those of the reference's own matrix products (FlopCounterMode)."""
+    with FlopCounterMode(display=False) as counted:
+        cache, _, _ = vla.prefill(batch)
+    prefill_flops = counted.get_total_flops()
+    with FlopCounterMode(display=False) as counted:
+        vla.decode(batch, pick)
+    step_flops = (counted.get_total_flops() - prefill_flops) / steps
+    lm = vla.llava.model.language_model
+    weights = sum(p.numel() * p.element_size() for p in (*lm.parameters(), *vla.llava.lm_head.parameters()))
+    keys = cache.layers[0].keys  # [B, H_kv, L, hd]
+    per_slot = 2 * len(cache.layers) * keys[:, :, 0].numel() * keys.element_size()  # keys and values, all layers
+    return prefill_flops, step_flops, [weights + per_slot * (keys.shape[2] + t) for t in range(1, steps + 1)]
+
+
+def roofline(work: tuple[float, float, list[int]], peak: float, rate: float) -> float:
+    """The least time of a chunk's work (chunk_work) at `peak` FLOP/s and `rate` bytes/s read: the prefill's
+    products, then per step the longer of its products and its reads."""
+    prefill_flops, step_flops, reads = work
+    return prefill_flops / peak + sum(max(step_flops / peak, r / rate) for r in reads)
 
 
 def main() -> None:
@@ -44,15 +97,16 @@ def main() -> None:
         vla.compile_decoding(autotune=autotune)
         variants[name] = vla
     n = len(dm.train_set)
-    rows = []
+    rows, peaks = [], []
     for b in (1, 16):
         batch = prompt_part(
             collate([dm.train_set[(7 * k) % n] for k in range(b)], reference.tokenizer.pad_id), reference.n_action_tokens + 1
         )
         pick = lambda logits: reference.next_token(logits, None)  # noqa: E731
         first, tokens, times = {}, {}, {name: [] for name in variants}
-        prefill = []
+        prefill, floors, round_peaks = [], [], []
         with torch.no_grad():
+            work = chunk_work(reference, batch, pick, reference.n_action_tokens - 1)
             for name, vla in variants.items():
                 start = time.perf_counter()
                 tokens[name] = vla.decode(batch, pick)
@@ -65,6 +119,9 @@ def main() -> None:
                 start = time.perf_counter()
                 reference.prefill(batch)
                 prefill.append(time.perf_counter() - start)
+                # the machine's rates in the same round, so that its drift over minutes cancels in the bound too
+                round_peaks.append(gemm_rate())
+                floors.append(roofline(work, round_peaks[-1], read_rate(sum(work[2]) // len(work[2]))))
         reference_name = next(iter(variants))
         ref_tokens = tokens[reference_name]
         steps = reference.n_action_tokens - 1
@@ -76,6 +133,12 @@ def main() -> None:
             per_step = statistics.median((t - p) / steps for t, p in zip(times[name], prefill))
             same = bool(torch.equal(tokens[name], ref_tokens))
             rows.append(f"| {b} | {name} | {1000 * ms:.0f} | {speedup:.2f}x | {1000 * per_step:.2f} | {first[name]:.1f} | {same} |")
+        bound = statistics.median(r / f for r, f in zip(times[reference_name], floors))
+        floor_step = statistics.median((f - work[0] / g) / steps for f, g in zip(floors, round_peaks))
+        peaks += round_peaks
+        rows.append(
+            f"| {b} | roofline: its arithmetic and reads at this machine's rates | {1000 * statistics.median(floors):.0f} | {bound:.2f}x | {1000 * floor_step:.2f} | | |"
+        )
     md = [
         f"## Decoding speed: the compiled step against the reference loop (`python benchmarks/decode_speed.py --size {args.size}`)",
         "",
@@ -83,7 +146,10 @@ def main() -> None:
         f"{reference.n_action_tokens} greedy tokens per chunk, prefill included; medians of {args.rounds} rounds, the variants "
         f"alternating; {machine()}. Speed-up: the median over the rounds of the reference loop's time over the variant's "
         f"in the same round. Per step: the chunk's time after the prefill over its {reference.n_action_tokens - 1} one-token steps. "
-        "First call: the compilation of that shape from cold caches.",
+        "First call: the compilation of that shape from cold caches. Roofline: the chunk's products at a 2048^3 "
+        f"float32 GEMM's rate (median {statistics.median(peaks) / 1e9:.0f} GFLOP/s), each step's reads (weights, key/value cache) at the read rate of a "
+        "buffer of their size, whichever is longer, the rates measured in each round; its speed-up, the median of each round's "
+        "reference time over it, is the most any decoder of the same arithmetic can reach on this machine.",
         "",
         "| batch | decoding | ms per chunk | speed-up | per step (ms) | first call (s) | same tokens |",
         "|---:|---|---:|---:|---:|---:|---|",
