@@ -43,8 +43,8 @@ from vista_exp.errors import VistaError
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
 # (10-35 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
-# a chain evaluation), where a chunk decodes 3-5x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
-# batch 16 a chunk decodes about 2.2x faster, and the five batch sizes of a vectorised evaluation take about
+# a chain evaluation), where a chunk decodes 4-5x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
+# batch 16 a chunk decodes 2.4-2.6x faster, and the five batch sizes of a vectorised evaluation take about
 # 2 minutes to compile, which about 700 Meta-World episodes pay back.
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
@@ -218,8 +218,10 @@ class CompiledDecoder:
             length, seen = torch.export.Dim("cache_length", min=2), torch.export.Dim("attended", min=2)
             shapes = ({}, {}, {}, {}, {3: seen}, tuple({2: length} for _ in args[5:]))
             program = torch.export.export(self.module, args, dynamic_shapes=shapes)
-            # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer)
-            options = {"freezing": True, "max_autotune": self.autotune, **QUIET}
+            # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer);
+            # concat_linear makes the q/k/v and the gate/up products of one input one product each (frozen weights
+            # concatenated): fewer, larger products, a chunk 6-9% faster (benchmarks/decode_speed.py)
+            options = {"freezing": True, "max_autotune": self.autotune, "cpp.enable_concat_linear": True, **QUIET}
             with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
                 package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
                 loaded = aoti_load_package(package)
