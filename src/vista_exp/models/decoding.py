@@ -45,7 +45,7 @@ CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # (10-35 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
 # a chain evaluation), where a chunk decodes 4-5x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
 # batch 16 a chunk decodes 2.4-2.6x faster, and the five batch sizes of a vectorised evaluation take about
-# 2 minutes to compile, which about 700 Meta-World episodes pay back.
+# 2 minutes to compile, which several hundred Meta-World episodes pay back (eval_throughput.py).
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
 # nor for a policy of more weights than this: it spends longer reading them for each token (1 GiB at ~50 GB/s,
