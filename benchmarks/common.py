@@ -46,6 +46,22 @@ def compose(*overrides: str, command: str = "train"):
     return compose_named(command, *overrides, f"output_dir={OUT / 'run'}")
 
 
+def best_of(fn, repeats: int = 3) -> float:
+    """Seconds of the fastest of `repeats` timed calls of fn(), after one untimed call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def param_bytes(*modules) -> int:
+    """Bytes of the modules' parameters."""
+    return sum(p.numel() * p.element_size() for module in modules for p in module.parameters())
+
+
 def rate(fn, n: int, warmup: int = 2) -> float:
     """Calls per second of fn() over n timed calls after `warmup` untimed ones."""
     for _ in range(warmup):

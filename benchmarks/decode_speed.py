@@ -27,31 +27,20 @@ import tempfile
 import time
 
 import torch
-from common import machine, tiny_stage0, write_section
+from common import best_of, machine, param_bytes, tiny_stage0, write_section
 from torch.utils.flop_counter import FlopCounterMode
-
-
-def best_time(fn, repeats: int) -> float:
-    """The fastest of `repeats` timed calls of fn(), after one untimed call."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def gemm_rate(n: int = 2048) -> float:
     """FLOP/s of an n x n x n float32 matrix product at torch's thread count: the machine's arithmetic peak."""
     a, b = torch.randn(n, n), torch.randn(n, n)
-    return 2 * n**3 / best_time(lambda: a @ b, 5)
+    return 2 * n**3 / best_of(lambda: a @ b, 5)
 
 
 def read_rate(n_bytes: int) -> float:
     """Bytes/s of a sum over a float32 buffer of n_bytes: reading data of that size where it lives (L3 for a few MB)."""
     x = torch.randn(max(n_bytes // 4, 1))
-    return x.numel() * 4 / best_time(x.sum, 20)
+    return x.numel() * 4 / best_of(x.sum, 20)
 
 
 def chunk_work(vla, batch, pick, steps: int) -> tuple[float, float, list[int]]:
@@ -64,8 +53,7 @@ def chunk_work(vla, batch, pick, steps: int) -> tuple[float, float, list[int]]:
     with FlopCounterMode(display=False) as counted:
         vla.decode(batch, pick)
     step_flops = (counted.get_total_flops() - prefill_flops) / steps
-    lm = vla.llava.model.language_model
-    weights = sum(p.numel() * p.element_size() for p in (*lm.parameters(), *vla.llava.lm_head.parameters()))
+    weights = param_bytes(vla.llava.model.language_model, vla.llava.lm_head)
     keys = cache.layers[0].keys  # [B, H_kv, L, hd]
     per_slot = 2 * len(cache.layers) * keys[:, :, 0].numel() * keys.element_size()  # keys and values, all layers
     return prefill_flops, step_flops, [weights + per_slot * (keys.shape[2] + t) for t in range(1, steps + 1)]
@@ -97,6 +85,7 @@ def main() -> None:
         vla.compile_decoding(autotune=autotune)
         variants[name] = vla
     n = len(dm.train_set)
+    steps = reference.n_action_tokens - 1  # one-token steps after the prefill
     rows, peaks = [], []
     for b in (1, 16):
         batch = prompt_part(
@@ -106,7 +95,7 @@ def main() -> None:
         first, tokens, times = {}, {}, {name: [] for name in variants}
         prefill, floors, round_peaks = [], [], []
         with torch.no_grad():
-            work = chunk_work(reference, batch, pick, reference.n_action_tokens - 1)
+            work = chunk_work(reference, batch, pick, steps)
             for name, vla in variants.items():
                 start = time.perf_counter()
                 tokens[name] = vla.decode(batch, pick)
@@ -124,7 +113,6 @@ def main() -> None:
                 floors.append(roofline(work, round_peaks[-1], read_rate(sum(work[2]) // len(work[2]))))
         reference_name = next(iter(variants))
         ref_tokens = tokens[reference_name]
-        steps = reference.n_action_tokens - 1
         rows.append(f"| {b} | prefill alone (in every variant) | {1000 * statistics.median(prefill):.0f} | | | | |")
         for name in variants:
             ms = statistics.median(times[name])
@@ -145,7 +133,7 @@ def main() -> None:
         f"Tiny Llava at {args.size} px ({cfg.model.text.num_layers} Llama layers of width {cfg.model.text.hidden_size}), "
         f"{reference.n_action_tokens} greedy tokens per chunk, prefill included; medians of {args.rounds} rounds, the variants "
         f"alternating; {machine()}. Speed-up: the median over the rounds of the reference loop's time over the variant's "
-        f"in the same round. Per step: the chunk's time after the prefill over its {reference.n_action_tokens - 1} one-token steps. "
+        f"in the same round. Per step: the chunk's time after the prefill over its {steps} one-token steps. "
         "First call: the compilation of that shape from cold caches. Roofline: the chunk's products at a 2048^3 "
         f"float32 GEMM's rate (median {statistics.median(peaks) / 1e9:.0f} GFLOP/s), each step's reads (weights, key/value cache) at the read rate of a "
         "buffer of their size, whichever is longer, the rates measured in each round; its speed-up, the median of each round's "

@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import OUT, machine, write_section
+from common import OUT, machine, param_bytes, write_section
 from openvla_memory import OPENVLA_7B
 from test_prismatic import STATS
 
@@ -144,7 +144,7 @@ def phase_merge(folder: Path) -> dict:
     start = time.perf_counter()
     backbone, _ = build_backbone(model_cfg, HFTokenizer.from_folder(snapshot))
     loaded = time.perf_counter() - start
-    weights = sum(p.numel() * p.element_size() for p in backbone.parameters())
+    weights = param_bytes(backbone)
     peft = apply_lora(backbone, lora)
     adapter = sum(p.numel() * p.element_size() for n, p in peft.named_parameters() if "lora_" in n)
     gen = torch.Generator().manual_seed(1)

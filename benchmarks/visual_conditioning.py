@@ -13,7 +13,7 @@ import argparse
 import time
 
 import torch
-from common import machine, tiny_stage0, write_section
+from common import best_of, machine, tiny_stage0, write_section
 
 
 def main() -> None:
@@ -63,15 +63,6 @@ def main() -> None:
 
     def together():
         vla.act_and_measure(images, tasks, rows, gens())
-
-    def best_of(fn, repeats: int = 3) -> float:
-        fn()  # warm-up
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - start)
-        return min(times)
 
     t_act = best_of(lambda: vla.act(images, tasks))
     t_apart, t_together = best_of(apart), best_of(together)
