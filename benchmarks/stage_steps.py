@@ -14,12 +14,8 @@ from __future__ import annotations
 import argparse
 
 import torch
-from common import machine, rate, tiny_stage0, write_section
+from common import compose, machine, param_bytes, rate, tiny_stage0, write_section
 from omegaconf import OmegaConf
-
-
-def param_bytes(module) -> int:
-    return sum(p.numel() * p.element_size() for p in module.parameters())
 
 
 def main() -> None:
@@ -51,7 +47,8 @@ def main() -> None:
         return collate(samples, vla.tokenizer.pad_id)
 
     plain, tracked = view(instruction), view(track, flip=True)
-    lora = OmegaConf.create(OmegaConf.to_container(cfg.stage1.lora, resolve=True))
+    # Stage 1's adapter as its stage config gives it (conf/stage/track_dpo.yaml)
+    lora = OmegaConf.create(OmegaConf.to_container(compose("profile=cpu", "stage=track_dpo").stage.lora, resolve=True))
     vla.backbone = next_stage_adapter(vla.backbone, lora)
     vla.train()
     stage1_bytes = param_bytes(vla)
@@ -106,7 +103,7 @@ def main() -> None:
     md = [
         f"## Stage 1 and Stage 2 steps against an SFT step (`python benchmarks/stage_steps.py --size {args.size}`)",
         "",
-        f"Tiny Llava at {args.size} px, batch {args.batch}, LoRA r=32 on the LM; track prompt prefix {prefix} tokens "
+        f"Tiny Llava at {args.size} px, batch {args.batch}, LoRA r=32 on every linear layer (Stage 1's adapter, conf/stage/track_dpo.yaml); track prompt prefix {prefix} tokens "
         f"(image + prompt), completions of {m} action tokens + stop; {machine()}. Median of 3 rounds.",
         "",
         "| step | s/step | over SFT |",
