@@ -168,6 +168,12 @@ MUTANTS = (
         ("tests/test_decoding.py",),
     ),
     Mutant(
+        "the compiled prompt pass attending to the prompts' left padding",
+        "models/decoding.py",
+        (("visible = ((causal & unpadded[:, None, :]) | own)[:, None]", "visible = (causal | own)[:, None]"),),
+        ("tests/test_decoding.py",),
+    ),
+    Mutant(
         "OpenVLA's JPEG round trip decoded with the accurate DCT (OpenCV's and PIL's), not TensorFlow's fast one",
         "data/rlds_images.py",
         (('colorspace="RGB", fastdct=True', 'colorspace="RGB", fastdct=False'),),

@@ -1,4 +1,5 @@
-"""The discrete head's one-token decode step, compiled, on a key/value cache sized once (`eval.compile`).
+"""The discrete head's decoding compiled: the prompt pass and the one-token step, on a key/value cache sized once
+(`eval.compile`).
 
 VLA.decode's reference loop calls transformers' language model once per action token: it grows a DynamicCache
 by concatenation, rebuilds the attention mask and walks the model's wrappers for every token. CompiledDecoder
@@ -13,7 +14,12 @@ on one token against preallocated key/value tensors [R, H_kv, C, hd]:
     padding is masked); that length is a dynamic dimension too, so the one library serves every step while the
     reads of the cache, which bound attention's time, grow with the sequence instead of always covering C
     (on CUDA, where a graph is recorded per shape, every step reads all C slots);
-  - the prompt and image pass (prefill) stays transformers' own; its keys and values are copied into the cache.
+  - the prefill runs the same layers over the whole prompt (PromptPass), compiled the same way with the prompt
+    length a dynamic dimension, and writes its keys and values straight into the cache; the image tokens and
+    the text embeddings it starts from are the Llava model's own (VLA.prompt_embeddings). At batch 16 its
+    language model takes under half of transformers' time: freezing makes the products oneDNN linears on
+    prepacked weights (on AMD CPUs about twice the rate of MKL, which takes an AVX2 path there), and the norms,
+    rotary embedding and masked softmax are fused (benchmarks/decode_speed.py).
 
 On the CPU the inductor generates C++ and needs a C compiler (gcc). With freezing and max-autotune it picks, per
 matrix product, between MKL and its own small-GEMM kernels, which win for this model's matrix-vector products
@@ -42,10 +48,11 @@ from vista_exp.errors import VistaError
 
 CACHE_BLOCK = 64  # cache lengths are rounded up to a multiple of this
 # `auto` compiles where benchmarks/decode_speed.py and eval_throughput.py show a gain net of the compilation
-# (10-35 s per batch size on 2 cores): an evaluation that queries one observation at a time (eval.num_envs <= 1,
-# a chain evaluation), where a chunk decodes 4-5x faster, and that decodes at least AUTO_MIN_CHUNKS chunks. At
-# batch 16 a chunk decodes 2.4-2.6x faster, and the five batch sizes of a vectorised evaluation take about
-# 2 minutes to compile, which several hundred Meta-World episodes pay back (eval_throughput.py).
+# (the step and the prompt pass, 25-65 s per batch size on 2 cores): an evaluation that queries one observation
+# at a time (eval.num_envs <= 1, a chain evaluation), where a chunk decodes 5-6.6x faster (70-150 ms saved, so
+# the compilation is paid back within 1000 chunks), and that decodes at least AUTO_MIN_CHUNKS chunks. At batch 16
+# a chunk decodes 2.6-3.1x faster, but the five batch sizes of a vectorised evaluation take 3-5 minutes to
+# compile, which only a long evaluation pays back: `true` turns it on there.
 AUTO_MAX_BATCH = 1
 AUTO_MIN_CHUNKS = 1000
 # nor for a policy of more weights than this: it spends longer reading them for each token (1 GiB at ~50 GB/s,
@@ -107,9 +114,9 @@ def padded_length(length: int) -> int:
 
 
 def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, visible: torch.Tensor, scale: float) -> torch.Tensor:
-    """One query per row: q [R, H, 1, hd], k and v [R, H_kv, C, hd], visible [R, 1, 1, C] -> [R, H, 1, hd].
-    Written out rather than SDPA: CPU SDPA's flash kernel costs ~10x the arithmetic for a single query, and
-    written out the inductor fuses the mask and the softmax."""
+    """n queries per row: q [R, H, n, hd], k and v [R, H_kv, T, hd], visible [R, 1, n, T] -> [R, H, n, hd].
+    Written out rather than SDPA: CPU SDPA's flash kernel costs ~10x the arithmetic for a single query (the step's
+    n = 1), and written out the inductor fuses the mask and the softmax."""
     groups = q.shape[1] // k.shape[1]
     if groups > 1:  # grouped-query attention: each key/value head serves `groups` query heads
         k, v = k.repeat_interleave(groups, 1), v.repeat_interleave(groups, 1)
@@ -129,6 +136,32 @@ def drop_build(package: str) -> None:
             shutil.rmtree(built.parent, ignore_errors=True)
 
 
+def run_layers(lm, h, slots, cos, sin, visible, keys, values) -> torch.Tensor:
+    """The Llama decoder layers of `lm` on h [R, n, D], n tokens per row at cache slots `slots` [n] -> the final
+    norm's output [R, n, D]; writes those slots' keys and values.
+
+    cos, sin [R, n, hd]: the rotary embedding at each token's position; visible [R, 1, n, T]: which of the slots
+    0..T-1 each token attends to; keys, values: the layers' caches, each [R, H_kv, C, hd], T <= C."""
+    from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
+
+    rows, n = h.shape[0], h.shape[1]
+    seen = visible.shape[-1]
+    for j, layer in enumerate(lm.layers):
+        attn = layer.self_attn
+        x = layer.input_layernorm(h)
+        shape = (rows, n, -1, attn.head_dim)
+        q = attn.q_proj(x).view(shape).transpose(1, 2)
+        k = attn.k_proj(x).view(shape).transpose(1, 2)
+        v = attn.v_proj(x).view(shape).transpose(1, 2)
+        q, k = apply_rotary_pos_emb(q, k, cos, sin)
+        keys[j].index_copy_(2, slots, k)
+        values[j].index_copy_(2, slots, v)
+        o = attention(q, keys[j][:, :, :seen], values[j][:, :, :seen], visible, attn.scaling)
+        h = h + attn.o_proj(o.transpose(1, 2).reshape(rows, n, -1))
+        h = h + layer.mlp(layer.post_attention_layernorm(h))
+    return lm.norm(h)
+
+
 class OneTokenStep(torch.nn.Module):
     """The language model's Llama decoder layers on one token per row, against key/value caches sized once.
 
@@ -146,26 +179,28 @@ class OneTokenStep(torch.nn.Module):
         slots 0..T-1 each row attends to (its unpadded prompt and the tokens decoded so far, this one included).
         T = slot + 1 on the CPU, where the slots past `slot` hold nothing yet and are not read; T = C on CUDA.
         caches: the layers' keys, then their values, each [R, H_kv, C, hd]."""
-        from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
-
         n = len(self.lm.layers)
-        keys, values = caches[:n], caches[n:]
-        rows, seen = tokens.shape[0], visible.shape[-1]
-        h = self.embed(tokens[:, None])
-        for j, layer in enumerate(self.lm.layers):
-            attn = layer.self_attn
-            x = layer.input_layernorm(h)
-            shape = (rows, 1, -1, attn.head_dim)
-            q = attn.q_proj(x).view(shape).transpose(1, 2)
-            k = attn.k_proj(x).view(shape).transpose(1, 2)
-            v = attn.v_proj(x).view(shape).transpose(1, 2)
-            q, k = apply_rotary_pos_emb(q, k, cos, sin)
-            keys[j].index_copy_(2, slot, k)
-            values[j].index_copy_(2, slot, v)
-            o = attention(q, keys[j][:, :, :seen], values[j][:, :, :seen], visible, attn.scaling)
-            h = h + attn.o_proj(o.transpose(1, 2).reshape(rows, 1, -1))
-            h = h + layer.mlp(layer.post_attention_layernorm(h))
-        return self.lm_head(self.lm.norm(h)[:, -1])
+        h = run_layers(self.lm, self.embed(tokens[:, None]), slot, cos, sin, visible, caches[:n], caches[n:])
+        return self.lm_head(h[:, -1])
+
+
+class PromptPass(torch.nn.Module):
+    """The language model's Llama decoder layers on the whole prompt (image tokens included), filling the
+    key/value caches' first L slots: the prefill of the compiled decoding. lm: the Llama language model."""
+
+    def __init__(self, lm):
+        super().__init__()
+        self.lm = lm
+
+    def forward(self, embeds, slots, cos, sin, visible, *caches: torch.Tensor) -> torch.Tensor:
+        """embeds [R, L, D] (the text and image embeddings) at slots [L] = 0..L-1 -> the last position's hidden
+        state [R, D] (after the final norm: what the LM head reads); writes the slots' keys and values.
+
+        cos, sin [R, L, hd]: the rotary embedding at each position; visible [R, 1, L, L]: causal over the
+        unpadded prompt (a left-padding position sees itself only, so that nothing is computed from no input);
+        caches: the layers' keys, then their values, each [R, H_kv, C, hd], C >= L."""
+        n = len(self.lm.layers)
+        return run_layers(self.lm, embeds, slots, cos, sin, visible, caches[:n], caches[n:])[:, -1]
 
 
 # inductor's options that keep the autotuned kernels' timing tables and stats lines off the terminal
@@ -173,7 +208,7 @@ QUIET = {"autotune_num_choices_displayed": 0, "max_autotune_report_choices_stats
 
 
 class CompiledDecoder:
-    """Greedy or sampled decoding of M tokens after a prefill, one compiled step per token.
+    """Greedy or sampled decoding of M tokens: the prompt pass, then one compiled step per token.
 
     lm: the Llama language model (LlamaModel); embed, lm_head: its input embedding and vocabulary projection."""
 
@@ -182,9 +217,12 @@ class CompiledDecoder:
             raise ValueError(f"the compiled decode step runs Llama decoder layers, not {type(lm).__name__}'s")
         self.lm = lm
         self.module = OneTokenStep(lm, embed, lm_head)
+        self.prompt_module = PromptPass(lm)
         self.autotune = autotune
         self.caches: dict[int, list[torch.Tensor]] = {}  # batch size -> its layers' keys, then values
         self.steps: dict[int, Callable] = {}  # batch size -> its step compiled ahead of time (CPU)
+        self.prompt_passes: dict[int, Callable] = {}  # batch size -> its prompt pass compiled ahead of time (CPU)
+        self.prompted = 0  # the batch size whose caches hold the last prefill's prompts
         self.cuda = device.type == "cuda"
         if self.cuda:
             # every batch size is its own CUDA graph; an evaluation meets a handful of them
@@ -192,11 +230,14 @@ class CompiledDecoder:
             self.cuda_step = torch.compile(self.module, dynamic=False, fullgraph=True, mode="reduce-overhead")
 
     def cache(self, rows: int, length: int, like: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Key and value tensors [rows, H_kv, length, hd] per layer, kept for the next call of the same shape
-        (one per batch size: a new length replaces it, so that a 7B model's caches never pile up)."""
+        """Key and value tensors [rows, H_kv, length, hd] per layer (like's dtype and device), kept for the next
+        call of the same shape (one per batch size: a new length replaces it, so that a 7B model's caches never
+        pile up)."""
         kept = self.caches.get(rows)
         if kept is None or kept[0].shape[2] != length:
-            _, heads, _, dim = like.shape
+            config = self.lm.config
+            heads = config.num_key_value_heads
+            dim = getattr(config, "head_dim", None) or config.hidden_size // config.num_attention_heads
             n = len(self.lm.layers)
             kept = [like.new_zeros(rows, heads, length, dim) for _ in range(2 * n)]
             if self.cuda:
@@ -207,56 +248,112 @@ class CompiledDecoder:
         n = len(kept) // 2
         return kept[:n], kept[n:]
 
-    def cpu_step(self, args: tuple[torch.Tensor, ...]) -> Callable:
-        """The step for args' batch size, compiled on its first call by AOTInductor into a shared library whose
-        C++ wrapper runs the kernels: a call costs no guard evaluation and no Python per kernel, a third of the
-        one-token step at batch 1 (benchmarks/decode_speed.py). The cache length C and the attended length T
-        are dynamic dimensions, so one library serves every prompt length and every step. Its inputs must be
+    def ahead_of_time(self, module: torch.nn.Module, args: tuple[torch.Tensor, ...], shapes: tuple, autotune: bool) -> Callable:
+        """module exported (torch.export, `shapes` its dynamic dimensions) and compiled by AOTInductor into a
+        shared library whose C++ wrapper runs the kernels: a call costs no guard evaluation and no Python per
+        kernel, a third of the one-token step at batch 1 (benchmarks/decode_speed.py). Its inputs must be
         contiguous: the library assumes the strides it was compiled for and does not check them."""
+        program = torch.export.export(module, args, dynamic_shapes=shapes)
+        # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer);
+        # concat_linear makes the q/k/v and the gate/up products of one input one product each (frozen weights
+        # concatenated): fewer, larger products, a chunk 6-9% faster (benchmarks/decode_speed.py)
+        options = {"freezing": True, "max_autotune": autotune, "cpp.enable_concat_linear": True, **QUIET}
+        with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
+            package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
+            loaded = aoti_load_package(package)
+            drop_build(package)
+        # the loader's own run, without the per-call parsing of the call spec in the loaded model's __call__
+        run = loaded.loader.boxed_run
+        return lambda *inputs: run(list(inputs))[0]
+
+    def cpu_step(self, args: tuple[torch.Tensor, ...]) -> Callable:
+        """The step for args' batch size, compiled on its first call. The cache length C and the attended
+        length T are dynamic dimensions, so one library serves every prompt length and every step."""
         step = self.steps.get(args[0].shape[0])
         if step is None:
             length, seen = torch.export.Dim("cache_length", min=2), torch.export.Dim("attended", min=2)
             shapes = ({}, {}, {}, {}, {3: seen}, tuple({2: length} for _ in args[5:]))
-            program = torch.export.export(self.module, args, dynamic_shapes=shapes)
-            # max-autotune times MKL against the inductor's own GEMM kernels for every product (compiles longer);
-            # concat_linear makes the q/k/v and the gate/up products of one input one product each (frozen weights
-            # concatenated): fewer, larger products, a chunk 6-9% faster (benchmarks/decode_speed.py)
-            options = {"freezing": True, "max_autotune": self.autotune, "cpp.enable_concat_linear": True, **QUIET}
-            with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
-                package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
-                loaded = aoti_load_package(package)
-                drop_build(package)
-            # the loader's own run, without the per-call parsing of the call spec in the loaded model's __call__
-            run = loaded.loader.boxed_run
-            step = self.steps[args[0].shape[0]] = lambda *inputs: run(list(inputs))[0]
+            step = self.steps[args[0].shape[0]] = self.ahead_of_time(self.module, args, shapes, self.autotune)
         return step
 
-    def decode(self, cache, first: torch.Tensor, mask: torch.Tensor, last_pos: torch.Tensor, n_tokens: int, pick: Callable) -> torch.Tensor:
-        """After the prefill: `cache` its DynamicCache (keys [R, H_kv, L, hd] per layer), first [R] the token it
-        picked, mask [R, L] the prompt's padding, last_pos [R, 1] the last prompt position -> ids [R, n_tokens]."""
-        rows, length = mask.shape
-        padded, size = padded_batch(rows), padded_length(length + n_tokens - 1)
-        keys, values = self.cache(padded, size, cache.layers[0].keys)
-        for j, layer in enumerate(cache.layers):
-            keys[j][:rows, :, :length] = layer.keys
-            values[j][:rows, :, :length] = layer.values
+    def prompt_pass(self, args: tuple[torch.Tensor, ...]) -> Callable:
+        """The prompt pass for args' batch size: compiled on its first call on the CPU (the prompt length L and
+        the cache length C are dynamic dimensions), the module itself on CUDA."""
+        if self.cuda:
+            return self.prompt_module
+        run = self.prompt_passes.get(args[0].shape[0])
+        if run is None:
+            length, cache_length = torch.export.Dim("prompt_length", min=2), torch.export.Dim("cache_length", min=2)
+            shapes = (
+                {1: length},
+                {0: length},
+                {1: length},
+                {1: length},
+                {2: length, 3: length},
+                tuple({2: cache_length} for _ in args[5:]),
+            )
+            # without max-autotune: the prompt's products are large enough for oneDNN, and autotuning them lengthens
+            # the compilation for no gain (decode_speed.py: the prefill as fast with it as without)
+            run = self.prompt_passes[args[0].shape[0]] = self.ahead_of_time(self.prompt_module, args, shapes, autotune=False)
+        return run
+
+    def prefill(self, embeds: torch.Tensor, mask: torch.Tensor, positions: torch.Tensor, n_tokens: int) -> torch.Tensor:
+        """The prompt pass of embeds [B, L, D] (left-padded; mask [B, L] its padding, positions [B, L]) into the
+        caches of the padded batch, sized for n_tokens more -> the last position's hidden state [B, D]."""
+        prompts, length = mask.shape
+        padded, size = padded_batch(prompts), padded_length(length + n_tokens - 1)
+        keys, values = self.cache(padded, size, embeds)
+        full = embeds.new_zeros(padded, length, embeds.shape[-1])
+        full[:prompts] = embeds
+        at = positions.new_zeros(padded, length)
+        at[:prompts] = positions
+        cos, sin = self.lm.rotary_emb(full, at)  # [R, L, hd]
+        unpadded = mask.new_zeros(padded, length, dtype=torch.bool)
+        unpadded[:prompts] = mask.bool()
+        causal = torch.ones(length, length, dtype=torch.bool, device=mask.device).tril()
+        own = torch.eye(length, dtype=torch.bool, device=mask.device)
+        visible = ((causal & unpadded[:, None, :]) | own)[:, None]  # [R, 1, L, L]
+        slots = torch.arange(length, device=mask.device)
+        args = (full, slots, cos.contiguous(), sin.contiguous(), visible, *keys, *values)
+        self.prompted = padded  # the batch size whose caches now hold the prompts' slots
+        return self.prompt_pass(args)(*args)[:prompts]
+
+    def decode(
+        self,
+        first: torch.Tensor,
+        mask: torch.Tensor,
+        last_pos: torch.Tensor,
+        n_tokens: int,
+        pick: Callable,
+        rows: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """After `prefill`: first [R] the token it picked, mask [R, L] the prompts' padding, last_pos [R, 1] the
+        last prompt position, rows [R] the prompt each sequence continues (None: each prompt once) -> ids
+        [R, n_tokens]."""
+        sequences, length = mask.shape
+        padded, size = padded_batch(sequences), padded_length(length + n_tokens - 1)
+        prompted = self.caches[self.prompted]
+        keys, values = self.cache(padded, size, prompted[0])
+        if rows is not None:  # sequences that share a prompt start from copies of its slots (indexing copies first)
+            for kept, source in zip(keys + values, prompted):
+                kept[:sequences, :, :length] = source[rows, :, :length]
         # padding rows attend to slot 0 only (their outputs are dropped): never a row with nothing to attend to
         prompt = mask.new_zeros(padded, size, dtype=torch.bool)
-        prompt[:rows, :length] = mask.bool()
-        prompt[rows:, 0] = True
+        prompt[:sequences, :length] = mask.bool()
+        prompt[sequences:, 0] = True
         slots = torch.arange(size, device=mask.device)
         written = torch.arange(length, length + n_tokens - 1, device=mask.device)  # the slot each step writes
         # per step: the prompt and the tokens decoded so far, this one included, over the slots 0..t only (the
         # step reads no slot past t); built once for all steps
         visible = prompt[None] | ((slots >= length) & (slots <= written[:, None]))[:, None]  # [M-1, R, C]
         positions = torch.zeros(padded, n_tokens - 1, dtype=last_pos.dtype, device=mask.device)
-        positions[:rows] = last_pos + torch.arange(1, n_tokens, device=mask.device)
+        positions[:sequences] = last_pos + torch.arange(1, n_tokens, device=mask.device)
         cos, sin = self.lm.rotary_emb(keys[0], positions)  # [R, M-1, hd]
         cos, sin = cos.transpose(0, 1).contiguous(), sin.transpose(0, 1).contiguous()  # [M-1, R, hd]: a step's is contiguous
         tokens = [first]
         step_in = first.new_zeros(padded)
         for i in range(n_tokens - 1):
-            step_in[:rows] = tokens[-1]
+            step_in[:sequences] = tokens[-1]
             args = (step_in, written[i : i + 1], cos[i, :, None], sin[i, :, None])
             if self.cuda:  # a CUDA graph is recorded per shape: there every step reads all C slots, the unwritten ones masked
                 with inductor_config.patch(**QUIET):
@@ -264,5 +361,5 @@ class CompiledDecoder:
             else:
                 args = (*args, visible[i, :, None, None, : length + i + 1].contiguous(), *keys, *values)
                 logits = self.cpu_step(args)(*args)
-            tokens.append(pick(logits[:rows]))
+            tokens.append(pick(logits[:sequences]))
         return torch.stack(tokens, 1)

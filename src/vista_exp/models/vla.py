@@ -238,23 +238,39 @@ class VLA(nn.Module):
         )
         return out.cache, pos, out.last_hidden_state[:, -1]
 
+    def prompt_embeddings(self, batch: dict) -> torch.Tensor:
+        """The language model's input for a prompt-only batch: the text embeddings [B, L', d] with the projected
+        image tokens in the image placeholders' places (what the Llava model's forward hands its LM)."""
+        core = self.llava.model
+        ids = batch["input_ids"]
+        embeds = core.get_input_embeddings()(ids)
+        image = torch.cat(list(self.image_features(batch["pixel_values"]).pooler_output)).to(embeds.dtype)
+        return embeds.masked_scatter(core.get_placeholder_mask(ids, embeds, image), image)
+
     def decode(self, batch: dict, pick, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Autoregressive decoding of M tokens with the KV cache: ids [R, M], `pick(logits [R, V]) -> ids [R]`.
 
         batch: input_ids/attention_mask [B, L'] holding only the prompt (left-padded), pixel_values [B, 3, S, S].
         rows [R]: the prompt each decoded sequence continues (default: each prompt once). The prompt and image
-        pass runs once per prompt, and sequences that share a prompt start from copies of its KV cache."""
+        pass runs once per prompt, and sequences that share a prompt start from copies of its KV cache. With
+        compile_decoding, the prompt pass and the steps are models/decoding.py's."""
         core, head = self.llava.model, self.llava.lm_head
         embed, lm = core.get_input_embeddings(), core.language_model
         mask = batch["attention_mask"]
-        cache, pos, last = self.prefill(batch)
+        compiled = self.compiled_decoder
+        if compiled is not None:
+            pos = position_ids(mask)
+            last = compiled.prefill(self.prompt_embeddings(batch), mask, pos, self.n_action_tokens)
+        else:
+            cache, pos, last = self.prefill(batch)
         last_pos = pos[:, -1:]
         if rows is not None:
-            cache.reorder_cache(rows)
+            if compiled is None:
+                cache.reorder_cache(rows)
             mask, last_pos, last = mask[rows], last_pos[rows], last[rows]
         tokens = [pick(head(last))]
-        if self.compiled_decoder is not None:
-            return self.compiled_decoder.decode(cache, tokens[0], mask, last_pos, self.n_action_tokens, pick)
+        if compiled is not None:
+            return compiled.decode(tokens[0], mask, last_pos, self.n_action_tokens, pick, rows)
         ones = mask.new_ones(mask.shape[0], 1)
         unpadded = bool(mask.all())  # then a one-token step needs no mask at all (transformers skips building one)
         for _ in range(self.n_action_tokens - 1):
