@@ -53,16 +53,6 @@ def read_rate(n_bytes: int) -> float:
     return x.numel() * 4 / best_of(x.sum, 20)
 
 
-def own_prefill(vla, batch: dict):
-    """The variant's own prompt and image pass: transformers' Llava forward, or the compiled prompt pass."""
-    from vista_exp.models.positions import position_ids
-
-    if vla.compiled_decoder is None:
-        return vla.prefill(batch)
-    mask = batch["attention_mask"]
-    return vla.compiled_decoder.prefill(vla.prompt_embeddings(batch), mask, position_ids(mask), vla.n_action_tokens)
-
-
 def chunk_work(vla, batch, pick, steps: int) -> tuple[float, float, list[int]]:
     """What a chunk must compute and read: (the prefill's FLOPs, each one-token step's FLOPs, each step's bytes
     read: the language model's weights and the key/value cache of the prompt and the tokens so far), the FLOPs
@@ -115,7 +105,6 @@ def main() -> None:
         first, tokens, times = {}, {}, {name: [] for name in variants}
         prefill = {name: [] for name in variants}  # each variant's own prompt and image pass
         floors, round_peaks = [], []
-
         with torch.no_grad():
             work = chunk_work(reference, batch, pick, steps)
             for name, vla in variants.items():
@@ -129,7 +118,7 @@ def main() -> None:
                     times[name].append(time.perf_counter() - start)
                 for name, vla in variants.items():
                     start = time.perf_counter()
-                    own_prefill(vla, batch)
+                    vla.prompt_pass(batch)
                     prefill[name].append(time.perf_counter() - start)
                 # the machine's rates in the same round, so that its drift over minutes cancels in the bound too
                 round_peaks.append(gemm_rate())

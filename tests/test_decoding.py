@@ -1,8 +1,9 @@
 """The compiled decoding (models/decoding.py, eval.compile: the prompt pass and the one-token step) picks the
-same greedy tokens as the reference loop (a chunk may differ only where the reference's two best logits nearly tie, and the test says how often),
-and records the same visual conditioning, on 200+ prompts: Meta-World frames from the demonstrations and
-LIBERO-Spatial frames from its simulator, at the batch sizes an evaluation queries (padded to the compiled
-shapes), with instructions of both suites (so the prompts are left-padded to different lengths)."""
+same greedy tokens as the reference loop (a chunk may differ only where the reference's two best logits nearly
+tie, and the test says how often), and records the same visual conditioning, on 200+ prompts: Meta-World
+frames from the demonstrations and LIBERO-Spatial frames from its simulator, at the batch sizes an evaluation
+queries (padded to the compiled shapes), with instructions of both suites (so the prompts are left-padded to
+different lengths)."""
 
 from __future__ import annotations
 

@@ -259,7 +259,7 @@ class CompiledDecoder:
         # concatenated): fewer, larger products, a chunk 6-9% faster (benchmarks/decode_speed.py)
         options = {"freezing": True, "max_autotune": autotune, "cpp.enable_concat_linear": True, **QUIET}
         with tempfile.TemporaryDirectory(prefix="vista-decode-") as folder:
-            package = aoti_compile_and_package(program, package_path=f"{folder}/step.pt2", inductor_configs=options)
+            package = aoti_compile_and_package(program, package_path=f"{folder}/module.pt2", inductor_configs=options)
             loaded = aoti_load_package(package)
             drop_build(package)
         # the loader's own run, without the per-call parsing of the call spec in the loaded model's __call__

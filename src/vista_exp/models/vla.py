@@ -238,6 +238,16 @@ class VLA(nn.Module):
         )
         return out.cache, pos, out.last_hidden_state[:, -1]
 
+    def prompt_pass(self, batch: dict):
+        """The prompt and image pass that decode runs: the reference's prefill, or with compile_decoding the
+        compiled prompt pass, which keeps the keys and values in its own cache (the DynamicCache is then None)."""
+        compiled = self.compiled_decoder
+        if compiled is None:
+            return self.prefill(batch)
+        mask = batch["attention_mask"]
+        pos = position_ids(mask)
+        return None, pos, compiled.prefill(self.prompt_embeddings(batch), mask, pos, self.n_action_tokens)
+
     def prompt_embeddings(self, batch: dict) -> torch.Tensor:
         """The language model's input for a prompt-only batch: the text embeddings [B, L', d] with the projected
         image tokens in the image placeholders' places (what the Llava model's forward hands its LM)."""
@@ -257,20 +267,15 @@ class VLA(nn.Module):
         core, head = self.llava.model, self.llava.lm_head
         embed, lm = core.get_input_embeddings(), core.language_model
         mask = batch["attention_mask"]
-        compiled = self.compiled_decoder
-        if compiled is not None:
-            pos = position_ids(mask)
-            last = compiled.prefill(self.prompt_embeddings(batch), mask, pos, self.n_action_tokens)
-        else:
-            cache, pos, last = self.prefill(batch)
+        cache, pos, last = self.prompt_pass(batch)
         last_pos = pos[:, -1:]
         if rows is not None:
-            if compiled is None:
+            if cache is not None:
                 cache.reorder_cache(rows)
             mask, last_pos, last = mask[rows], last_pos[rows], last[rows]
         tokens = [pick(head(last))]
-        if compiled is not None:
-            return compiled.decode(tokens[0], mask, last_pos, self.n_action_tokens, pick, rows)
+        if self.compiled_decoder is not None:
+            return self.compiled_decoder.decode(tokens[0], mask, last_pos, self.n_action_tokens, pick, rows)
         ones = mask.new_ones(mask.shape[0], 1)
         unpadded = bool(mask.all())  # then a one-token step needs no mask at all (transformers skips building one)
         for _ in range(self.n_action_tokens - 1):
