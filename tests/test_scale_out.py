@@ -93,24 +93,32 @@ def test_every_trainer_launcher_and_profile_composes(trainer):
 
 
 def check_every_launcher_and_profile(trainer):
+    """Every profile's stage plans on this trainer; every launcher composed on it, leaving the job's config as the
+    launcher-less composition has it (a launcher is Hydra's own setting, hydra.launcher), so that each of the
+    launcher x profile pairs plans as its profile alone does."""
     from omegaconf import OmegaConf
 
     from vista_exp.distributed import world_size
     from vista_exp.planning import stage_plan
     from vista_exp.strategies import STRATEGIES
 
-    for launcher in LAUNCHERS:
-        for profile in PROFILES:
-            args = [f"trainer={trainer}", f"profile={profile}", "data=libero_spatial"]
-            if launcher:
-                args.append(f"hydra/launcher={launcher}")
-            cfg = compose(config_name="run", overrides=args, return_hydra_config=True)  # the caller's search path
-            assert cfg.trainer.strategy in STRATEGIES and int(cfg.trainer.num_nodes) == 1
-            if launcher:
-                assert "_target_" in cfg.hydra.launcher, (launcher, OmegaConf.to_yaml(cfg.hydra.launcher))
-            for key in ("stage0", "stage1", "stage2"):
-                plan = stage_plan(cfg, cfg[key])
-                assert plan.world == world_size(cfg.trainer) and plan.per_device * plan.accumulation * plan.world == plan.global_batch
+    def job_config(cfg) -> dict:
+        return {k: v for k, v in OmegaConf.to_container(cfg, resolve=False).items() if k != "hydra"}
+
+    jobs = {}
+    for profile in PROFILES:
+        args = [f"trainer={trainer}", f"profile={profile}", "data=libero_spatial"]
+        cfg = compose(config_name="run", overrides=args, return_hydra_config=True)  # the caller's search path
+        assert cfg.trainer.strategy in STRATEGIES and int(cfg.trainer.num_nodes) == 1
+        for key in ("stage0", "stage1", "stage2"):
+            plan = stage_plan(cfg, cfg[key])
+            assert plan.world == world_size(cfg.trainer) and plan.per_device * plan.accumulation * plan.world == plan.global_batch
+        jobs[profile] = job_config(cfg)
+    for launcher, profile in zip(LAUNCHERS[1:], PROFILES * 2):  # each launcher once, the profiles taken in turn
+        args = [f"trainer={trainer}", f"profile={profile}", "data=libero_spatial", f"hydra/launcher={launcher}"]
+        cfg = compose(config_name="run", overrides=args, return_hydra_config=True)
+        assert "_target_" in cfg.hydra.launcher, (launcher, OmegaConf.to_yaml(cfg.hydra.launcher))
+        assert job_config(cfg) == jobs[profile], (launcher, profile)
 
 
 def test_the_paper_profile_is_the_appendix_per_suite():
@@ -329,7 +337,8 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     for name in ("stage0", "stage1"):
         a, b = (load_file(str(next((tmp_path / d).glob(f"{name}-*")) / "policy" / "model.safetensors")) for d in ("ddp", "stopped"))
         assert all(torch.equal(a[k], b[k]) for k in a), name
-    one = smoke_run(store_path, tmp_path / "one", tmp_path / "job_one", *stages)
+    # Stage 0 alone: its artifact is the same whether or not later stages follow, and only its weights are compared
+    one = smoke_run(store_path, tmp_path / "one", tmp_path / "job_one", *stages, "pipeline.stages=[stage0]")
     out1, err1 = clis.communicate(one, 900)
     assert one.returncode == 0, err1[-3000:]
     assert trained_counts(tmp_path / "ddp") == {"stage0": 1, "stage1": 1}
