@@ -471,7 +471,8 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
         text=True,
         timeout=600,
     )
-    assert spawn.returncode == 0, spawn.stderr[-3000:]
+    fatal = spawn.stderr.find("Fatal Python error")  # a rank's own stacks (faulthandler), printed before the job's traceback
+    assert spawn.returncode == 0, (spawn.stderr[fatal : fatal + 6000] if fatal >= 0 else "") + spawn.stderr[-3000:]
     one = clis.run(
         [str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
         capture_output=True,
