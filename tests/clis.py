@@ -338,6 +338,14 @@ class Hung(TimeoutExpired):
         return f"{super().__str__()}; its stderr ends:\n{tail}"
 
 
+def stderr_report(err: str, tail: int = 3000) -> str:
+    """A failed command's stderr for an assertion message: the stacks one of its processes printed on a fatal
+    signal (faulthandler's block; conftest sets PYTHONFAULTHANDLER for every process), which in a multi-process
+    job come before the job's own traceback and would fall out of a tail, then the last `tail` characters."""
+    fatal = err.find("Fatal Python error")
+    return (err[fatal : fatal + 6000] + "\n...\n" if 0 <= fatal < len(err) - tail else "") + err[-tail:]
+
+
 def communicate(proc, timeout: float):
     """proc.communicate(timeout=timeout) for a subprocess.Popen or a Popen here; a command still running then is
     sent SIGABRT (its stacks go to its stderr), killed if that did not end it, and raised as Hung."""

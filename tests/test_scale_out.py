@@ -322,17 +322,17 @@ def test_a_two_process_ddp_pipeline_writes_once_and_matches_one_process(store_pa
     ddp_args = (*stages, "trainer.devices=2", "trainer.strategy=ddp")
     ddp = smoke_run(store_path, tmp_path / "ddp", tmp_path / "job_ddp", *ddp_args)
     out, err = clis.communicate(ddp, 900)
-    assert ddp.returncode == 0, err[-3000:]
+    assert ddp.returncode == 0, clis.stderr_report(err)
     preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1"}
     stopped = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args, env=preempt)
     _, err_stopped = clis.communicate(stopped, 300)  # a deadlock ends here as a timeout
-    assert stopped.returncode == 143, err_stopped[-3000:]
-    assert err_stopped.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, err_stopped[-3000:]  # both ranks
+    assert stopped.returncode == 143, clis.stderr_report(err_stopped)
+    assert err_stopped.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, clis.stderr_report(err_stopped)  # both ranks
     [staging] = (tmp_path / "stopped").glob(".stage0-*.staging")
     assert torch.load(staging / "checkpoints" / "last.ckpt", weights_only=True)["global_step"] == 3
     resumed = smoke_run(store_path, tmp_path / "stopped", tmp_path / "job_stopped", *ddp_args)
     out_resumed, err_resumed = clis.communicate(resumed, 900)
-    assert resumed.returncode == 0 and "resumed at step 3" in out_resumed, err_resumed[-3000:]
+    assert resumed.returncode == 0 and "resumed at step 3" in out_resumed, clis.stderr_report(err_resumed)
     assert not (tmp_path / "job_stopped" / ".ranks").exists()
     for name in ("stage0", "stage1"):
         a, b = (load_file(str(next((tmp_path / d).glob(f"{name}-*")) / "policy" / "model.safetensors")) for d in ("ddp", "stopped"))
@@ -399,7 +399,7 @@ def test_fsdp_on_two_cpu_processes_matches_one_process_and_resumes(store_path, t
 
     fsdp = ("trainer=fsdp", "trainer.accelerator=cpu", "trainer.precision=32-true", "trainer.devices=2")
     sharded = fsdp_train(store_path, tmp_path / "fsdp", *fsdp)
-    assert sharded.returncode == 0, sharded.stderr[-3000:]
+    assert sharded.returncode == 0, clis.stderr_report(sharded.stderr)
     one = fsdp_train(store_path, tmp_path / "one")
     assert one.returncode == 0, one.stderr[-3000:]
     a, b = (load_file(str(tmp_path / d / "policy" / "model.safetensors")) for d in ("fsdp", "one"))
@@ -412,12 +412,12 @@ def test_fsdp_on_two_cpu_processes_matches_one_process_and_resumes(store_path, t
 
     preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1", "WANDB_MODE": "offline"}
     stopped = fsdp_train(store_path, tmp_path / "stopped", *fsdp, env=preempt)
-    assert stopped.returncode == 143, stopped.stderr[-3000:]
+    assert stopped.returncode == 143, clis.stderr_report(stopped.stderr)
     assert stopped.stderr.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, stopped.stderr[-3000:]  # both ranks
     checkpoint = torch.load(tmp_path / "stopped" / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["global_step"] == 3 and set(checkpoint["state_dict"]) == {f"vla.{k}" for k in a}
     resumed = fsdp_train(store_path, tmp_path / "stopped", *fsdp)
-    assert resumed.returncode == 0 and "resumed at step 3" in resumed.stdout + resumed.stderr, resumed.stderr[-3000:]
+    assert resumed.returncode == 0 and "resumed at step 3" in resumed.stdout + resumed.stderr, clis.stderr_report(resumed.stderr)
     c = load_file(str(tmp_path / "stopped" / "policy" / "model.safetensors"))
     assert all(torch.equal(a[k], c[k]) for k in a)
 
@@ -471,8 +471,7 @@ def test_ddp_spawn_runs_a_multirun_and_brings_the_trained_weights_back(store_pat
         text=True,
         timeout=600,
     )
-    fatal = spawn.stderr.find("Fatal Python error")  # a rank's own stacks (faulthandler), printed before the job's traceback
-    assert spawn.returncode == 0, (spawn.stderr[fatal : fatal + 6000] if fatal >= 0 else "") + spawn.stderr[-3000:]
+    assert spawn.returncode == 0, clis.stderr_report(spawn.stderr)
     one = clis.run(
         [str(BIN / "vista-run"), *common, f"pipeline.artifacts={tmp_path}/one", f"hydra.run.dir={tmp_path}/job"],
         capture_output=True,
