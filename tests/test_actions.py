@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from vista_exp.actions import ActionStats, ActionTokenizer, Normalizer
+from vista_exp.actions.normalizer import Normalizer
+from vista_exp.actions.stats import ActionStats
+from vista_exp.actions.tokenizer import ActionTokenizer
 
 
 def test_encode_hand_computed_llama_vocab():

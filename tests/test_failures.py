@@ -170,6 +170,13 @@ def test_one_worker_runs_in_process():
     assert list(map_in_workers(write_then_die, [("", "fine")] * 3, 1, "test job")) == ["ok"] * 3
 
 
+def test_the_writers_worker_jobs_start_without_torch():
+    # a spawned worker imports its job's module afresh: torch alone is 1.5-2.5 s of each worker's start
+    code = "import sys, vista_exp.demos, vista_exp.tracking.annotate; print(sorted(m for m in ('torch', 'lightning') if m in sys.modules))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", done.stdout + done.stderr[-2000:]
+
+
 DEMOS = ["data.tasks=[reach-v3,drawer-close-v3]", "data.render_size=32", "demos.per_task=2", "demos.block=1"]
 
 

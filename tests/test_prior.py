@@ -9,7 +9,7 @@ import pytest
 import torch
 from conftest import MW_TASKS, compose_named, train_pinned
 
-from vista_exp.actions import Normalizer
+from vista_exp.actions.normalizer import Normalizer
 from vista_exp.envs.metaworld_env import INSTRUCTIONS, SUITES
 from vista_exp.errors import VistaError
 from vista_exp.fileio import read_json

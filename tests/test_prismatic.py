@@ -185,8 +185,8 @@ def test_a_checkpoint_with_a_wrong_key_fails_naming_it(snapshot, tmp_path, kind)
 
 
 def test_the_snapshot_tokenizer_actions_and_statistics(snapshot):
-    from vista_exp.actions import ActionTokenizer
     from vista_exp.actions.normalizer import Normalizer
+    from vista_exp.actions.tokenizer import ActionTokenizer
     from vista_exp.models.hf_tokenizer import HFTokenizer
     from vista_exp.models.policy import OPENVLA_PROMPT
 

@@ -14,7 +14,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.actions import Normalizer
+from vista_exp.actions.normalizer import Normalizer
 from vista_exp.cli import hydra_command
 from vista_exp.data.datamodule import StagePrompts, TrackView, open_store
 from vista_exp.data.prompts import PromptTemplate

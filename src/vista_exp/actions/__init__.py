@@ -1,6 +1,3 @@
-"""Action discretization (OpenVLA's 256 bins) and BOUNDS_Q99 normalization."""
-
-from vista_exp.actions.normalizer import ActionStats, Normalizer
-from vista_exp.actions.tokenizer import ActionTokenizer
-
-__all__ = ["ActionStats", "ActionTokenizer", "Normalizer"]
+"""Actions: a dataset's statistics (stats.py, numpy only), OpenVLA's BOUNDS_Q99 normalization (normalizer.py)
+and its 256-bin discretization into tokens (tokenizer.py). Import from the module itself: this package imports
+nothing, so what needs only the statistics (a store, its writers' worker processes) does not import torch."""

@@ -19,7 +19,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from vista_exp.actions import ActionTokenizer, Normalizer
+from vista_exp.actions.normalizer import Normalizer
+from vista_exp.actions.tokenizer import ActionTokenizer
 from vista_exp.data.augment import openvla_augment, resize
 from vista_exp.data.overlay import draw_tracks
 from vista_exp.data.prompts import PromptTemplate

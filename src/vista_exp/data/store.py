@@ -22,7 +22,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from vista_exp.actions.normalizer import ActionStats
+from vista_exp.actions.stats import ActionStats
 from vista_exp.errors import VistaError
 from vista_exp.fileio import FailLateFile, atomic_path, read_json, write_json
 from vista_exp.outputs import claim_folder, not_ours

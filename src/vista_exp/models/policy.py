@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from vista_exp.actions import Normalizer
+from vista_exp.actions.normalizer import Normalizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.errors import VistaError
 from vista_exp.fileio import atomic_path, open_safetensors, read_json, write_json, write_safetensors

@@ -21,7 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vista_exp.actions import ActionTokenizer, Normalizer
+from vista_exp.actions.normalizer import Normalizer
+from vista_exp.actions.tokenizer import ActionTokenizer
 from vista_exp.data.prompts import PromptTemplate
 from vista_exp.data.samples import IGNORE, SampleBuilder, collate
 from vista_exp.models.backbones import BackboneSpec
