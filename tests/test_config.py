@@ -6,7 +6,7 @@ from conftest import CONF, compose_cfg, compose_named
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-GROUPS = ["data", "model", "model/lora", "head", "tracker", "tracks", "distill_loss", "stage", "trainer", "logger", "profile", "experiment"]
+GROUPS = ["data", "model", "model/lora", "head", "tracker", "tracks", "distill_loss", "eval", "stage", "trainer", "logger", "profile", "experiment"]
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
@@ -21,7 +21,7 @@ def test_every_group_option_composes(group, option):
     """Under vista-train (`stage=` is its group) and vista-run (experiments are its runs), each resolved, every
     key a plain name (a defaults entry whose package swallowed its comment, `x@_here_# ...`, puts its schema
     under a key of that text instead of over the group's values)."""
-    if group != "experiment" or option == "metaworld_demo":
+    if group not in ("experiment", "eval") or option == "metaworld_demo":  # vista-train evaluates nothing
         cfg = compose_cfg(f"{group}={option}", "output_dir=/tmp/x")
         assert not odd_keys(OmegaConf.to_container(cfg, resolve=True))  # every interpolation resolves
         assert cfg.horizon >= 1 and cfg.stage.name and cfg.model.name and cfg.head.name
