@@ -6,7 +6,21 @@ from conftest import CONF, compose_cfg, compose_named
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-GROUPS = ["data", "model", "model/lora", "head", "tracker", "tracks", "distill_loss", "eval", "stage", "trainer", "logger", "profile", "experiment"]
+GROUPS = [
+    "data",
+    "model",
+    "model/lora",
+    "head",
+    "tracker",
+    "tracks",
+    "distill_loss",
+    "eval",
+    "stage",
+    "trainer",
+    "logger",
+    "profile",
+    "experiment",
+]
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
