@@ -15,6 +15,14 @@ import pytest
 # 2 cores). The sums' order follows the thread count, not the wait policy, so every recorded digest holds.
 # Set before torch loads libgomp, which reads it once; the commands the tests start inherit it.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# under pytest-xdist each of the -n workers takes one core: torch's threads here and in the commands the tests
+# start (the smoke profile reads VISTA_THREADS), so workers do not oversubscribe the machine; the inductor's
+# compile workers as well (read when torch._inductor loads): a pool of them, each importing torch, only adds
+# work on a worker's one core (test_decoding alone on 2 cores: 140 s with the default pool, 126-130 s without;
+# the count decides only whether the kernels compile in a pool, not which kernels)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("VISTA_THREADS", str(max(1, (os.cpu_count() or 2) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))))
+    os.environ.setdefault("TORCHINDUCTOR_COMPILE_THREADS", os.environ["VISTA_THREADS"])
 
 import torch  # noqa: E402
 from hydra import compose, initialize_config_dir  # noqa: E402
@@ -26,10 +34,6 @@ os.environ.setdefault("WANDB_SILENT", "true")
 # every Python process a test starts prints its stacks on SIGABRT: clis.communicate sends it to a command that
 # outlives its timeout, so a hang fails its test with where it was stuck
 os.environ.setdefault("PYTHONFAULTHANDLER", "1")
-# under pytest-xdist each of the -n workers takes one core: torch's threads here and in the commands the tests
-# start (the smoke profile reads VISTA_THREADS), so workers do not oversubscribe the machine
-if os.environ.get("PYTEST_XDIST_WORKER"):
-    os.environ.setdefault("VISTA_THREADS", str(max(1, (os.cpu_count() or 2) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))))
 torch.set_num_threads(int(os.environ.get("VISTA_THREADS", "2")))
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
