@@ -413,7 +413,7 @@ def test_fsdp_on_two_cpu_processes_matches_one_process_and_resumes(store_path, t
     preempt = {**os.environ, "VISTA_KILL_AT": "sft@3", "VISTA_KILL_SIGNAL": "TERM", "VISTA_KILL_RANK": "1", "WANDB_MODE": "offline"}
     stopped = fsdp_train(store_path, tmp_path / "stopped", *fsdp, env=preempt)
     assert stopped.returncode == 143, clis.stderr_report(stopped.stderr)
-    assert stopped.stderr.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, stopped.stderr[-3000:]  # both ranks
+    assert stopped.stderr.count("sft: stopped by SIGTERM at step 3; checkpoint") == 2, clis.stderr_report(stopped.stderr)  # both ranks
     checkpoint = torch.load(tmp_path / "stopped" / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["global_step"] == 3 and set(checkpoint["state_dict"]) == {f"vla.{k}" for k in a}
     resumed = fsdp_train(store_path, tmp_path / "stopped", *fsdp)
