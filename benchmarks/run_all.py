@@ -45,7 +45,12 @@ def main() -> None:
         elif script.stem in previous:  # not run here and no fresh output (a new checkout): keep the last figures
             sections.append(previous[script.stem])
     stamp = datetime.datetime.now().isoformat(timespec="minutes")
-    text = f"# Benchmarks\n\nWritten by `make bench` on {stamp}. Ratios compare against a naive baseline timed in the same run.\n\n"
+    # the command that wrote this file: a subset run keeps the other sections' figures from their own last run
+    command = " ".join(["python benchmarks/run_all.py", *sorted(only)])
+    text = (
+        f"# Benchmarks\n\nWritten by `{command}` on {stamp} (`make bench` runs every script; a section not re-run keeps "
+        "its last figures). Ratios compare against a naive baseline timed in the same run.\n\n"
+    )
     tmp = HERE / ".results.md.tmp"
     tmp.write_text(text + "\n".join(sections))
     tmp.replace(HERE / "results.md")
