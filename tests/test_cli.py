@@ -90,6 +90,7 @@ BAD = {
     "unknown key": (lambda tmp, store: [f"data.path={store}", "stage.lerning_rate=1"], "lerning_rate"),
     "template without task": (lambda tmp, store: [f"data.path={store}", "prompt.instruction='What now?'"], "{task}"),
     "image size": (lambda tmp, store: [f"data.path={store}", "model.image_size=30"], "patch size"),
+    "two modes": (lambda tmp, store: [f"data.path={store}", "-m", "--cfg", "job"], "Only one of --run, --multirun"),
 }
 
 

@@ -564,17 +564,23 @@ _VALUE = re.compile(r"Value '(?P<value>.*?)' (?:of type '(?P<type>\w+)' could no
 
 
 def composition_error(err: BaseException, command: str) -> VistaError | None:
-    """The VistaError for an error Hydra raised while composing `command`'s config, or None when it is not one.
+    """The VistaError for an error Hydra raised before `command`'s job ran (reading its flags, or composing its
+    config), or None when it is not one.
 
-    The OmegaConf error behind it names the key and the schema (a wrong type, or a key the schema lacks); the
-    rule of that key says what it must be."""
+    The OmegaConf error behind a composition error names the key and the schema (a wrong type, or a key the
+    schema lacks); the rule of that key says what it must be."""
     from hydra.errors import ConfigCompositionException, OverrideParseException, SearchPathException
 
+    where = f"vista-{command}"
+    fix = "correct it on the command line or in the config file; nothing was run"
+    if isinstance(err, ValueError) and str(err).startswith("Only one of --run, --multirun"):  # e.g. -m with --cfg
+        return VistaError(
+            f"{where}: {err}",
+            "give only one of them (to see one setting of a sweep: drop -m, give single values and --cfg job); nothing was run",
+        )
     if not isinstance(err, (ConfigCompositionException, OverrideParseException, SearchPathException)):
         return None
     cause = err.__cause__ if isinstance(err.__cause__, OmegaConfBaseException) else None
-    where = f"vista-{command}"
-    fix = "correct it on the command line or in the config file; nothing was run"
     if cause is None:  # an unknown group option, an override that does not parse: Hydra's text says which
         return VistaError(f"{where}: {' '.join(str(err).split('Config search path')[0].split())}", fix)
     full_key = str(getattr(cause, "full_key", "") or "")
